@@ -1,0 +1,41 @@
+# Developer entry points. Every target that may start a ROS 2 process keeps DDS on loopback
+# (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and uses its own ROS_DOMAIN_ID for the run.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PYTHON3 ?= python3
+
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+ifeq ($(origin ROS_DOMAIN_ID), undefined)
+ROS_DOMAIN_ID := $(shell bash -c 'echo $$((20 + RANDOM % 60))')
+endif
+export ROS_DOMAIN_ID
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+export PYTHONUNBUFFERED := 1
+
+.PHONY: venv test lint demo bench clean
+
+$(VENV)/.installed: setup.py constraints.txt
+	$(PYTHON3) -m venv $(VENV)
+	$(PY) -m pip install -q -U pip
+	$(PY) -m pip install -q -c constraints.txt -e '.[test]'
+	touch $@
+
+venv: $(VENV)/.installed
+
+lint: venv
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+test: lint
+	@echo "ROS_AUTOMATIC_DISCOVERY_RANGE=$$ROS_AUTOMATIC_DISCOVERY_RANGE ROS_DOMAIN_ID=$$ROS_DOMAIN_ID"
+	$(PY) -m pytest
+
+demo: venv
+	$(PY) -m rcm_control.examples.lumped_error_demo
+
+bench: venv
+	$(PY) -m rcm_control.examples.kinematics_bench
+
+clean:
+	rm -rf build install log .pytest_cache .ruff_cache out

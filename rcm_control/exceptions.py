@@ -1,0 +1,79 @@
+"""Typed errors of rcm_control. Every error carries the offending value as attributes."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class RcmError(Exception):
+    """Root of every error raised by rcm_control."""
+
+
+class ConfigError(RcmError):
+    """A configuration value is missing, of the wrong type or out of range.
+
+    Attributes:
+        key: dotted name of the value (e.g. ``controller.gain``).
+        value: the offending value (``None`` when missing).
+        reason: what is wrong with it.
+    """
+
+    def __init__(self, key: str, value: Any, reason: str) -> None:
+        self.key, self.value, self.reason = key, value, reason
+        super().__init__(f"config value {key}={value!r}: {reason}")
+
+
+class InputError(RcmError):
+    """A run-time input (array, message, frame) is malformed."""
+
+
+class ShapeError(InputError):
+    """An array has the wrong shape."""
+
+    def __init__(self, name: str, expected: tuple[int, ...], got: tuple[int, ...]) -> None:
+        self.name, self.expected, self.got = name, expected, got
+        super().__init__(f"{name}: expected shape {expected} but got {got}")
+
+
+class NonFiniteError(InputError):
+    """An array holds NaN or infinity."""
+
+    def __init__(self, name: str, value: Any) -> None:
+        self.name, self.value = name, value
+        super().__init__(f"{name} is not finite: {value!r}")
+
+
+class JointNameError(InputError):
+    """Joint names do not match the kinematic model."""
+
+    def __init__(self, names: list[str], expected: list[str], reason: str) -> None:
+        self.names, self.expected = list(names), list(expected)
+        super().__init__(f"joint names {self.names}: {reason} (model joints {self.expected})")
+
+
+class FrameError(InputError):
+    """A pose or goal is expressed in a frame this component does not know."""
+
+    def __init__(self, frame: str, known: list[str]) -> None:
+        self.frame, self.known = frame, list(known)
+        super().__init__(f"unknown frame {frame!r}; known frames: {self.known}")
+
+
+class JointLimitError(InputError):
+    """A joint value lies outside its limits."""
+
+    def __init__(self, joint: str, value: float, lower: float, upper: float) -> None:
+        self.joint, self.value, self.lower, self.upper = joint, value, lower, upper
+        super().__init__(f"joint {joint} = {value:.6g} outside limits [{lower:.6g}, {upper:.6g}]")
+
+
+class StaleInputError(InputError):
+    """An input is older than its timeout, or its stamp goes backwards."""
+
+    def __init__(self, name: str, age_s: float, timeout_s: float) -> None:
+        self.name, self.age_s, self.timeout_s = name, age_s, timeout_s
+        super().__init__(f"{name} is stale: age {age_s:.4g} s, timeout {timeout_s:.4g} s")
+
+
+class TrackingError(RcmError):
+    """The tracker cannot produce an estimate."""
