@@ -8,14 +8,17 @@ source tree (``<repo>/config``, used by editable installs, which do not install 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
+import typing
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from rcm_control.exceptions import ConfigError
+from rcm_control.validation import require_range
 
 PACKAGE = "rcm_control"
 ENV_CONFIG_DIR = "RCM_CONTROL_CONFIG_DIR"
@@ -91,3 +94,76 @@ def require(data: dict[str, Any], key: str, where: str) -> Any:
     if key not in data or data[key] is None:
         raise ConfigError(f"{where}.{key}", None, "missing")
     return data[key]
+
+
+# ---------------------------------------------------------------------- typed config dataclasses
+#: Key of the per-field metadata read by :func:`from_mapping` and by ``nodes/params.py``.
+PARAM_META = "rcm_param"
+
+
+def param(description: str, lo: float | None = None, hi: float | None = None) -> Any:
+    """A dataclass field carrying its description (with unit) and an allowed closed range.
+
+    The field has no default: its one home is the YAML file in ``config/``.
+    """
+    return dataclasses.field(
+        metadata={PARAM_META: {"description": description, "lo": lo, "hi": hi}}
+    )
+
+
+def _coerce(key: str, value: Any, kind: Any) -> Any:
+    origin = typing.get_origin(kind)
+    if kind is float or kind == "float":
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(key, value, "must be a number")
+        return float(value)
+    if kind is int or kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(key, value, "must be an integer")
+        return int(value)
+    if kind is bool or kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(key, value, "must be true or false")
+        return value
+    if kind is str or kind == "str":
+        if not isinstance(value, str) or not value:
+            raise ConfigError(key, value, "must be a non-empty string")
+        return value
+    if origin in (tuple, list):
+        (inner, *_) = typing.get_args(kind) or (float,)
+        if not isinstance(value, list | tuple):
+            raise ConfigError(key, value, "must be a list")
+        return tuple(_coerce(f"{key}[{i}]", v, inner) for i, v in enumerate(value))
+    return value
+
+
+def from_mapping(cls: type, data: dict[str, Any], where: str) -> Any:
+    """Build a config dataclass from a mapping, checking types, ranges, missing and unknown keys.
+
+    Range checks apply to numbers and to every element of numeric tuples.
+
+    Raises:
+        ConfigError: naming ``where.key`` and the bad value.
+    """
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"{where}.{unknown[0]}", data[unknown[0]], f"unknown key (known: {sorted(fields)})"
+        )
+    values: dict[str, Any] = {}
+    for name, f in fields.items():
+        key = f"{where}.{name}"
+        if name not in data or data[name] is None:
+            if f.default is not dataclasses.MISSING:
+                continue
+            raise ConfigError(key, None, "missing")
+        value = _coerce(key, data[name], hints[name])
+        meta = f.metadata.get(PARAM_META, {})
+        for i, x in enumerate(value if isinstance(value, tuple) else (value,)):
+            if isinstance(x, float | int) and not isinstance(x, bool):
+                k = f"{key}[{i}]" if isinstance(value, tuple) else key
+                require_range(k, x, meta.get("lo"), meta.get("hi"))
+        values[name] = value
+    return cls(**values)

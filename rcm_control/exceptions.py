@@ -75,5 +75,85 @@ class StaleInputError(InputError):
         super().__init__(f"{name} is stale: age {age_s:.4g} s, timeout {timeout_s:.4g} s")
 
 
+class OutOfOrderError(InputError):
+    """A message stamp is older than the last accepted one on the same input."""
+
+    def __init__(self, name: str, stamp_s: float, last_s: float) -> None:
+        self.name, self.stamp_s, self.last_s = name, stamp_s, last_s
+        super().__init__(f"{name}: stamp {stamp_s:.6f} s is before the last one {last_s:.6f} s")
+
+
+class WorkspaceError(InputError):
+    """A goal lies outside the arm's reachable workspace."""
+
+    def __init__(self, what: str, value: object, reason: str) -> None:
+        self.what, self.value = what, value
+        super().__init__(f"{what} {value!r} outside the workspace: {reason}")
+
+
 class TrackingError(RcmError):
     """The tracker cannot produce an estimate."""
+
+
+class BagError(InputError):
+    """A ROS 2 bag cannot be written or read as asked.
+
+    Attributes:
+        path: the bag directory or storage file concerned.
+    """
+
+    def __init__(self, path: str, reason: str) -> None:
+        self.path, self.reason = str(path), reason
+        super().__init__(f"bag {self.path}: {reason}")
+
+
+class BagNotFoundError(BagError):
+    """The bag path does not exist, or holds no storage file."""
+
+    def __init__(self, path: str, reason: str = "does not exist") -> None:
+        super().__init__(path, reason)
+
+
+class BagTruncatedError(BagError):
+    """A storage file ends without its MCAP footer (a crash while recording), or mid-record.
+
+    Attributes:
+        recovered: number of messages that could still be read from the file.
+    """
+
+    def __init__(self, path: str, recovered: int, detail: str) -> None:
+        self.recovered, self.detail = recovered, detail
+        super().__init__(
+            path,
+            f"truncated file ({detail}); {recovered} messages recoverable "
+            "(read with strict=False, or run `rcm-bag repair`)",
+        )
+
+
+class BagTopicError(BagError):
+    """Requested topics are not in the bag.
+
+    Attributes:
+        missing: the requested topics that the bag lacks.
+        available: the topics the bag holds.
+    """
+
+    def __init__(self, path: str, missing: list[str], available: list[str]) -> None:
+        self.missing, self.available = sorted(missing), sorted(available)
+        super().__init__(path, f"missing topics {self.missing}; bag has {self.available}")
+
+
+class BagMessageTypeError(BagError):
+    """A message type is neither known to the type store nor defined inside the bag."""
+
+    def __init__(self, path: str, topic: str, msgtype: str, reason: str) -> None:
+        self.topic, self.msgtype = topic, msgtype
+        super().__init__(path, f"topic {topic!r} has message type {msgtype!r}: {reason}")
+
+
+class ImageEncodingError(BagError):
+    """An image message has an unsupported encoding or a size that does not match it."""
+
+    def __init__(self, path: str, topic: str, encoding: str, reason: str) -> None:
+        self.topic, self.encoding = topic, encoding
+        super().__init__(path, f"image on {topic!r} with encoding {encoding!r}: {reason}")

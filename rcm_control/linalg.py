@@ -119,3 +119,123 @@ def mean_rotation(Rs: FloatArray, weights: FloatArray, iterations: int = 8) -> F
         if np.linalg.norm(step) < 1e-12:
             break
     return R
+
+
+def quat_to_matrix(q_xyzw: FloatArray) -> FloatArray:
+    """Rotation matrix of a unit quaternion given as (x, y, z, w) (the ROS field order)."""
+    x, y, z, w = (float(c) for c in q_xyzw)
+    return np.asarray(pin.Quaternion(w, x, y, z).toRotationMatrix())
+
+
+def matrix_to_quat(R: FloatArray) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w) of a rotation matrix."""
+    q = pin.Quaternion(np.asarray(R, dtype=np.float64))
+    q.normalize()
+    return float(q.x), float(q.y), float(q.z), float(q.w)
+
+
+# ---------------------------------------------------------------------- batched (leading axes)
+# Stacked versions of the functions above for arrays of shape (..., 4, 4) / (..., 3, 3), used by
+# the vectorised simulator and controllers (Pinocchio has no batched SO(3) API). Each one is
+# tested against its single-pose counterpart above.
+
+#: Below this angle [rad] log3/exp3 use their Taylor series.
+_SMALL_ANGLE = 1e-6
+#: Within this distance [rad] of pi, log3 takes the axis from the symmetric part of R.
+_NEAR_PI = 1e-3
+
+
+def skew_batch(w: FloatArray) -> FloatArray:
+    """Skew-symmetric matrices (..., 3, 3) of vectors (..., 3)."""
+    S = np.zeros((*w.shape[:-1], 3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -w[..., 2], w[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = w[..., 2], -w[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -w[..., 1], w[..., 0]
+    return S
+
+
+def inverse_batch(T_a_b: FloatArray) -> FloatArray:
+    """Stacked :func:`inverse`: ``T_b_a`` (..., 4, 4)."""
+    Rt = np.swapaxes(T_a_b[..., :3, :3], -1, -2)
+    out = np.zeros_like(T_a_b)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, T_a_b[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def adjoint_batch(T_a_b: FloatArray) -> FloatArray:
+    """Stacked :func:`adjoint` (..., 6, 6): ``[[R, [p]x R], [0, R]]`` for twists ``[v; w]``."""
+    R, p = T_a_b[..., :3, :3], T_a_b[..., :3, 3]
+    Ad = np.zeros((*T_a_b.shape[:-2], 6, 6))
+    Ad[..., :3, :3] = R
+    Ad[..., 3:, 3:] = R
+    Ad[..., :3, 3:] = skew_batch(p) @ R
+    return Ad
+
+
+def log3_batch(R: FloatArray) -> FloatArray:
+    """Stacked :func:`log3`: axis-angle vectors (..., 3) [rad] of rotations (..., 3, 3)."""
+    s = 0.5 * np.stack(
+        (R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]),
+        axis=-1,
+    )  # sin(theta) * axis
+    c = np.clip(0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0), -1.0, 1.0)
+    sin_t = np.linalg.norm(s, axis=-1)
+    theta = np.arctan2(sin_t, c)
+    small = theta < _SMALL_ANGLE
+    scale = np.where(small, 1.0 + theta**2 / 6.0, theta / np.where(small, 1.0, np.sin(theta)))
+    w = scale[..., None] * s
+    near_pi = theta > np.pi - _NEAR_PI
+    if np.any(near_pi):
+        Rn, cn, sn, tn = R[near_pi], c[near_pi], s[near_pi], theta[near_pi]
+        B = 0.5 * (Rn + np.swapaxes(Rn, -1, -2)) - cn[:, None, None] * np.eye(3)  # (1-c) u u^T
+        k = np.argmax(np.diagonal(B, axis1=-2, axis2=-1), axis=-1)
+        col = B[np.arange(len(k)), :, k]
+        u = col / np.linalg.norm(col, axis=-1, keepdims=True)
+        sign = np.where(np.einsum("ni,ni->n", u, sn) < 0.0, -1.0, 1.0)
+        w[near_pi] = (sign * tn)[:, None] * u
+    return w
+
+
+def exp3_batch(w: FloatArray) -> FloatArray:
+    """Stacked :func:`exp3` (Rodrigues): rotations (..., 3, 3) of axis-angle vectors (..., 3)."""
+    theta = np.linalg.norm(w, axis=-1)
+    small = theta < _SMALL_ANGLE
+    ts = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(ts) / ts)
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(ts)) / ts**2)
+    K = skew_batch(w)
+    return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def pose_error_batch(T_c_current: FloatArray, T_c_goal: FloatArray) -> FloatArray:
+    """Stacked :func:`pose_error`: (..., 6) ``[p - p_goal; log3(R R_goal^T)]`` in frame c."""
+    dp = T_c_current[..., :3, 3] - T_c_goal[..., :3, 3]
+    dw = log3_batch(T_c_current[..., :3, :3] @ np.swapaxes(T_c_goal[..., :3, :3], -1, -2))
+    return np.concatenate((dp, dw), axis=-1)
+
+
+def position_orientation_error_batch(
+    T_a: FloatArray, T_b: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Stacked :func:`position_orientation_error`: distances [m] and angles [rad], shape (...)."""
+    e = pose_error_batch(T_a, T_b)
+    return np.linalg.norm(e[..., :3], axis=-1), np.linalg.norm(e[..., 3:], axis=-1)
+
+
+def interpolate_batch(T_start: FloatArray, T_end: FloatArray, s: FloatArray | float) -> FloatArray:
+    """Stacked :func:`interpolate`: position linear, orientation slerp, ``s`` broadcast (...)."""
+    s = np.asarray(s, dtype=np.float64)
+    R0 = T_start[..., :3, :3]
+    rel = log3_batch(np.swapaxes(R0, -1, -2) @ T_end[..., :3, :3])
+    out = np.zeros(np.broadcast_shapes(T_start.shape, T_end.shape, (*s.shape, 4, 4)))
+    out[..., :3, :3] = R0 @ exp3_batch(s[..., None] * rel)
+    out[..., :3, 3] = (1.0 - s[..., None]) * T_start[..., :3, 3] + s[..., None] * T_end[..., :3, 3]
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def pinv_batch(J: FloatArray, rcond: float = PINV_RCOND) -> FloatArray:
+    """Stacked undamped SVD pseudo-inverse (..., n, m) of ``J`` (..., m, n), cut-off ``rcond``."""
+    return np.linalg.pinv(J, rcond=rcond)

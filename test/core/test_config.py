@@ -1,0 +1,74 @@
+"""Config search, typed config dataclasses (missing, unknown, mistyped, out-of-range values)."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from rcm_control.config import from_mapping, load_yaml, param
+from rcm_control.exceptions import ConfigError
+from rcm_control.linalg import exp3, matrix_to_quat, quat_to_matrix
+
+
+@dataclass(frozen=True)
+class Example:
+    rate_hz: float = param("rate [Hz]", 1.0, 1000.0)
+    cycles: int = param("cycles [-]", 1, 10)
+    topic: str = param("topic name")
+    gains: tuple[float, ...] = param("gains [1/s]", 0.0, 5.0)
+    enabled: bool = param("switch")
+
+
+GOOD = {"rate_hz": 200, "cycles": 3, "topic": "servo_jv", "gains": [1, 2.5], "enabled": True}
+
+
+def test_from_mapping_coerces_and_builds():
+    cfg = from_mapping(Example, GOOD, "ex")
+    assert cfg.rate_hz == 200.0 and isinstance(cfg.rate_hz, float)
+    assert cfg.gains == (1.0, 2.5)
+
+
+@pytest.mark.parametrize(
+    ("change", "key", "match"),
+    [
+        ({"rate_hz": 0.5}, "ex.rate_hz", ">= 1.0"),
+        ({"rate_hz": "fast"}, "ex.rate_hz", "number"),
+        ({"rate_hz": float("nan")}, "ex.rate_hz", "finite"),
+        ({"cycles": 2.5}, "ex.cycles", "integer"),
+        ({"gains": [1.0, 9.0]}, "ex.gains[1]", "<= 5.0"),
+        ({"topic": ""}, "ex.topic", "non-empty"),
+        ({"enabled": "yes"}, "ex.enabled", "true or false"),
+        ({"typo_hz": 3}, "ex.typo_hz", "unknown key"),
+        ({"cycles": None}, "ex.cycles", "missing"),
+    ],
+)
+def test_from_mapping_rejects_bad_values(change, key, match):
+    with pytest.raises(ConfigError, match=match) as err:
+        from_mapping(Example, {**GOOD, **change}, "ex")
+    assert err.value.key == key
+
+
+def test_load_yaml_node_section(tmp_path):
+    p = tmp_path / "n.yaml"
+    p.write_text("my_node:\n  ros__parameters:\n    rate_hz: 5.0\n")
+    assert load_yaml(p, node="my_node") == {"rate_hz": 5.0}
+    with pytest.raises(ConfigError, match="ros__parameters"):
+        load_yaml(p, node="other_node")
+    p.write_text("a: [1, 2\n")
+    with pytest.raises(ConfigError, match="invalid YAML"):
+        load_yaml(p)
+
+
+def test_quaternion_round_trip():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        R = exp3(rng.normal(size=3))
+        q = matrix_to_quat(R)
+        assert abs(np.linalg.norm(q) - 1.0) < 1e-12
+        np.testing.assert_allclose(quat_to_matrix(q), R, atol=1e-12)
+    # ROS order is (x, y, z, w): 90 deg about z
+    np.testing.assert_allclose(
+        quat_to_matrix([0, 0, np.sqrt(0.5), np.sqrt(0.5)]),
+        [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
+        atol=1e-12,
+    )
