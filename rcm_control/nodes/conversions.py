@@ -1,0 +1,216 @@
+"""The only message <-> ndarray code. Decoders validate and raise typed errors naming the bad value."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Pose, PoseStamped, TransformStamped
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Header
+
+from rcm_control.exceptions import InputError, JointNameError, ShapeError
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.linalg import make_transform, matrix_to_quat, quat_to_matrix
+from rcm_control.validation import as_transform, as_vector
+
+FloatArray = npt.NDArray[np.float64]
+NS_PER_S = 1_000_000_000
+
+#: Image encodings the tracker accepts, with their channel count.
+ENCODINGS = {"bgr8": 3, "rgb8": 3, "mono8": 1}
+
+
+# ---------------------------------------------------------------------- time
+def stamp_to_s(stamp: Time) -> float:
+    """builtin_interfaces/Time -> seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def s_to_stamp(t: float) -> Time:
+    """Seconds -> builtin_interfaces/Time."""
+    ns = round(t * NS_PER_S)
+    return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+
+def header(t: float, frame_id: str = "") -> Header:
+    return Header(stamp=s_to_stamp(t), frame_id=frame_id)
+
+
+# ---------------------------------------------------------------------- joint states
+def joint_positions(msg: JointState, kin: PsmKinematics, what: str = "measured_js") -> FloatArray:
+    """Positions of a 6-joint JointState in model order (dVRK >= 2.3 or <= 2.2 names, or no names).
+
+    Raises:
+        JointNameError: wrong or unknown names. ShapeError: wrong count. NonFiniteError: NaN.
+    """
+    pos = np.asarray(msg.position, dtype=np.float64)
+    if msg.name:
+        idx = kin.order_from_names(list(msg.name))
+        if pos.shape != (kin.n,):
+            raise ShapeError(f"{what}.position", (kin.n,), pos.shape)
+        pos = pos[idx]
+    return as_vector(pos, kin.n, f"{what}.position")
+
+
+def joint_velocities(msg: JointState, kin: PsmKinematics, what: str = "servo_jv") -> FloatArray:
+    """Velocities of a JointState command in model order (names optional, as for positions)."""
+    vel = np.asarray(msg.velocity, dtype=np.float64)
+    if msg.name:
+        idx = kin.order_from_names(list(msg.name))
+        if vel.shape != (kin.n,):
+            raise ShapeError(f"{what}.velocity", (kin.n,), vel.shape)
+        vel = vel[idx]
+    return as_vector(vel, kin.n, f"{what}.velocity")
+
+
+def scalar_joint(msg: JointState, name: str, field: str = "position", what: str = "jaw") -> float:
+    """The single value of a 1-joint JointState (the dVRK jaw)."""
+    values = np.asarray(getattr(msg, field), dtype=np.float64)
+    if msg.name and list(msg.name) != [name]:
+        raise JointNameError(list(msg.name), [name], f"{what} expects exactly one joint")
+    return float(as_vector(values, 1, f"{what}.{field}")[0])
+
+
+def joint_state(
+    t: float,
+    names: tuple[str, ...] | list[str],
+    position: FloatArray | None = None,
+    velocity: FloatArray | None = None,
+    effort: FloatArray | None = None,
+) -> JointState:
+    msg = JointState(header=header(t), name=list(names))
+    if position is not None:
+        msg.position = [float(x) for x in position]
+    if velocity is not None:
+        msg.velocity = [float(x) for x in velocity]
+    if effort is not None:
+        msg.effort = [float(x) for x in effort]
+    return msg
+
+
+# ---------------------------------------------------------------------- poses
+def pose_to_matrix(pose: Pose, what: str = "pose") -> FloatArray:
+    """geometry_msgs/Pose -> (4, 4). A non-unit quaternion is an error, not silently normalised.
+
+    Raises:
+        NonFiniteError, InputError.
+    """
+    p, o = pose.position, pose.orientation
+    v = as_vector([p.x, p.y, p.z, o.x, o.y, o.z, o.w], 7, what)
+    qn = float(np.linalg.norm(v[3:]))
+    if abs(qn - 1.0) > QUATERNION_TOL:
+        raise InputError(f"{what}: quaternion norm {qn:.6g} is not 1 ({v[3:].tolist()})")
+    return make_transform(quat_to_matrix(v[3:] / qn), v[:3])
+
+
+def matrix_to_pose(T: FloatArray) -> Pose:
+    T = as_transform(T, "T")
+    x, y, z, w = matrix_to_quat(T[:3, :3])
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = (float(c) for c in T[:3, 3])
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = x, y, z, w
+    return pose
+
+
+def pose_stamped(t: float, frame_id: str, T: FloatArray) -> PoseStamped:
+    return PoseStamped(header=header(t, frame_id), pose=matrix_to_pose(T))
+
+
+def transform_stamped(t: float, frame_id: str, child: str, T: FloatArray) -> TransformStamped:
+    msg = TransformStamped(header=header(t, frame_id), child_frame_id=child)
+    pose = matrix_to_pose(T)
+    tr = msg.transform
+    tr.translation.x, tr.translation.y, tr.translation.z = (
+        pose.position.x,
+        pose.position.y,
+        pose.position.z,
+    )
+    tr.rotation = pose.orientation
+    return msg
+
+
+def transform_to_matrix(msg: TransformStamped, what: str = "transform") -> FloatArray:
+    tr = msg.transform
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = (
+        tr.translation.x,
+        tr.translation.y,
+        tr.translation.z,
+    )
+    pose.orientation = tr.rotation
+    return pose_to_matrix(pose, what)
+
+
+#: Allowed deviation of a received quaternion's norm from 1.
+QUATERNION_TOL = 1e-3
+
+
+# ---------------------------------------------------------------------- images
+def image_to_array(msg: Image, what: str = "image") -> npt.NDArray[np.uint8]:
+    """sensor_msgs/Image -> (H, W, 3) BGR uint8 (mono8 is expanded; rgb8 is swapped).
+
+    Raises:
+        InputError: unknown encoding, empty image, or a data size that does not match.
+    """
+    ch = ENCODINGS.get(msg.encoding)
+    if ch is None:
+        raise InputError(
+            f"{what}: unsupported encoding {msg.encoding!r} (known {sorted(ENCODINGS)})"
+        )
+    if msg.height == 0 or msg.width == 0:
+        raise InputError(f"{what}: empty image {msg.width}x{msg.height}")
+    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    if msg.step != msg.width * ch or data.size != msg.height * msg.step:
+        raise InputError(
+            f"{what}: {data.size} bytes do not match {msg.width}x{msg.height}x{ch} "
+            f"(step {msg.step})"
+        )
+    img = (
+        data.reshape(msg.height, msg.width, ch) if ch == 3 else data.reshape(msg.height, msg.width)
+    )
+    if msg.encoding == "rgb8":
+        return np.ascontiguousarray(img[:, :, ::-1])
+    if ch == 1:
+        return np.repeat(img[:, :, None], 3, axis=2)
+    return img
+
+
+def array_to_image(t: float, frame_id: str, img: npt.NDArray[np.uint8]) -> Image:
+    """(H, W, 3) BGR uint8 -> sensor_msgs/Image bgr8."""
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise ShapeError("image", (-1, -1, 3), img.shape)
+    msg = Image(
+        header=header(t, frame_id),
+        height=img.shape[0],
+        width=img.shape[1],
+        encoding="bgr8",
+        is_bigendian=0,
+        step=img.shape[1] * 3,
+    )
+    msg.data = img.tobytes()
+    return msg
+
+
+def camera_info(
+    t: float,
+    frame_id: str,
+    width: int,
+    height: int,
+    K: FloatArray,
+    P: FloatArray,
+    D: FloatArray | None = None,
+    R: FloatArray | None = None,
+) -> CameraInfo:
+    """A rectified pinhole CameraInfo (plumb_bob, zero distortion unless given)."""
+    msg = CameraInfo(
+        header=header(t, frame_id),
+        width=int(width),
+        height=int(height),
+        distortion_model="plumb_bob",
+    )
+    msg.k = [float(x) for x in np.asarray(K, float).reshape(9)]
+    msg.p = [float(x) for x in np.asarray(P, float).reshape(12)]
+    msg.r = [float(x) for x in (np.eye(3) if R is None else np.asarray(R, float)).reshape(9)]
+    msg.d = [float(x) for x in (np.zeros(5) if D is None else np.asarray(D, float)).reshape(-1)]
+    return msg
