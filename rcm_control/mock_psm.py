@@ -1,0 +1,122 @@
+r"""A simulated dVRK PSM with hidden joint-reading errors: the core of the mock PSM node.
+
+Like the real arm, the mock servos its *readings*: commands move ``q_read`` (what ``measured_js``
+reports, inside the joint limits and velocity limits) and the hidden true joints are
+``q_true = q_read + e`` with a constant reading error ``e`` (n,) and ``jaw_true = jaw_read +
+e_jaw``. Three command paths, as the dVRK (plus the bridge topic): ``servo_jv`` velocities
+(held for ``command_timeout_s``, then zero), ``servo_jp`` positions (approached at the velocity
+limits, optional velocity feed-forward ignored, as a kinematic arm has no use for it) and
+``jaw/servo_jp``. Time is explicit: :meth:`MockPsm.step` advances the arm by ``dt``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.config import param
+from rcm_control.exceptions import ConfigError
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.validation import as_transform, as_vector
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class MockPsmConfig:
+    """The simulated arm's initial state and hidden errors (``mock_psm`` section of its YAML)."""
+
+    initial_q: tuple[float, ...] = param("initial joint readings [rad, rad, m, rad, rad, rad]")
+    initial_jaw: float = param("initial jaw reading [rad]")
+    reading_error: tuple[float, ...] = param(
+        "hidden e = q_true - q_read per joint [rad or m]", -2.0, 2.0
+    )
+    jaw_reading_error: float = param("hidden jaw_true - jaw_read [rad]", -1.0, 1.0)
+    command_timeout_s: float = param("a servo_jv older than this stops the arm [s]", 1e-3, 5.0)
+
+
+class MockPsm:
+    """Simulated arm state; see the module docstring."""
+
+    def __init__(self, kin: PsmKinematics, cfg: MockPsmConfig, T_c_b_true: FloatArray) -> None:
+        self.kin, self.cfg = kin, cfg
+        q0 = as_vector(cfg.initial_q, kin.n, "mock_psm.initial_q")
+        self.e = as_vector(cfg.reading_error, kin.n, "mock_psm.reading_error")
+        bad = np.flatnonzero((q0 < kin.lower) | (q0 > kin.upper))
+        if bad.size:
+            i = int(bad[0])
+            raise ConfigError(
+                f"mock_psm.initial_q[{i}]",
+                float(q0[i]),
+                f"outside [{kin.lower[i]}, {kin.upper[i]}] ({kin.joint_names[i]})",
+            )
+        self.T_c_b_true = as_transform(T_c_b_true, "T_c_b_true")
+        self.q_read = q0.copy()
+        self.jaw_read = float(cfg.initial_jaw)
+        self.mode = "hold"
+        self._qdot = np.zeros(kin.n)
+        self._qdot_stamp = -np.inf
+        self._q_goal = q0.copy()
+        self._jaw_goal = self.jaw_read
+        self.last_velocity = np.zeros(kin.n)
+
+    # commands ---------------------------------------------------------------
+    def servo_jv(self, qdot: FloatArray, t: float) -> None:
+        """Velocity command (n,) at time ``t``: scaled into the velocity limits."""
+        v = np.array(self.kin.check_q(qdot, "servo_jv"))
+        scale = float(np.max(np.abs(v) / self.kin.max_velocity))
+        self._qdot = v / scale if scale > 1.0 else v
+        self._qdot_stamp = t
+        self.mode = "servo_jv"
+
+    def servo_jp(self, q_goal: FloatArray) -> None:
+        """Position command (n,): approached at the velocity limits, clipped into the limits."""
+        self._q_goal = self.kin.clip(self.kin.check_q(q_goal, "servo_jp"))
+        self.mode = "servo_jp"
+
+    def jaw_servo_jp(self, jaw_goal: float) -> None:
+        jaw = self.kin.jaw
+        g = float(as_vector([jaw_goal], 1, "jaw/servo_jp")[0])
+        self._jaw_goal = g if jaw is None else float(np.clip(g, jaw.lower, jaw.upper))
+
+    # time -------------------------------------------------------------------
+    def step(self, t: float, dt: float) -> None:
+        """Advance the arm from ``t - dt`` to ``t``."""
+        if self.mode == "servo_jv":
+            fresh = t - self._qdot_stamp <= self.cfg.command_timeout_s
+            v = self._qdot if fresh else np.zeros(self.kin.n)
+        elif self.mode == "servo_jp":
+            v = np.clip(
+                (self._q_goal - self.q_read) / dt, -self.kin.max_velocity, self.kin.max_velocity
+            )
+        else:
+            v = np.zeros(self.kin.n)
+        q_next = self.kin.clip(self.q_read + v * dt)
+        self.last_velocity = (q_next - self.q_read) / dt
+        self.q_read = q_next
+        if self.kin.jaw is not None:
+            step = self.kin.jaw.max_velocity * dt
+            self.jaw_read += float(np.clip(self._jaw_goal - self.jaw_read, -step, step))
+
+    # state ------------------------------------------------------------------
+    @property
+    def q_true(self) -> FloatArray:
+        return self.q_read + self.e
+
+    @property
+    def jaw_true(self) -> float:
+        return self.jaw_read + self.cfg.jaw_reading_error
+
+    def T_c_tip_true(self) -> FloatArray:
+        """Ground-truth tool-tip pose in the camera frame."""
+        return self.T_c_b_true @ self.kin.tip_pose(self.q_true)
+
+    def T_c_jaw_tip_true(self) -> FloatArray:
+        """Ground-truth jaw-tip pose in the camera frame (the grasp point of the demo)."""
+        return self.T_c_b_true @ self.kin.frame_pose(self.q_true, "jaw_tip")
+
+    def T_base_tip_read(self) -> FloatArray:
+        """What the dVRK reports as ``local/measured_cp``: FK of the readings."""
+        return self.kin.tip_pose(self.q_read)
