@@ -1,0 +1,37 @@
+# Parameters of the MCAP bag recorder node (rcm-recorder) and of rcm_control.bag.writer.BagWriter.
+# Load with: rcm-recorder --ros-args --params-file config/recorder.yaml
+rcm_recorder:
+  ros__parameters:
+    output_dir: "bags"            # directory in which new bag directories are created (relative to cwd)
+    bag_name: ""                  # bag directory name; "" = rcm_<YYYY_MM_DD-HH_MM_SS> (rosbag2 style)
+    # Topics to record. Message types come from the ROS graph unless listed in topic_types.
+    topics:
+      - /PSM1/measured_js
+      - /PSM1/jaw/measured_js
+      - /PSM1/setpoint_js
+      - /PSM1/measured_cp
+      - /PSM1/local/measured_cp
+      - /PSM1/servo_jv
+      - /PSM1/servo_jp
+      - /endoscope/left/image_raw
+      - /endoscope/right/image_raw
+      - /endoscope/left/camera_info
+      - /endoscope/right/camera_info
+      - /rcm_tracker/lumped_error
+      - /rcm_tracker/in_view_correction
+      - /rcm_tracker/tool_pose
+      - /ground_truth/PSM1/measured_js
+      - /ground_truth/PSM1/tool_pose
+    all_topics: false             # true = record every topic seen in the graph (topics is then ignored)
+    # Optional fixed types, "<topic>=<pkg>/msg/<Type>" (e.g. "/a=std_msgs/msg/String"); [""] = none.
+    topic_types: [""]
+    discovery_period_s: 0.5       # [s] period of the graph scan that subscribes to newly seen topics
+    qos_depth: 200                # [messages] KEEP_LAST depth of each raw subscription
+    qos_reliability: "auto"       # "reliable", "best_effort", or "auto" (best_effort if any publisher is)
+    # Splitting, as rosbag2 does: a new <bag>_<i>.mcap file inside the same bag directory.
+    max_file_size_mb: 1024.0      # [MiB] split when a storage file grows past this; 0 = never
+    max_file_duration_s: 0.0      # [s] split when a file spans more than this (message time); 0 = never
+    # Crash safety: every flush_period_s the pending MCAP chunk is written out and metadata.yaml
+    # updated, so a crash (SIGKILL, power kept) loses at most this much data; `rcm-bag repair` then
+    # rewrites the footerless file.
+    flush_period_s: 1.0           # [s] must be > 0
