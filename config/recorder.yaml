@@ -3,8 +3,9 @@
 rcm_recorder:
   ros__parameters:
     output_dir: "bags"            # directory in which new bag directories are created (relative to cwd)
-    bag_name: ""                  # bag directory name; "" = rcm_<YYYY_MM_DD-HH_MM_SS> (rosbag2 style)
-    # Topics to record. Message types come from the ROS graph unless listed in topic_types.
+    bag_name: "auto"              # bag directory name; "auto" = rcm_<YYYY_MM_DD-HH_MM_SS> (rosbag2 style)
+    # Topics to record, "<topic>" (type discovered from the ROS graph) or "<topic>=<pkg>/msg/<Type>"
+    # (type given, e.g. "/PSM1/measured_js=sensor_msgs/msg/JointState").
     topics:
       - /PSM1/measured_js
       - /PSM1/jaw/measured_js
@@ -23,8 +24,6 @@ rcm_recorder:
       - /ground_truth/PSM1/measured_js
       - /ground_truth/PSM1/tool_pose
     all_topics: false             # true = record every topic seen in the graph (topics is then ignored)
-    # Optional fixed types, "<topic>=<pkg>/msg/<Type>" (e.g. "/a=std_msgs/msg/String"); [""] = none.
-    topic_types: [""]
     discovery_period_s: 0.5       # [s] period of the graph scan that subscribes to newly seen topics
     qos_depth: 200                # [messages] KEEP_LAST depth of each raw subscription
     qos_reliability: "auto"       # "reliable", "best_effort", or "auto" (best_effort if any publisher is)

@@ -25,6 +25,7 @@ This module relies on four attributes of rosbags 0.11.9's MCAP storage writer (`
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -112,6 +113,36 @@ class BagWriterConfig:
     def from_yaml(cls, name: str = "recorder", node: str = "rcm_recorder") -> BagWriterConfig:
         """Build from the ``<node>: ros__parameters:`` section of ``config/<name>.yaml``."""
         return cls.from_params(load_yaml(name, node=node), node)
+
+
+_MSGTYPE = re.compile(r"^[A-Za-z][\w]*/msg/[A-Za-z]\w*$")
+_TOPIC = re.compile(r"^(/[A-Za-z_~{][\w{}]*)+$")
+
+
+def parse_topic_list(entries: Sequence[str], where: str = "topics") -> dict[str, str | None]:
+    """Parse recorder topic entries ``"/topic"`` or ``"/topic=pkg/msg/Type"``.
+
+    Returns:
+        topic name -> message type (None when it is to be discovered from the ROS graph).
+
+    Raises:
+        ConfigError: a malformed topic or type name, or a topic listed twice.
+    """
+    out: dict[str, str | None] = {}
+    for i, entry in enumerate(entries):
+        key = f"{where}[{i}]"
+        topic, sep, msgtype = str(entry).strip().partition("=")
+        topic, msgtype = topic.strip(), msgtype.strip()
+        if not _TOPIC.match(topic):
+            raise ConfigError(
+                key, entry, "topic must be an absolute ROS name like /PSM1/measured_js"
+            )
+        if sep and not _MSGTYPE.match(msgtype):
+            raise ConfigError(key, entry, "type must look like pkg/msg/Type")
+        if topic in out:
+            raise ConfigError(key, entry, "topic listed twice")
+        out[topic] = msgtype if sep else None
+    return out
 
 
 @dataclass(frozen=True)

@@ -445,3 +445,13 @@ def test_writer_rejects_bad_input(tmp_path):
     with pytest.raises(BagError, match="closed"):
         w.write("/js", T0, js_cdr(T0, np.zeros(1)))
     assert sorted(os.listdir(bag)) == ["metadata.yaml", "w_0.mcap"]
+
+
+def test_parse_topic_list():
+    from rcm_control.bag.writer import parse_topic_list
+
+    got = parse_topic_list(["/PSM1/measured_js", " /a/b = std_msgs/msg/String "])
+    assert got == {"/PSM1/measured_js": None, "/a/b": "std_msgs/msg/String"}
+    for bad in (["rel"], ["/a=std_msgs/String"], ["/a", "/a"], ["/a b"]):
+        with pytest.raises(ConfigError, match=r"topics\["):
+            parse_topic_list(bad)

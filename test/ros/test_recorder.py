@@ -1,0 +1,130 @@
+"""Recorder node over real DDS: a separate publisher process (30 Hz stereo 640x512 bgr8 + 200 Hz
+JointState for 5 s); every message lands in the bag; SIGINT while recording leaves a readable bag."""
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rclpy.parameter import Parameter
+from rosbags.rosbag2 import Reader as RosbagsReader
+
+from rcm_control.bag.reader import BagReader, image_array
+from rcm_control.nodes.launch import NodeProcess, ros_env, wait_until
+from rcm_control.nodes.recorder_node import RecorderNode
+
+pytestmark = pytest.mark.ros
+PUBLISHER = str(Path(__file__).with_name("stereo_publisher.py"))
+CONFIG = str(Path(__file__).resolve().parents[2] / "config" / "recorder.yaml")
+LEFT, RIGHT, JS = "/endoscope/left/image_raw", "/endoscope/right/image_raw", "/PSM1/measured_js"
+W, H = 640, 512
+
+
+def start_publisher(domain_id, duration_s, extra=()):
+    return subprocess.Popen(
+        [sys.executable, PUBLISHER, str(duration_s), "30", "200", str(W), str(H), *extra],
+        env=ros_env(domain_id),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+
+
+def stop(proc, timeout_s=10.0):
+    if proc.poll() is None:
+        proc.send_signal(2)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout_s)
+
+
+def test_recorder_keeps_every_message(ros_context, executor, spin_until, domain_id, tmp_path):
+    rec = RecorderNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("output_dir", Parameter.Type.STRING, str(tmp_path)),
+            Parameter("bag_name", Parameter.Type.STRING, "stereo"),
+            Parameter("topics", Parameter.Type.STRING_ARRAY, [LEFT, RIGHT, JS]),
+            Parameter("discovery_period_s", Parameter.Type.DOUBLE, 0.1),
+            Parameter("max_file_size_mb", Parameter.Type.DOUBLE, 100.0),
+        ],
+    )
+    executor.add_node(rec)
+    pub = start_publisher(domain_id, 5.0)
+    try:
+        assert spin_until(executor, lambda: len(rec.recorded_topics) == 3, 15), rec.counts
+        assert spin_until(executor, lambda: pub.poll() is not None, 40), "publisher hung"
+        out, err = pub.communicate()
+        assert pub.returncode == 0, err.decode()[-2000:]
+        sent = json.loads(out.decode().strip().splitlines()[-1])
+        assert sent[JS] >= 900 and sent[LEFT] >= 140 and sent[LEFT] == sent[RIGHT]
+        assert spin_until(executor, lambda: rec.counts == sent, 15), (rec.counts, sent)
+    finally:
+        stop(pub)
+        rec.close()
+    bag = tmp_path / "stereo"
+    with BagReader(bag) as r:
+        assert {t: i.count for t, i in r.topics.items()} == sent
+        assert len(r.files) >= 2  # ~300 MB split at 100 MiB
+        n = 0
+        for m in r.messages([LEFT], image_encodings={"bgr8"}):
+            assert image_array(m.msg).shape == (H, W, 3)
+            n += 1
+        assert n == sent[LEFT]
+        positions = [m.msg.position[0] for m in r.messages([JS])]
+        np.testing.assert_allclose(positions, 0.1 * np.arange(sent[JS]))  # none lost, in order
+    with RosbagsReader(bag) as r:
+        assert r.message_count == sum(sent.values())
+        qos = {c.topic: c.ext.offered_qos_profiles for c in r.connections}
+        assert all(len(q) == 1 and q[0].reliability.name == "RELIABLE" for q in qos.values())
+
+
+def test_sigint_while_recording_leaves_readable_bag(domain_id, tmp_path):
+    rec = NodeProcess(
+        "rcm_control.nodes.recorder_node",
+        domain_id,
+        [
+            "--params-file",
+            CONFIG,
+            "-p",
+            f"output_dir:={tmp_path}",
+            "-p",
+            "bag_name:=sigint",
+            "-p",
+            f"topics:=['{JS}', '{LEFT}', '{RIGHT}']",
+            "-p",
+            "discovery_period_s:=0.1",
+        ],
+        log_path=tmp_path / "recorder.log",
+    ).start()
+    pub = start_publisher(domain_id, 20.0)
+    meta = tmp_path / "sigint" / "metadata.yaml"
+
+    def recorded():
+        if not meta.is_file():
+            return 0
+        return yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]["message_count"]
+
+    try:
+        assert wait_until(lambda: recorded() > 300, 30), (tmp_path / "recorder.log").read_text()
+        seen = recorded()
+        t_sig = time.monotonic()
+        assert rec.stop(10.0) == 0, (tmp_path / "recorder.log").read_text()
+        assert time.monotonic() - t_sig < 5.0
+    finally:
+        rec.stop()
+        stop(pub)
+    bag = tmp_path / "sigint"
+    with BagReader(bag) as r:  # strict: complete files, no truncation
+        assert r.message_count >= seen
+        assert set(r.topics) == {JS, LEFT, RIGHT}
+        assert sum(1 for _ in r.messages()) == r.message_count
+    with RosbagsReader(bag) as r:
+        assert sum(1 for _ in r.messages()) == r.message_count >= seen
+    log = (tmp_path / "recorder.log").read_text()
+    assert "closed" in log and "Traceback" not in log
