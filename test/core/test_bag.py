@@ -455,3 +455,22 @@ def test_parse_topic_list():
     for bad in (["rel"], ["/a=std_msgs/String"], ["/a", "/a"], ["/a b"]):
         with pytest.raises(ConfigError, match=r"topics\["):
             parse_topic_list(bad)
+
+
+def test_rcm_bag_cli_info_and_repair(tmp_path, capsys):
+    from rcm_control.bag.cli import main
+
+    bag = tmp_path / "cli"
+    write_sample(bag, cfg(max_file_size_bytes=0, max_file_duration_s=0.0))
+    assert main(["info", str(bag)]) == 0
+    out = capsys.readouterr().out
+    assert "messages: 240" in out and "/img" in out and "sensor_msgs/msg/Image" in out
+    f = bag / "cli_0.mcap"
+    f.write_bytes(f.read_bytes()[:-5000])
+    assert main(["info", str(bag)]) == 1
+    assert "truncated" in capsys.readouterr().err
+    assert main(["info", str(bag), "--lenient"]) == 0
+    assert main(["repair", str(bag)]) == 0
+    assert "repaired cli_0.mcap" in capsys.readouterr().out
+    assert main(["info", str(bag)]) == 0
+    assert main(["info", str(tmp_path / "none")]) == 1

@@ -1,0 +1,35 @@
+# Online bag player (rcm-replay BAG --rate R): republishes a bag's topics, paced, with /clock, for
+# nodes running with use_sim_time:=true. Units in brackets.
+rcm_bag_player:
+  ros__parameters:
+    bag: "bags/sample"            # bag directory or .mcap file (rcm-replay's BAG argument)
+    rate: 1.0                     # [-] playback speed, multiple of real time (> 0)
+    all_topics: true              # true = republish every topic of the bag (topics is then ignored)
+    topics:                       # topics to republish when all_topics is false
+      - /PSM1/measured_js
+      - /PSM1/jaw/measured_js
+      - /endoscope/left/image_raw
+      - /endoscope/right/image_raw
+      - /endoscope/left/camera_info
+      - /endoscope/right/camera_info
+    start_offset_s: 0.0           # [s] skip this much bag time from the first message
+    duration_s: 0.0               # [s] play this much bag time; 0 = to the end
+    loop: false                   # restart from the beginning when done
+    clock_rate_hz: 100.0          # [Hz] /clock (rosgraph_msgs/Clock) publishing rate (wall time); 0 = none
+    clock_topic: /clock
+    tick_period_s: 0.001          # [s] wall period of the pacing timer (message timing jitter bound)
+    qos_depth: 100                # [messages] KEEP_LAST depth of each publisher (reliable)
+    wait_for_subscribers_s: 0.0   # [s] before starting, wait up to this long for a subscriber on every topic
+    exit_when_done: true          # shut the node down after the last message (unless loop)
+    strict: true                  # false = also play truncated bags (what could be read)
+
+# Offline replay benchmark (python -m rcm_control.bag.benchmark): a generated bag of dVRK-like
+# traffic, replayed raw and decoded.
+bag_benchmark:
+  duration_s: 10.0              # [s] bag time generated
+  image_rate_hz: 30.0           # [Hz] stereo image rate (each eye)
+  image_width: 640              # [px]
+  image_height: 512             # [px] (bgr8)
+  joint_rate_hz: 200.0          # [Hz] measured_js and jaw/measured_js rate
+  repeats: 3                    # [-] timed passes per mode (best reported)
+  seed: 0                       # [-] rng seed of the image content

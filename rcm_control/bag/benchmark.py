@@ -1,0 +1,119 @@
+"""Offline replay throughput: messages/s and multiple of real time on a generated bag.
+
+Run: ``python -m rcm_control.bag.benchmark [--duration S] [--keep DIR]``. Settings in
+``config/bag_player.yaml`` (``bag_benchmark``). A benchmark, not a test: it prints figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rcm_control.bag.reader import BagMessage, image_array
+from rcm_control.bag.replay import replay
+from rcm_control.bag.writer import BagWriter, BagWriterConfig, default_typestore
+from rcm_control.config import load_yaml, require
+
+_NS_PER_S = 1_000_000_000
+TOPICS = {
+    "/endoscope/left/image_raw": "sensor_msgs/msg/Image",
+    "/endoscope/right/image_raw": "sensor_msgs/msg/Image",
+    "/PSM1/measured_js": "sensor_msgs/msg/JointState",
+    "/PSM1/jaw/measured_js": "sensor_msgs/msg/JointState",
+}
+
+
+def generate(path: Path, s: dict[str, Any]) -> int:
+    """Write the benchmark bag; returns its message count."""
+    ts = default_typestore()
+    T = ts.types
+    rng = np.random.default_rng(int(s["seed"]))
+    h, w = int(s["image_height"]), int(s["image_width"])
+    imgs = [rng.integers(0, 256, h * w * 3, dtype=np.uint8) for _ in range(2)]
+    t0 = 1_700_000_000 * _NS_PER_S
+    events = []
+    dur = float(s["duration_s"])
+    for topic, period in (
+        ("/PSM1/measured_js", 1.0 / float(s["joint_rate_hz"])),
+        ("/PSM1/jaw/measured_js", 1.0 / float(s["joint_rate_hz"])),
+        ("/endoscope/left/image_raw", 1.0 / float(s["image_rate_hz"])),
+        ("/endoscope/right/image_raw", 1.0 / float(s["image_rate_hz"])),
+    ):
+        events += [(t0 + round(k * period * _NS_PER_S), topic) for k in range(int(dur / period))]
+    events.sort()
+    with BagWriter(path, BagWriterConfig.from_yaml(), typestore=ts) as bag:
+        for topic, msgtype in TOPICS.items():
+            bag.add_topic(topic, msgtype)
+        for t, topic in events:
+            stamp = T["builtin_interfaces/msg/Time"](sec=t // _NS_PER_S, nanosec=t % _NS_PER_S)
+            hdr = T["std_msgs/msg/Header"](stamp=stamp, frame_id="")
+            if TOPICS[topic] == "sensor_msgs/msg/Image":
+                eye = 0 if "left" in topic else 1
+                msg: Any = T["sensor_msgs/msg/Image"](
+                    header=hdr,
+                    height=h,
+                    width=w,
+                    encoding="bgr8",
+                    is_bigendian=0,
+                    step=3 * w,
+                    data=imgs[eye],
+                )
+            else:
+                n = 6 if topic == "/PSM1/measured_js" else 1
+                msg = T["sensor_msgs/msg/JointState"](
+                    header=hdr,
+                    name=[f"j{i}" for i in range(n)],
+                    position=rng.normal(size=n),
+                    velocity=np.zeros(n),
+                    effort=np.zeros(0),
+                )
+            bag.write(topic, t, ts.serialize_cdr(msg, TOPICS[topic]))
+        return bag.message_count
+
+
+def _use(m: BagMessage) -> None:
+    if m.msgtype == "sensor_msgs/msg/Image":
+        image_array(m.msg)
+    else:
+        np.asarray(m.msg.position, dtype=np.float64)
+
+
+def main(argv: list[str] | None = None) -> int:
+    s = load_yaml("bag_player")
+    settings = dict(require(s, "bag_benchmark", "bag_player.yaml"))
+    ap = argparse.ArgumentParser(prog="python -m rcm_control.bag.benchmark")
+    ap.add_argument("--duration", type=float, help="bag time to generate [s]")
+    ap.add_argument("--keep", help="write the bag here (kept) instead of a temporary dir")
+    args = ap.parse_args(argv)
+    if args.duration is not None:
+        settings["duration_s"] = args.duration
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(args.keep) if args.keep else Path(tmp) / "bench"
+        t = time.perf_counter()
+        n = generate(path, settings)
+        t_gen = time.perf_counter() - t
+        size = sum(f.stat().st_size for f in path.glob("*.mcap")) / 2**20
+        dur = float(settings["duration_s"])
+        print(f"bag: {n} messages, {dur:.1f} s, {size:.0f} MiB (written in {t_gen:.2f} s)")
+        for label, decode in (("raw CDR", False), ("decoded + arrays", True)):
+            best = float("inf")
+            for _ in range(int(settings["repeats"])):
+                t = time.perf_counter()
+                stats = replay(
+                    path, {}, default=_use if decode else (lambda m: None), decode=decode
+                )
+                best = min(best, time.perf_counter() - t)
+            print(
+                f"{label:18s}: {stats.messages / best:9.0f} msg/s, {size / best:7.0f} MiB/s, "
+                f"{dur / best:6.1f}x real time"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
