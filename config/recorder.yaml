@@ -25,7 +25,10 @@ rcm_recorder:
       - /ground_truth/PSM1/tool_pose
     all_topics: false             # true = record every topic seen in the graph (topics is then ignored)
     discovery_period_s: 0.5       # [s] period of the graph scan that subscribes to newly seen topics
-    qos_depth: 200                # [messages] KEEP_LAST depth of each raw subscription
+    # [messages] KEEP_LAST depth of each raw subscription. Deep on purpose: a sample lost on the
+    # wire (e.g. SHM buffers full under image traffic) stalls in-order reliable delivery until the
+    # next heartbeat (Fast DDS: ~3 s), and the backlog then arrives at once; it must fit here.
+    qos_depth: 1000
     qos_reliability: "auto"       # "reliable", "best_effort", or "auto" (best_effort if any publisher is)
     # Splitting, as rosbag2 does: a new <bag>_<i>.mcap file inside the same bag directory.
     max_file_size_mb: 1024.0      # [MiB] split when a storage file grows past this; 0 = never

@@ -25,11 +25,14 @@ def main() -> int:
     forever = "--forever" in sys.argv
     rclpy.init()
     node = rclpy.create_node("stereo_publisher")
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    # Deep writer histories: a sample lost on the wire under load is repaired by a reliable
+    # resend only while the writer still holds it (Fast DDS heartbeats come every few seconds).
+    img_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    js_qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
     pubs = {
-        LEFT: node.create_publisher(Image, LEFT, qos),
-        RIGHT: node.create_publisher(Image, RIGHT, qos),
-        JS: node.create_publisher(JointState, JS, qos),
+        LEFT: node.create_publisher(Image, LEFT, img_qos),
+        RIGHT: node.create_publisher(Image, RIGHT, img_qos),
+        JS: node.create_publisher(JointState, JS, js_qos),
     }
     counts = dict.fromkeys(pubs, 0)
     rng = np.random.default_rng(0)

@@ -13,7 +13,7 @@ import yaml
 from rclpy.parameter import Parameter
 from rosbags.rosbag2 import Reader as RosbagsReader
 
-from rcm_control.bag.reader import BagReader, image_array
+from rcm_control.bag.reader import BagReader, image_array, repair
 from rcm_control.nodes.launch import NodeProcess, ros_env, wait_until
 from rcm_control.nodes.recorder_node import RecorderNode
 
@@ -128,3 +128,52 @@ def test_sigint_while_recording_leaves_readable_bag(domain_id, tmp_path):
         assert sum(1 for _ in r.messages()) == r.message_count >= seen
     log = (tmp_path / "recorder.log").read_text()
     assert "closed" in log and "Traceback" not in log
+
+
+def test_sigkill_loses_at_most_the_last_flush(domain_id, tmp_path):
+    rec = NodeProcess(
+        "rcm_control.nodes.recorder_node",
+        domain_id,
+        [
+            "--params-file",
+            CONFIG,
+            "-p",
+            f"output_dir:={tmp_path}",
+            "-p",
+            "bag_name:=killed",
+            "-p",
+            f"topics:=['{JS}', '{LEFT}', '{RIGHT}']",
+            "-p",
+            "discovery_period_s:=0.1",
+            "-p",
+            "flush_period_s:=0.5",
+        ],
+        log_path=tmp_path / "recorder.log",
+    ).start()
+    pub = start_publisher(domain_id, 20.0)
+    bag = tmp_path / "killed"
+
+    def recorded():
+        meta = bag / "metadata.yaml"
+        if not meta.is_file():
+            return 0
+        return yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]["message_count"]
+
+    try:
+        assert wait_until(lambda: recorded() > 300, 30), (tmp_path / "recorder.log").read_text()
+        rec.proc.kill()  # crash: no close, no footer
+        rec.proc.wait(10)
+        on_disk = recorded()  # written at the last flush, at most flush_period_s before the kill
+    finally:
+        rec.stop()
+        stop(pub)
+    with BagReader(bag, strict=False) as r:
+        assert len(r.truncated_files) == 1
+        assert r.message_count >= on_disk
+        js = [m.msg.position[0] for m in r.messages([JS])]
+        recovered = r.message_count
+    gaps = np.flatnonzero(np.abs(np.diff(js) - 0.1) > 1e-6)
+    assert gaps.size == 0, (gaps, len(js), [js[i : i + 2] for i in gaps])  # gapless run
+    assert repair(bag).message_count == recovered
+    with RosbagsReader(bag) as rr:
+        assert sum(1 for _ in rr.messages()) >= on_disk
