@@ -25,18 +25,20 @@ rcm_bag_player:
 
 # Offline replay benchmark (python -m rcm_control.bag.benchmark): a generated bag of dVRK-like
 # traffic, replayed raw and decoded.
-bag_benchmark:
-  duration_s: 10.0              # [s] bag time generated
-  image_rate_hz: 30.0           # [Hz] stereo image rate (each eye)
-  image_width: 640              # [px]
-  image_height: 512             # [px] (bgr8)
-  joint_rate_hz: 200.0          # [Hz] measured_js and jaw/measured_js rate
-  repeats: 3                    # [-] timed passes per mode (best reported)
-  seed: 0                       # [-] rng seed of the image content
+rcm_bag_benchmark:
+  ros__parameters:
+    duration_s: 10.0              # [s] bag time generated
+    image_rate_hz: 30.0           # [Hz] stereo image rate (each eye)
+    image_width: 640              # [px]
+    image_height: 512             # [px] (bgr8)
+    joint_rate_hz: 200.0          # [Hz] measured_js and jaw/measured_js rate
+    repeats: 3                    # [-] timed passes per mode (best reported)
+    seed: 0                       # [-] rng seed of the image content
 
 # Offline tracking (rcm-replay BAG, no --rate). Topics, synchronisation, seed and the camera and
 # filter configs come from config/tracker_node.yaml (the live tracker's parameters); these add:
 rcm_replay_offline:
-  pair_buffer: 4                # [-] unpaired images kept per eye while waiting for the other one
-  ground_truth_tool_pose_topic: /ground_truth/PSM1/tool_pose   # reference pose (camera frame)
-  match_slop_s: 0.005           # [s] an output is compared with the reference nearest in time within this
+  ros__parameters:
+    pair_buffer: 4                # [-] unpaired images kept per eye while waiting for the other one
+    ground_truth_tool_pose_topic: /ground_truth/PSM1/tool_pose   # reference pose (camera frame)
+    match_slop_s: 0.005           # [s] an output is compared with the reference nearest in time within this

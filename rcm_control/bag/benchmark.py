@@ -1,7 +1,7 @@
 """Offline replay throughput: messages/s and multiple of real time on a generated bag.
 
 Run: ``python -m rcm_control.bag.benchmark [--duration S] [--keep DIR]``. Settings in
-``config/bag_player.yaml`` (``bag_benchmark``). A benchmark, not a test: it prints figures.
+``config/bag_player.yaml`` (section ``rcm_bag_benchmark``). A benchmark, not a test: it prints figures.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 from rcm_control.bag.reader import BagMessage, image_array
 from rcm_control.bag.replay import replay
 from rcm_control.bag.writer import BagWriter, BagWriterConfig, default_typestore
-from rcm_control.config import load_yaml, require
+from rcm_control.config import load_yaml
 
 _NS_PER_S = 1_000_000_000
 TOPICS = {
@@ -84,8 +84,7 @@ def _use(m: BagMessage) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    s = load_yaml("bag_player")
-    settings = dict(require(s, "bag_benchmark", "bag_player.yaml"))
+    settings = dict(load_yaml("bag_player", node="rcm_bag_benchmark"))
     ap = argparse.ArgumentParser(prog="python -m rcm_control.bag.benchmark")
     ap.add_argument("--duration", type=float, help="bag time to generate [s]")
     ap.add_argument("--keep", help="write the bag here (kept) instead of a temporary dir")

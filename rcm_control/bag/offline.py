@@ -37,7 +37,7 @@ from rcm_control.bag.messages import (
 from rcm_control.bag.reader import BagMessage, BagReader
 from rcm_control.bag.writer import BagWriter, BagWriterConfig, default_typestore
 from rcm_control.config import from_mapping, load_yaml, param
-from rcm_control.exceptions import BagError, ConfigError, InputError, RcmError
+from rcm_control.exceptions import BagError, InputError, RcmError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import position_orientation_error
 
@@ -84,10 +84,7 @@ class OfflineSettings:
             ConfigError: a file, section or value is missing or invalid.
         """
         merged = dict(load_yaml(tracker_node, node="rcm_tracker"))
-        section = load_yaml(offline).get("rcm_replay_offline")
-        if not isinstance(section, dict):
-            raise ConfigError(f"{offline}.rcm_replay_offline", section, "missing section")
-        merged.update(section)
+        merged.update(load_yaml(offline, node="rcm_replay_offline"))
         return cls.from_mapping(merged, "rcm_replay_offline")
 
 

@@ -4,6 +4,7 @@ use_sim_time node follows bag time; rcm-replay (online, separate process) and of
 import dataclasses
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,7 +21,10 @@ pytestmark = pytest.mark.ros
 TS = default_typestore()
 T = TS.types
 T0 = 1_700_000_000 * 10**9
-N_JS, N_IMG = 200, 10  # 1 s at 200 Hz, images at 10 Hz
+N_JS, N_IMG = 200, 10
+CONFIG = str(
+    Path(__file__).resolve().parents[2] / "config" / "bag_player.yaml"
+)  # 1 s at 200 Hz, images at 10 Hz
 
 
 def header(t):
@@ -105,8 +109,9 @@ def test_rcm_replay_online_process(ros_context, executor, spin_until, bag, domai
     executor.add_node(probe)
     code = "from rcm_control.nodes.bag_player_node import main; raise SystemExit(main())"
     cli = [str(bag), "--rate", "4", "--topics", "/PSM1/measured_js"]
+    ros = ["--ros-args", "--params-file", CONFIG, "-p", "wait_for_subscribers_s:=10.0"]
     proc = subprocess.Popen(
-        [sys.executable, "-c", code, *cli, "--ros-args", "-p", "wait_for_subscribers_s:=10.0"],
+        [sys.executable, "-c", code, *cli, *ros],
         env=ros_env(domain_id),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

@@ -2,6 +2,7 @@
 JointState for 5 s); every message lands in the bag; SIGINT while recording leaves a readable bag."""
 
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -82,6 +83,7 @@ def test_recorder_keeps_every_message(ros_context, executor, spin_until, domain_
         assert r.message_count == sum(sent.values())
         qos = {c.topic: c.ext.offered_qos_profiles for c in r.connections}
         assert all(len(q) == 1 and q[0].reliability.name == "RELIABLE" for q in qos.values())
+    shutil.rmtree(bag)  # ~300 MB
 
 
 def test_sigint_while_recording_leaves_readable_bag(domain_id, tmp_path):
