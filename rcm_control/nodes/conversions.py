@@ -89,6 +89,28 @@ def joint_state(
     return msg
 
 
+def corrections_to_msg(
+    t: float, kin: PsmKinematics, in_view: FloatArray, jaw: float
+) -> JointState:
+    """The tracker's in-view corrections as a JointState: names wrist_pitch, wrist_yaw(, jaw)."""
+    names = [*kin.joint_names[kin.n_out :], *(["jaw"] if kin.jaw is not None else [])]
+    values = [*np.asarray(in_view, dtype=np.float64).tolist(), *([jaw] if kin.jaw else [])]
+    return joint_state(t, names, values)
+
+
+def corrections_from_msg(msg: JointState, kin: PsmKinematics) -> tuple[FloatArray, float]:
+    """Inverse of :func:`corrections_to_msg`: (in-view corrections (n_in,), jaw correction).
+
+    Raises:
+        JointNameError: names other than the in-view joints (+ jaw). ShapeError, NonFiniteError.
+    """
+    names = [*kin.joint_names[kin.n_out :], *(["jaw"] if kin.jaw is not None else [])]
+    if list(msg.name) != names:
+        raise JointNameError(list(msg.name), names, "in-view correction names")
+    values = as_vector(msg.position, len(names), "in_view_correction.position")
+    return values[: kin.n_in], float(values[kin.n_in]) if kin.jaw is not None else 0.0
+
+
 # ---------------------------------------------------------------------- poses
 def pose_to_matrix(pose: Pose, what: str = "pose") -> FloatArray:
     """geometry_msgs/Pose -> (4, 4). A non-unit quaternion is an error, not silently normalised.
