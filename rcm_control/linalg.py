@@ -113,7 +113,7 @@ def mean_rotation(Rs: FloatArray, weights: FloatArray, iterations: int = 8) -> F
     R = Rs[int(np.argmax(w))].copy()
     for _ in range(iterations):
         rel = np.einsum("ji,njk->nik", R, Rs)  # R^T R_n
-        tangent = np.array([log3(r) for r in rel])
+        tangent = log3_batch(rel)
         step = w @ tangent
         R = R @ exp3(step)
         if np.linalg.norm(step) < 1e-12:
@@ -239,3 +239,46 @@ def interpolate_batch(T_start: FloatArray, T_end: FloatArray, s: FloatArray | fl
 def pinv_batch(J: FloatArray, rcond: float = PINV_RCOND) -> FloatArray:
     """Stacked undamped SVD pseudo-inverse (..., n, m) of ``J`` (..., m, n), cut-off ``rcond``."""
     return np.linalg.pinv(J, rcond=rcond)
+
+
+def exp6_batch(xi: FloatArray) -> FloatArray:
+    r"""Transforms (N, 4, 4) of twists ``[v; w]`` (N, 6): the batched :func:`exp6`.
+
+    .. math:: \exp(\xi) = \begin{bmatrix} R(w) & V(w) v \\ 0 & 1 \end{bmatrix},\quad
+        R = I + A [w] + B [w]^2,\; V = I + B [w] + C [w]^2
+
+    with ``A = sin t / t``, ``B = (1 - cos t) / t^2``, ``C = (t - sin t) / t^3``, ``t = |w|``.
+    """
+    v, w = xi[:, :3], xi[:, 3:]
+    t = np.linalg.norm(w, axis=1)
+    small = t < _SMALL_ANGLE
+    ts = np.where(small, 1.0, t)
+    t2 = t * t
+    A = np.where(small, 1.0 - t2 / 6.0, np.sin(ts) / ts)
+    B = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(ts)) / ts**2)
+    C = np.where(small, 1.0 / 6.0 - t2 / 120.0, (ts - np.sin(ts)) / ts**3)
+    W = skew_batch(w)
+    W2 = W @ W
+    eye = np.eye(3)[None]
+    T = np.zeros((xi.shape[0], 4, 4))
+    T[:, :3, :3] = eye + A[:, None, None] * W + B[:, None, None] * W2
+    V = eye + B[:, None, None] * W + C[:, None, None] * W2
+    T[:, :3, 3] = np.einsum("nij,nj->ni", V, v)
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def left_jacobian_inverse_batch(w: FloatArray) -> FloatArray:
+    r"""Inverse left Jacobian of SO(3) (..., 3, 3) at axis-angle vectors (..., 3).
+
+    ``d log3(exp([d]x) R) = J_l^{-1}(log3 R) d``, with
+
+    .. math:: J_l^{-1}(w) = I - \tfrac12 [w]_\times + \Big(\frac{1}{\theta^2}
+       - \frac{1 + \cos\theta}{2\theta\sin\theta}\Big) [w]_\times^2 .
+    """
+    theta = np.linalg.norm(w, axis=-1)
+    small = theta < _SMALL_ANGLE
+    ts = np.where(small, 1.0, theta)
+    c = np.where(small, 1.0 / 12.0, 1.0 / ts**2 - (1.0 + np.cos(ts)) / (2.0 * ts * np.sin(ts)))
+    K = skew_batch(w)
+    return np.eye(3) - 0.5 * K + c[..., None, None] * (K @ K)

@@ -1,0 +1,95 @@
+# Lumped-error tool tracker (rcm_control.tracking.tracker.LumpedErrorTracker, Richter et al. 2021).
+# Load with rcm_control.tracking.config.TrackerConfig.from_yaml(); the tracker node reads the same
+# section. Pixel values refer to the full-resolution rectified images of config/camera.yaml.
+rcm_tracker:
+  ros__parameters:
+    # --- marker detection: HSV threshold (OpenCV hue 0-180) + opening + contour centroids
+    marker_hsv_lower: [90, 90, 60]       # [H, S, V] lower bound of the blue paint
+    marker_hsv_upper: [130, 255, 255]    # [H, S, V] upper bound
+    marker_open_kernel: 3                # [px] side of the morphological opening kernel (odd)
+    marker_min_area: 6.0                 # [px^2] smallest accepted blob
+    marker_max_area: 1500.0              # [px^2] largest accepted blob
+    # --- shaft edges: blur + Otsu mask + Canny + Hough
+    line_downscale: 2                    # [-] lines are detected on an image downscaled by this
+    line_blur_kernel: 5                  # [px] Gaussian blur kernel (odd), downscaled pixels
+    line_canny_low: 40.0                 # [-] Canny hysteresis thresholds on the blurred gray image
+    line_canny_high: 120.0               # [-]
+    line_mask_dilate: 5                  # [px] (downscaled) dilation of the dark-region (Otsu) mask
+    line_hough_rho: 1.0                  # [px] (downscaled) Hough accumulator resolution in rho
+    line_hough_theta: 0.0087             # [rad] Hough accumulator resolution in theta (0.5 deg)
+    line_hough_threshold: 40             # [votes] minimal accumulator count
+    line_max_count: 4                    # [-] most lines kept per image (strongest first)
+    line_merge_rho: 10.0                 # [px] lines closer than this in rho ...
+    line_merge_theta: 0.1                # [rad] ... and theta are one line
+    # --- likelihood (Richter sum form, Hungarian association with gating, both cameras)
+    point_gamma: 0.3                     # [1/px] gamma of exp(-gamma * distance)
+    point_gate: 15.0                     # [px] tau: pairs at or beyond this distance are unmatched
+    marker_min_cos: 0.25                 # [-] a model marker is expected when cos(normal, view) > this
+    image_margin: 2.0                    # [px] expected markers must project this far inside the image
+    use_lines: true                      # [-] add the shaft-line likelihood
+    line_gamma_rho: 0.05                 # [1/px] gamma_rho
+    line_gamma_theta: 7.5                # [1/rad] gamma_theta
+    line_gate_rho: 30.0                  # [px] rho_th of the gate gamma_rho*rho_th + gamma_theta*theta_th
+    line_gate_theta: 0.3                 # [rad] theta_th
+    log_likelihood_scale: 3.0            # [-] exponent on the likelihood (1 = Richter's form)
+    # --- particle filter
+    num_particles: 300                   # [-]
+    resample_threshold: 0.5              # [-] resample when N_eff < this * N
+    init_sigma_translation: 0.001        # [m] initial spread of the lumped transform (link n_b frame)
+    init_sigma_rotation: 0.01            # [rad]
+    init_sigma_joint: 0.02               # [rad] initial spread of the wrist corrections
+    init_sigma_jaw: 0.02                 # [rad] initial spread of the jaw correction
+    sigma_translation_rate: 0.0004       # [m/sqrt(s)] random walk of the lumped transform
+    sigma_rotation_rate: 0.002           # [rad/sqrt(s)]
+    sigma_joint_rate: 0.001              # [rad/sqrt(s)] random walk of the wrist corrections
+    sigma_jaw_rate: 0.001                # [rad/sqrt(s)] random walk of the jaw correction
+    joint_noise_factor: 0.01             # [-] Richter: sigma_j = factor * |dq_j| for out-of-view joints
+    # Extra random walk per unit of out-of-view joint motion |dq_j| (yaw, pitch, insertion, roll):
+    # with constant reading errors E still moves because the true and the read chains turn about
+    # different axes/lever arms. For errors of ~27 deg / 9 cm the mismatch is ~2 sin(|e_rot|/2)
+    # ~ 0.5 rad/rad and ~ e_ins ~ 0.1 m/rad; roll motion leaves E unchanged.
+    motion_translation_gain: [0.1, 0.1, 0.3, 0.0]   # [m/rad, m/rad, m/m, m/rad]
+    motion_rotation_gain: [0.5, 0.5, 0.0, 0.0]      # [rad/rad, rad/rad, rad/m, rad/rad]
+    max_dt: 0.5                          # [s] longer gaps are treated as this for the random walk
+    # --- initialisation from the markers (stereo triangulation + RANSAC + Gauss-Newton)
+    init_from_markers: true              # [-] false = start from the calibrated hand-eye only
+    stereo_row_tolerance: 4.0            # [px] rectified left/right blobs match within this row gap
+    min_depth: 0.03                      # [m] triangulated markers outside [min, max] depth are dropped
+    max_depth: 0.3                       # [m]
+    init_distance_tolerance: 0.003       # [m] triangle side lengths must agree within this
+    init_min_side: 0.0025                # [m] shortest side of a usable triangle
+    init_max_hypotheses: 400             # [-] most pose hypotheses scored
+    refine_iterations: 15                # [-] Gauss-Newton steps on the reprojection error
+    refine_gate: 6.0                     # [px] association gate of the refinement
+    correction_prior_sigma: 0.1          # [rad] refinement prior: in-view corrections ~ N(0, this^2)
+    # --- lost / re-initialisation
+    min_features: 4                      # [-] fewer detected markers + lines (both images) = lost
+    min_confidence: 0.35                 # [-] matched share of the expected features below this = lost
+    reinit_after: 0.3                    # [s] re-initialise from the markers after this long lost
+
+# Synthetic evaluation of rcm-tracker-bench (rcm_control.tracking.bench). The trajectory is on the
+# TRUE joints (q_true = centre + amplitude sin(2 pi t / period + phase)); the readings are
+# q_read = q_true - e, so the tool stays in view whatever the reading errors.
+rcm_tracker_bench:
+  ros__parameters:
+    duration: 20.0                     # [s] sequence length
+    rate: 30.0                         # [Hz] stereo frame rate
+    seed: 1                            # [-] seed of the renderer and the tracker
+    q_center: [0.0, 0.0, 0.135, 0.0, 0.0, 0.0]        # [rad, rad, m, rad, rad, rad] true joints
+    q_amplitude: [0.10, 0.08, 0.015, 0.9, 0.45, 0.45]  # [rad or m]
+    q_period: [11.0, 8.0, 13.0, 9.0, 5.0, 6.0]        # [s]
+    q_phase: [0.0, 1.0, 2.0, 0.5, 1.5, 2.5]           # [rad]
+    jaw_center: 0.35                   # [rad] true jaw
+    jaw_amplitude: 0.25                # [rad]
+    jaw_period: 4.0                    # [s]
+    e_max: [0.0, 0.925025, 0.1835, 1.5707963]   # [rad, rad, m, rad] paper's e_max (53 deg, 0.1835 m, 90 deg)
+    error_fraction: 0.5                # [-] out-of-view reading error = fraction * e_max
+    in_view_error: [0.06, -0.05]       # [rad] wrist pitch, wrist yaw reading errors (3.4, -2.9 deg)
+    jaw_error: 0.05                    # [rad] jaw reading error
+    detection_noise_px: 1.0            # [px] std of the marker shift in the rendered images
+    occlusion_start: 10.0              # [s] start of the total occlusion
+    occlusion_duration: 1.0            # [s]
+    converged_position: 0.002          # [m] "converged": tip error below this ...
+    converged_orientation: 0.0349      # [rad] ... and orientation error below this (2 deg) ...
+    converged_hold: 0.5                # [s] ... for this long
+    overlay_time: 6.0                  # [s] frame drawn in the PNG overlay

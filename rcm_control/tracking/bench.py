@@ -1,0 +1,258 @@
+"""``rcm-tracker-bench``: the tracker on a synthetic 20 s stereo sequence; prints and writes figures.
+
+The tool follows sinusoids on its TRUE joints; the readings carry out-of-view errors of
+``error_fraction * e_max`` (the paper's e_max), in-view and jaw errors; the calibrated hand-eye
+is off by the error of ``config/camera.yaml``; the rendered markers are shifted by
+``detection_noise_px``; the tool is hidden for ``occlusion_duration`` from ``occlusion_start``.
+Errors are those of the corrected tool-tip pose ``T_c_tip`` against the truth, and of the
+in-view corrections against the true reading errors. Wall-clock time is measured here only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.camera import StereoCamera, load_hand_eye
+from rcm_control.config import from_mapping, load_yaml, param
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.linalg import position_orientation_error
+from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.render import RenderConfig, StereoRenderer, draw_overlay, write_png
+from rcm_control.tracking.tracker import LumpedErrorTracker, shaft_lines
+
+FloatArray = npt.NDArray[np.float64]
+BENCH_NODE = "rcm_tracker_bench"
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """The synthetic sequence (section ``rcm_tracker_bench`` of ``config/tracker.yaml``)."""
+
+    duration: float = param("[s] sequence length", 0.1, 3600.0)
+    rate: float = param("[Hz] frame rate", 1.0, 1000.0)
+    seed: int = param("[-] seed", 0, 2**31 - 1)
+    q_center: tuple[float, ...] = param("[rad or m] trajectory centre, true joints")
+    q_amplitude: tuple[float, ...] = param("[rad or m] trajectory amplitude")
+    q_period: tuple[float, ...] = param("[s] trajectory periods", 0.01, 1e4)
+    q_phase: tuple[float, ...] = param("[rad] trajectory phases")
+    jaw_center: float = param("[rad] true jaw centre")
+    jaw_amplitude: float = param("[rad] true jaw amplitude", 0.0, 3.2)
+    jaw_period: float = param("[s] jaw period", 0.01, 1e4)
+    e_max: tuple[float, ...] = param("[rad or m] the paper's out-of-view e_max")
+    error_fraction: float = param("[-] out-of-view error = fraction * e_max", -2.0, 2.0)
+    in_view_error: tuple[float, ...] = param("[rad] in-view reading errors")
+    jaw_error: float = param("[rad] jaw reading error", -1.0, 1.0)
+    detection_noise_px: float = param("[px] marker shift std", 0.0, 20.0)
+    occlusion_start: float = param("[s] start of the total occlusion", 0.0, 3600.0)
+    occlusion_duration: float = param("[s] length of the total occlusion", 0.0, 3600.0)
+    converged_position: float = param("[m] convergence threshold, position", 0.0, 1.0)
+    converged_orientation: float = param("[rad] convergence threshold, orientation", 0.0, 3.2)
+    converged_hold: float = param("[s] convergence must hold this long", 0.0, 100.0)
+    overlay_time: float = param("[s] time of the overlay frame", 0.0, 3600.0)
+
+    @classmethod
+    def from_yaml(cls, path: str = "tracker") -> BenchConfig:
+        """Load the ``rcm_tracker_bench`` section."""
+        return from_mapping(cls, load_yaml(path, node=BENCH_NODE), BENCH_NODE)
+
+
+def true_joints(cfg: BenchConfig, t: float) -> tuple[FloatArray, float]:
+    """True joints (n,) and jaw [rad] at time t."""
+    c, a = np.array(cfg.q_center), np.array(cfg.q_amplitude)
+    w = 2.0 * math.pi / np.array(cfg.q_period)
+    q = c + a * np.sin(w * t + np.array(cfg.q_phase))
+    jaw = cfg.jaw_center + cfg.jaw_amplitude * math.sin(2.0 * math.pi * t / cfg.jaw_period)
+    return q, jaw
+
+
+def settle_time(t: FloatArray, ok: npt.NDArray[np.bool_], start: float, hold: float) -> float:
+    """First time >= start from which ``ok`` holds for ``hold`` seconds (NaN if never)."""
+    idx = np.flatnonzero(t >= start)
+    for k in idx:
+        window = (t >= t[k]) & (t <= t[k] + hold)
+        if t[k] + hold <= t[-1] and ok[window].all():
+            return float(t[k] - start)
+    return float("nan")
+
+
+#: Columns of the per-frame table returned by :func:`simulate`.
+COLUMNS = (
+    "t",
+    "tip_position_error",
+    "tip_orientation_error",
+    "wrist_pitch_correction_error",
+    "wrist_yaw_correction_error",
+    "jaw_correction_error",
+    "lost",
+    "confidence",
+    "occluded",
+    "n_features",
+)
+
+
+def run(
+    bench: BenchConfig, tcfg: TrackerConfig, overlay: Path | None = None, quiet: bool = False
+) -> dict[str, object]:
+    """Run the sequence; return the figures."""
+    a, t_render, t_track = simulate(bench, tcfg, overlay)
+    return summarise(bench, tcfg, a, t_render, t_track, quiet)
+
+
+def simulate(
+    bench: BenchConfig, tcfg: TrackerConfig, overlay: Path | None = None
+) -> tuple[FloatArray, float, float]:
+    """Run the sequence: per-frame table (frames, len(COLUMNS)), render and tracker seconds."""
+    kin = PsmKinematics.from_config()
+    cam = StereoCamera.from_config()
+    T_c_b, T_c_bminus = load_hand_eye()
+    rcfg = dataclasses.replace(RenderConfig.from_yaml(), marker_jitter_px=bench.detection_noise_px)
+    renderer = StereoRenderer(kin, cam, rcfg)
+    rng_render = np.random.default_rng(bench.seed)
+    tracker = LumpedErrorTracker(kin, cam, tcfg, T_c_bminus, np.random.default_rng(bench.seed + 1))
+    e = np.zeros(kin.n)
+    e[: kin.n_out] = bench.error_fraction * np.array(bench.e_max)
+    e[kin.n_out :] = bench.in_view_error
+    n_frames = round(bench.duration * bench.rate)
+    rows = []
+    t_render = t_track = 0.0
+    overlay_img = None
+    for k in range(n_frames):
+        t = k / bench.rate
+        q_true, jaw_true = true_joints(bench, t)
+        q_read, jaw_read = q_true - e, jaw_true - bench.jaw_error
+        occluded = bench.occlusion_start <= t < bench.occlusion_start + bench.occlusion_duration
+        t0 = time.perf_counter()
+        left, right = renderer.render(
+            q_true, jaw_true, T_c_b, rng_render, tool_visible=not occluded
+        )
+        t1 = time.perf_counter()
+        out = tracker.step(left, right, q_read, jaw_read, t)
+        t2 = time.perf_counter()
+        if k > 0:  # the first frame includes the initialisation
+            t_render += t1 - t0
+            t_track += t2 - t1
+        T_true = T_c_b @ kin.tip_pose(q_true)
+        dp, dr = position_orientation_error(out.T_c_tip, T_true)
+        corr_err = np.abs(out.estimate.in_view_correction - e[kin.n_out :])
+        rows.append(
+            (
+                t,
+                dp,
+                dr,
+                *corr_err,
+                abs(out.estimate.jaw_correction - bench.jaw_error),
+                out.lost,
+                out.confidence,
+                occluded,
+                out.n_features,
+            )
+        )
+        if overlay is not None and overlay_img is None and t >= bench.overlay_time:
+            view = tracker.markers_in_camera(
+                out.estimate.T_bminus_bplus[None],
+                np.concatenate((out.estimate.in_view_correction, [out.estimate.jaw_correction]))[
+                    None
+                ],
+                q_read,
+                jaw_read,
+            )
+            uv, vis = tracker.expected(view, 0.0)
+            lines, _ = shaft_lines(out.T_c_nb[None], tracker.model.shaft_radius, cam)
+            obs = tracker.observe(left, right)
+            img = draw_overlay(left, uv[0][vis[0]], obs.markers_left, lines[0])
+            c = np.nanmean(uv[0][vis[0]], axis=0) if vis[0].any() else np.array([cam.cx, cam.cy])
+            h, w = cam.height // 2, cam.width // 2
+            y0 = int(np.clip(c[1] - h / 2, 0, cam.height - h))
+            x0 = int(np.clip(c[0] - w / 2, 0, cam.width - w))
+            overlay_img = img[y0 : y0 + h, x0 : x0 + w]
+            write_png(overlay, overlay_img)
+    return np.array(rows, dtype=np.float64), t_render, t_track
+
+
+def summarise(
+    bench: BenchConfig,
+    tcfg: TrackerConfig,
+    a: FloatArray,
+    t_render: float,
+    t_track: float,
+    quiet: bool = False,
+) -> dict[str, object]:
+    """Figures of a :func:`simulate` table."""
+    kin = PsmKinematics.from_config()
+    n_frames = len(a)
+    e_out = bench.error_fraction * np.array(bench.e_max)
+    t, dp, dr = a[:, 0], a[:, 1], a[:, 2]
+    n_in = kin.n_in
+    corr = a[:, 3 : 3 + n_in]
+    jaw_err = a[:, 3 + n_in]
+    lost = a[:, 4 + n_in] > 0.5
+    occl = a[:, 6 + n_in] > 0.5
+    ok = (dp < bench.converged_position) & (dr < bench.converged_orientation)
+    t_occ_end = bench.occlusion_start + bench.occlusion_duration
+    steady = (t >= 1.0) & ~occl
+    figures: dict[str, object] = {
+        "frames": n_frames,
+        "duration_s": bench.duration,
+        "particles": tcfg.num_particles,
+        "out_of_view_error": e_out.tolist(),
+        "in_view_error_rad": list(bench.in_view_error),
+        "jaw_error_rad": bench.jaw_error,
+        "detection_noise_px": bench.detection_noise_px,
+        "tip_position_error_mm": {
+            "median": float(np.median(dp[steady]) * 1e3),
+            "p95": float(np.percentile(dp[steady], 95) * 1e3),
+            "max": float(np.max(dp[steady]) * 1e3),
+        },
+        "tip_orientation_error_deg": {
+            "median": float(np.degrees(np.median(dr[steady]))),
+            "p95": float(np.degrees(np.percentile(dr[steady], 95))),
+        },
+        "in_view_correction_error_deg": {
+            "median": np.degrees(np.median(corr[steady], axis=0)).tolist(),
+            "p95": np.degrees(np.percentile(corr[steady], 95, axis=0)).tolist(),
+            "jaw_median": float(np.degrees(np.median(jaw_err[steady]))),
+        },
+        "converged_after_s": settle_time(t, ok, 0.0, bench.converged_hold),
+        "recovered_after_occlusion_s": settle_time(t, ok, t_occ_end, bench.converged_hold),
+        "lost_during_occlusion": float(lost[occl].mean()) if occl.any() else None,
+        "lost_outside_occlusion": float(lost[steady].mean()),
+        "tracker_rate_hz": float((n_frames - 1) / t_track) if t_track > 0 else None,
+        "tracker_ms_per_frame": float(t_track / (n_frames - 1) * 1e3),
+        "render_ms_per_stereo_frame": float(t_render / (n_frames - 1) * 1e3),
+        "steady_state": "t >= 1 s, occluded frames excluded (recovery second included)",
+    }
+    if not quiet:
+        print(json.dumps(figures, indent=2))
+    return figures
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", type=Path, default=Path("tracker_bench.json"), help="output JSON")
+    ap.add_argument("--png", type=Path, default=Path("tracker_overlay.png"), help="output PNG")
+    ap.add_argument("--duration", type=float, default=None, help="override the duration [s]")
+    ap.add_argument("--particles", type=int, default=None, help="override num_particles")
+    args = ap.parse_args(argv)
+    bench = BenchConfig.from_yaml()
+    if args.duration is not None:
+        bench = dataclasses.replace(bench, duration=args.duration)
+    tcfg = TrackerConfig.from_yaml()
+    if args.particles is not None:
+        tcfg = dataclasses.replace(tcfg, num_particles=args.particles)
+    figures = run(bench, tcfg, args.png)
+    args.json.write_text(json.dumps(figures, indent=2) + "\n")
+    print(f"tracker rate: {figures['tracker_rate_hz']:.1f} Hz with {tcfg.num_particles} particles")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,105 @@
+"""Configuration of the lumped-error tracker (one flat dataclass, so the ROS node can declare it)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+from rcm_control.config import from_mapping, load_yaml, param
+from rcm_control.exceptions import ConfigError
+
+#: Node section of ``config/tracker.yaml``.
+TRACKER_NODE = "rcm_tracker"
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Every threshold, noise level, gate and count of the tracker; units in ``config/tracker.yaml``."""
+
+    marker_hsv_lower: tuple[int, ...] = param("[H,S,V] lower HSV bound of the paint", 0, 255)
+    marker_hsv_upper: tuple[int, ...] = param("[H,S,V] upper HSV bound of the paint", 0, 255)
+    marker_open_kernel: int = param("[px] opening kernel side (odd)", 1, 31)
+    marker_min_area: float = param("[px^2] smallest blob", 0.0, 1e6)
+    marker_max_area: float = param("[px^2] largest blob", 1.0, 1e7)
+    line_downscale: int = param("[-] integer downscale of the line-detection image", 1, 8)
+    line_blur_kernel: int = param("[px] Gaussian blur kernel (odd)", 1, 63)
+    line_canny_low: float = param("[-] Canny low threshold", 0.0, 1000.0)
+    line_canny_high: float = param("[-] Canny high threshold", 0.0, 1000.0)
+    line_mask_dilate: int = param("[px] dilation of the Otsu mask", 1, 63)
+    line_hough_rho: float = param("[px] Hough rho resolution", 0.1, 20.0)
+    line_hough_theta: float = param("[rad] Hough theta resolution", 1e-4, 0.5)
+    line_hough_threshold: int = param("[votes] Hough threshold", 1, 100000)
+    line_max_count: int = param("[-] lines kept per image", 0, 64)
+    line_merge_rho: float = param("[px] rho distance of merged lines", 0.0, 1000.0)
+    line_merge_theta: float = param("[rad] theta distance of merged lines", 0.0, 3.2)
+    point_gamma: float = param("[1/px] point likelihood gamma", 1e-6, 100.0)
+    point_gate: float = param("[px] point association gate tau", 0.1, 1e4)
+    marker_min_cos: float = param("[-] visibility threshold of a model marker", 0.0, 1.0)
+    image_margin: float = param("[px] expected markers lie this far inside the image", 0.0, 1e3)
+    use_lines: bool = param("[-] use the shaft-line likelihood")
+    line_gamma_rho: float = param("[1/px] line likelihood gamma_rho", 0.0, 100.0)
+    line_gamma_theta: float = param("[1/rad] line likelihood gamma_theta", 0.0, 1000.0)
+    line_gate_rho: float = param("[px] line gate rho_th", 0.0, 1e4)
+    line_gate_theta: float = param("[rad] line gate theta_th", 0.0, 3.2)
+    log_likelihood_scale: float = param("[-] exponent on the likelihood", 1e-3, 1e3)
+    num_particles: int = param("[-] particle count", 2, 100000)
+    resample_threshold: float = param("[-] resample when N_eff < this * N", 0.0, 1.0)
+    init_sigma_translation: float = param("[m] initial spread, translation", 0.0, 1.0)
+    init_sigma_rotation: float = param("[rad] initial spread, rotation", 0.0, 3.2)
+    init_sigma_joint: float = param("[rad] initial spread, wrist corrections", 0.0, 3.2)
+    init_sigma_jaw: float = param("[rad] initial spread, jaw correction", 0.0, 3.2)
+    sigma_translation_rate: float = param("[m/sqrt(s)] random walk, translation", 0.0, 1.0)
+    sigma_rotation_rate: float = param("[rad/sqrt(s)] random walk, rotation", 0.0, 3.2)
+    sigma_joint_rate: float = param("[rad/sqrt(s)] random walk, wrist corrections", 0.0, 3.2)
+    sigma_jaw_rate: float = param("[rad/sqrt(s)] random walk, jaw correction", 0.0, 3.2)
+    joint_noise_factor: float = param("[-] sigma_j = factor * |dq_j|, out-of-view", 0.0, 10.0)
+    motion_translation_gain: tuple[float, ...] = param(
+        "[m/rad or m/m] translation noise per |dq_j|, out-of-view joints", 0.0, 10.0
+    )
+    motion_rotation_gain: tuple[float, ...] = param(
+        "[rad/rad or rad/m] rotation noise per |dq_j|, out-of-view joints", 0.0, 10.0
+    )
+    max_dt: float = param("[s] longest gap used by the random walk", 1e-4, 100.0)
+    init_from_markers: bool = param("[-] initialise from the markers")
+    stereo_row_tolerance: float = param("[px] stereo row gap of matched blobs", 0.0, 100.0)
+    min_depth: float = param("[m] nearest triangulated marker", 0.0, 10.0)
+    max_depth: float = param("[m] farthest triangulated marker", 0.0, 100.0)
+    init_distance_tolerance: float = param("[m] triangle side agreement", 0.0, 0.1)
+    init_min_side: float = param("[m] shortest usable triangle side", 0.0, 0.1)
+    init_max_hypotheses: int = param("[-] pose hypotheses scored", 1, 100000)
+    refine_iterations: int = param("[-] Gauss-Newton steps", 0, 100)
+    refine_gate: float = param("[px] refinement association gate", 0.1, 1e3)
+    correction_prior_sigma: float = param(
+        "[rad] prior std of the corrections (refinement)", 1e-4, 3.2
+    )
+    min_features: int = param("[-] fewer detected features = lost", 0, 1000)
+    min_confidence: float = param("[-] matched share below this = lost", 0.0, 1.0)
+    reinit_after: float = param("[s] re-initialise after this long lost", 0.0, 1e3)
+
+    def __post_init__(self) -> None:
+        w = TRACKER_NODE
+        for name in ("marker_hsv_lower", "marker_hsv_upper"):
+            if len(getattr(self, name)) != 3:
+                raise ConfigError(f"{w}.{name}", getattr(self, name), "must have 3 values")
+        if any(
+            lo > hi for lo, hi in zip(self.marker_hsv_lower, self.marker_hsv_upper, strict=True)
+        ):
+            raise ConfigError(f"{w}.marker_hsv_lower", self.marker_hsv_lower, "must be <= upper")
+        for name in ("marker_open_kernel", "line_blur_kernel"):
+            if getattr(self, name) % 2 == 0:
+                raise ConfigError(f"{w}.{name}", getattr(self, name), "must be odd")
+        if self.marker_min_area >= self.marker_max_area:
+            raise ConfigError(f"{w}.marker_min_area", self.marker_min_area, "must be < max area")
+        if self.line_canny_low > self.line_canny_high:
+            raise ConfigError(f"{w}.line_canny_low", self.line_canny_low, "must be <= high")
+        if self.min_depth >= self.max_depth:
+            raise ConfigError(f"{w}.min_depth", self.min_depth, "must be < max_depth")
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike[str] = "tracker") -> TrackerConfig:
+        """Load from ``config/tracker.yaml`` (or another file with an ``rcm_tracker`` section).
+
+        Raises:
+            ConfigError: a missing, unknown or invalid value.
+        """
+        return from_mapping(cls, load_yaml(path, node=TRACKER_NODE), TRACKER_NODE)

@@ -1,0 +1,75 @@
+r"""Shaft-edge lines: Gaussian blur, Otsu dark-region mask, Canny, Hough -> ``(rho, theta)``.
+
+Lines are ``u cos(theta) + v sin(theta) = rho`` in pixels, normalised to ``rho >= 0`` and
+``theta`` in ``(-pi, pi]`` so that each image line has one representation (the same convention
+as :func:`rcm_control.tracking.tracker.shaft_lines`). Following the UCSD tracker, edges are kept
+only near the dark (shaft) region found by Otsu's threshold.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.markers import check_image
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def normalise_lines(lines: FloatArray) -> FloatArray:
+    """``(rho, theta)`` rows (L, 2) turned into ``rho >= 0``, ``theta`` in ``(-pi, pi]``."""
+    out = np.array(lines, dtype=np.float64).reshape(-1, 2)
+    neg = out[:, 0] < 0.0
+    out[neg, 0] *= -1.0
+    out[neg, 1] += math.pi
+    out[:, 1] = np.angle(np.exp(1j * out[:, 1]))
+    return out
+
+
+def detect_shaft_lines(img: Any, cfg: TrackerConfig) -> FloatArray:
+    """Up to ``line_max_count`` shaft-edge lines (L, 2) ``(rho [px], theta [rad])``, strongest first.
+
+    Raises:
+        ImageError: bad image.
+    """
+    img = check_image(img, "image")
+    if cfg.line_max_count == 0:
+        return np.zeros((0, 2))
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    f = cfg.line_downscale
+    if f > 1:  # Hough on a downscaled image, as the UCSD tracker does; rho is scaled back
+        gray = cv2.resize(
+            gray, (gray.shape[1] // f, gray.shape[0] // f), interpolation=cv2.INTER_AREA
+        )
+    k = cfg.line_blur_kernel
+    blur = cv2.GaussianBlur(gray, (k, k), 0)
+    _, dark = cv2.threshold(blur, 0, 255, cv2.THRESH_BINARY_INV + cv2.THRESH_OTSU)
+    d = cfg.line_mask_dilate
+    dark = cv2.dilate(dark, np.ones((d, d), np.uint8))
+    edges = cv2.Canny(blur, cfg.line_canny_low, cfg.line_canny_high, L2gradient=True)
+    edges = cv2.bitwise_and(edges, dark)
+    found = cv2.HoughLines(
+        edges, cfg.line_hough_rho, cfg.line_hough_theta, cfg.line_hough_threshold
+    )  # sorted by votes
+    if found is None:
+        return np.zeros((0, 2))
+    kept: list[FloatArray] = []
+    found = found[:, 0, :2].astype(np.float64)
+    # pixel centres: full-res u = f * u_small + (f - 1) / 2, so rho shifts along the normal
+    found[:, 0] = f * found[:, 0] + 0.5 * (f - 1) * (np.cos(found[:, 1]) + np.sin(found[:, 1]))
+    for rho, theta in normalise_lines(found):
+        duplicate = any(
+            abs(rho - r) < cfg.line_merge_rho
+            and abs(math.remainder(theta - t, 2.0 * math.pi)) < cfg.line_merge_theta
+            for r, t in kept
+        )
+        if not duplicate:
+            kept.append(np.array((rho, theta)))
+            if len(kept) == cfg.line_max_count:
+                break
+    return np.array(kept).reshape(-1, 2)

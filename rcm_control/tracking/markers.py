@@ -1,0 +1,77 @@
+"""Painted-marker detection: HSV threshold, morphological opening, contour centroids.
+
+As in the UCSD tracker (``segmentColorAndGetKeyPoints``), markers are not identified by colour:
+identity comes later from the Hungarian assignment against projected model points.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.exceptions import InputError, ShapeError
+from rcm_control.tracking.config import TrackerConfig
+
+FloatArray = npt.NDArray[np.float64]
+Image = npt.NDArray[np.uint8]
+
+
+class ImageError(InputError):
+    """An image is empty, of the wrong size, or not 8-bit BGR."""
+
+    def __init__(self, name: str, reason: str) -> None:
+        self.name, self.reason = name, reason
+        super().__init__(f"{name}: {reason}")
+
+
+def check_image(img: Any, name: str, shape: tuple[int, int] | None = None) -> Image:
+    """Validate an 8-bit 3-channel BGR image, optionally of size ``shape = (height, width)``.
+
+    Raises:
+        ImageError: not an array, empty, wrong dtype or channel count.
+        ShapeError: wrong height or width.
+    """
+    if not isinstance(img, np.ndarray):
+        raise ImageError(name, f"must be a numpy array, got {type(img).__name__}")
+    if img.size == 0:
+        raise ImageError(name, f"is empty (shape {img.shape})")
+    if img.dtype != np.uint8:
+        raise ImageError(name, f"must be uint8 (bgr8), got {img.dtype}")
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ImageError(name, f"must be (H, W, 3) BGR, got shape {img.shape}")
+    if shape is not None and img.shape[:2] != tuple(shape):
+        raise ShapeError(name, (*shape, 3), img.shape)
+    return img
+
+
+def marker_mask(img: Image, cfg: TrackerConfig) -> Image:
+    """Binary mask (H, W) of the paint colour after a morphological opening."""
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    mask = cv2.inRange(hsv, np.array(cfg.marker_hsv_lower), np.array(cfg.marker_hsv_upper))
+    k = cfg.marker_open_kernel
+    if k > 1:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
+    return mask
+
+
+def detect_markers(img: Any, cfg: TrackerConfig) -> FloatArray:
+    """Centroids (K, 2) [px] of the painted markers in a BGR image.
+
+    Contours of the thresholded mask whose area lies in [marker_min_area, marker_max_area]; the
+    centroid is the intensity-free moment centroid of the contour.
+
+    Raises:
+        ImageError: bad image.
+    """
+    img = check_image(img, "image")
+    contours, _ = cv2.findContours(marker_mask(img, cfg), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    out = []
+    for c in contours:
+        m = cv2.moments(c)
+        area = m["m00"]
+        if cfg.marker_min_area <= area <= cfg.marker_max_area and area > 0.0:
+            out.append((m["m10"] / area, m["m01"] / area))
+    return np.array(out, dtype=np.float64).reshape(-1, 2)

@@ -1,0 +1,255 @@
+r"""Batched geometry of the visible tool: in-view chain, painted markers and the shaft.
+
+Everything is expressed in frame n_b (link ``kin.n_out``, the last out-of-view link), because the
+tracker and the renderer both place that frame in the camera (``T_c_nb``) and then need the
+in-view part for many joint vectors at once (one per particle).
+
+Marker normals (for visibility) follow from the tool file's geometry: every link body is taken
+as a surface of revolution about its *body axis* and a marker's normal is the part of its position
+orthogonal to that axis. The body axis of link L (n_b <= L < n) points to the next joint's origin
+(z when that is at the origin: the shaft); for the last link and the jaws it is the tool's
+approach direction (z of the tool-tip frame). This gives the shaft markers radial normals, the
+wrist-pitch link markers normals about the pitch-to-yaw link, the yaw-pin markers +-z, and the
+jaw markers the jaws' side faces.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.exceptions import ConfigError
+from rcm_control.kinematics import PsmKinematics
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+#: Joint placements shorter than this [m] have no direction (the body axis is then z).
+_AXIS_EPS = 1e-9
+#: Visible shape of the LND beyond the tool file (all [m]): the metal clevis at the end of the
+#: shaft (same radius) reaches this far beyond the shaft's stop, past the roll markers at z = 0;
+CLEVIS_OVERHANG = 0.0015
+#: the wrist link (pitch to yaw axis) and the yaw pin radius (the pitch markers sit on it);
+WRIST_RADIUS = 0.00275
+#: the jaws' radius (the jaw markers sit on their side faces at +-0.75 mm).
+JAW_RADIUS = 0.00075
+#: A marker counts as hidden by the shaft when the ray enters the cylinder at least this far [m]
+#: before reaching it (markers on the shaft itself lie on its surface).
+OCCLUSION_MARGIN = 5e-4
+
+
+def _rot_z(angles: FloatArray) -> FloatArray:
+    """(N, 4, 4) rotations about z by ``angles`` (N,) [rad]."""
+    c, s = np.cos(angles), np.sin(angles)
+    T = np.zeros((angles.shape[0], 4, 4))
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
+    T[:, 2, 2] = T[:, 3, 3] = 1.0
+    return T
+
+
+def _trans_z(d: FloatArray) -> FloatArray:
+    """(N, 4, 4) translations along z by ``d`` (N,) [m]."""
+    T = np.tile(np.eye(4), (d.shape[0], 1, 1))
+    T[:, 2, 3] = d
+    return T
+
+
+class ToolModel:
+    """Markers, normals and shaft of a tool, and a batched in-view forward kinematics.
+
+    Attributes:
+        marker_names: names in the tool file's order.
+        marker_links: (M,) 1-based link of each marker.
+        marker_positions: (M, 3) [m] in their link frames.
+        marker_normals: (M, 3) unit outward normals in their link frames.
+        shaft_radius, shaft_start, shaft_stop: the shaft cylinder along z of link n_b [m].
+    """
+
+    def __init__(self, kin: PsmKinematics) -> None:
+        self.kin = kin
+        if not kin.markers:
+            raise ConfigError(f"{kin.name}.markers", [], "the tool file defines no markers")
+        if kin.shaft is None or kin.shaft.link != kin.n_out:
+            raise ConfigError(
+                f"{kin.name}.shaft.link",
+                None if kin.shaft is None else kin.shaft.link,
+                f"the shaft must be on link n_b = {kin.n_out}",
+            )
+        self.marker_names = tuple(m.name for m in kin.markers)
+        self.marker_links = np.array([m.link for m in kin.markers], dtype=np.intp)
+        bad = self.marker_links[self.marker_links < kin.n_out]
+        if bad.size:
+            raise ConfigError(
+                f"{kin.name}.markers.link", int(bad[0]), f"markers must be on links >= {kin.n_out}"
+            )
+        self.marker_positions = np.array([m.position for m in kin.markers], dtype=np.float64)
+        self.marker_normals = np.array(
+            [self._normal(m.link, np.array(m.position)) for m in kin.markers]
+        )
+        self.shaft_radius = kin.shaft.radius
+        self.shaft_start, self.shaft_stop = kin.shaft.start, kin.shaft.stop
+        self.clevis_stop = kin.shaft.stop + CLEVIS_OVERHANG
+        self._placements = [kin.joints[j].placement() for j in range(kin.n_out, kin.n)]
+        self._prismatic = [bool(kin.is_prismatic[j]) for j in range(kin.n_out, kin.n)]
+        #: links (1-based) that carry markers, and the marker indices on each
+        self.groups: list[tuple[int, IntArray]] = [
+            (int(link), np.flatnonzero(self.marker_links == link))
+            for link in np.unique(self.marker_links)
+        ]
+
+    def _body_axis(self, link: int) -> FloatArray:
+        kin = self.kin
+        if link >= kin.n:
+            z_tip = kin.tooltip_offset[:3, 2]
+            return z_tip / np.linalg.norm(z_tip)
+        p = kin.joints[link].placement()[:3, 3]  # joint link+1 (0-based index link)
+        norm = np.linalg.norm(p)
+        return p / norm if norm > _AXIS_EPS else np.array([0.0, 0.0, 1.0])
+
+    def _normal(self, link: int, p: FloatArray) -> FloatArray:
+        axis = self._body_axis(link)
+        radial = p - (p @ axis) * axis
+        if np.linalg.norm(radial) > _AXIS_EPS:
+            return radial / np.linalg.norm(radial)
+        return axis * (np.sign(p @ axis) or 1.0)
+
+    @property
+    def n_markers(self) -> int:
+        """Number of markers M."""
+        return len(self.marker_names)
+
+    def in_view_frames(self, q_in: FloatArray, jaw: FloatArray) -> dict[int, FloatArray]:
+        """Poses ``T_nb_link`` (N, 4, 4) of links n_b..n and the two jaws (n+1, n+2).
+
+        Args:
+            q_in: (N, n - n_b) in-view joint values (already corrected).
+            jaw: (N,) jaw angles [rad]; the jaws are link n rotated by +-jaw/2 about z.
+        """
+        N = q_in.shape[0]
+        n_out, n = self.kin.n_out, self.kin.n
+        T = np.tile(np.eye(4), (N, 1, 1))
+        frames = {n_out: T}
+        for k, (M, prismatic) in enumerate(zip(self._placements, self._prismatic, strict=True)):
+            motion = _trans_z(q_in[:, k]) if prismatic else _rot_z(q_in[:, k])
+            T = T @ M @ motion
+            frames[n_out + 1 + k] = T
+        frames[n + 1] = T @ _rot_z(0.5 * jaw)
+        frames[n + 2] = T @ _rot_z(-0.5 * jaw)
+        return frames
+
+    def cylinders(
+        self, T_x_nb: FloatArray, frames: dict[int, FloatArray]
+    ) -> list[tuple[FloatArray, FloatArray, float]]:
+        """The tool's parts as cylinders ``(p0 (N, 3), p1 (N, 3), radius)`` in frame x.
+
+        Shaft with clevis, wrist link, yaw pin and the two jaws (see the module constants).
+        """
+        n, nb = self.kin.n, self.kin.n_out
+        jaw_len = self.kin.jaw.length if self.kin.jaw is not None else 0.0
+
+        def pt(link: int, p: tuple[float, float, float]) -> FloatArray:
+            T = T_x_nb @ frames[link]
+            return T[:, :3, :3] @ np.array(p) + T[:, :3, 3]
+
+        parts = [
+            (
+                pt(nb, (0, 0, self.shaft_start)),
+                pt(nb, (0, 0, self.clevis_stop)),
+                self.shaft_radius,
+            ),
+            (pt(n, (0, 0, -WRIST_RADIUS)), pt(n, (0, 0, WRIST_RADIUS)), WRIST_RADIUS),
+        ]
+        if n - nb >= 2:
+            parts.append((pt(nb + 1, (0, 0, 0)), pt(n, (0, 0, 0)), WRIST_RADIUS))
+        for j in (n + 1, n + 2):
+            parts.append((pt(j, (0, 0, 0)), pt(j, (0, jaw_len, 0)), JAW_RADIUS))
+        return parts
+
+    def hidden(
+        self, P_c: FloatArray, T_c_nb: FloatArray, frames: dict[int, FloatArray], eyes: FloatArray
+    ) -> npt.NDArray[np.bool_]:
+        """Which marker points (N, M, 3) (camera frame) the tool's parts hide from each eye.
+
+        Args:
+            P_c: (N, M, 3) marker points in the left camera frame.
+            T_c_nb: (N, 4, 4) link-n_b poses.
+            frames: :meth:`in_view_frames` of the N joint vectors.
+            eyes: (E, 3) optical centres in the left camera frame.
+
+        Returns:
+            (E, N, M) boolean.
+        """
+        parts = self.cylinders(T_c_nb, frames)
+        p0 = np.stack([p[0] for p in parts], axis=1)  # (N, C, 3)
+        p1 = np.stack([p[1] for p in parts], axis=1)
+        radii = np.array([p[2] for p in parts])
+        e = eyes[:, None, None, :]
+        return hidden_by_cylinders(P_c[None] - e, p0[None] - e, p1[None] - e, radii)
+
+    def markers_in_nb(self, q_in: FloatArray, jaw: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Marker positions and unit normals (N, M, 3) each, in frame n_b."""
+        return self.markers_in(np.eye(4)[None], self.in_view_frames(q_in, jaw))
+
+    def markers_in(
+        self, T_x_nb: FloatArray, frames: dict[int, FloatArray]
+    ) -> tuple[FloatArray, FloatArray]:
+        """Marker positions and unit normals (N, M, 3) in a frame x.
+
+        Args:
+            T_x_nb: (N or 1, 4, 4) pose of frame n_b in x.
+            frames: :meth:`in_view_frames` of the N joint vectors.
+        """
+        N = frames[self.kin.n_out].shape[0]
+        pts = np.empty((N, self.n_markers, 3))
+        nrm = np.empty((N, self.n_markers, 3))
+        for link, idx in self.groups:
+            T = T_x_nb @ frames[link]
+            Rt = np.swapaxes(T[:, :3, :3], 1, 2)
+            pts[:, idx] = self.marker_positions[idx] @ Rt + T[:, None, :3, 3]
+            nrm[:, idx] = self.marker_normals[idx] @ Rt
+        return pts, nrm
+
+
+def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Dot product over the last axis (3), broadcast (faster than a sum over a tiny axis)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def hidden_by_cylinders(
+    P: FloatArray, p0: FloatArray, p1: FloatArray, radii: FloatArray
+) -> npt.NDArray[np.bool_]:
+    r"""Which points (..., M, 3) any of C cylinders hides from the eye at the origin.
+
+    Cylinder k has radius ``radii[k]`` and its axis from ``p0[..., k]`` to ``p1[..., k]``
+    (..., C, 3). With ``a = P_perp`` and ``b = p0_perp`` (components orthogonal to the axis),
+    the ray ``s P`` enters the cylinder at the smaller root of ``|s a - b|^2 = R^2``; the point
+    is hidden when that root lies within the cylinder's length and :data:`OCCLUSION_MARGIN`
+    before the point. End caps are ignored.
+
+    Returns:
+        (..., M) boolean.
+    """
+    axis = p1 - p0
+    length = np.sqrt(_dot(axis, axis))  # (..., C)
+    d = axis / np.where(length > 0.0, length, 1.0)[..., None]
+    Pm = P[..., None, :, :]  # (..., 1, M, 3)
+    dk, p0k = d[..., :, None, :], p0[..., :, None, :]  # (..., C, 1, 3)
+    P_ax = _dot(Pm, dk)  # (..., C, M)
+    p0_ax = _dot(p0k, dk)  # (..., C, 1)
+    # with a = P - (P.d) d and b = p0 - (p0.d) d: a.a, a.b, b.b from plain dot products
+    qa = _dot(Pm, Pm) - P_ax * P_ax
+    qb = _dot(Pm, p0k) - P_ax * p0_ax
+    qc = _dot(p0k, p0k) - p0_ax * p0_ax - (radii * radii)[:, None]
+    disc = qb * qb - qa * qc
+    ok = (disc > 0.0) & (qa > 0.0)
+    s1 = (qb - np.sqrt(np.where(ok, disc, 0.0))) / np.where(qa > 0.0, qa, 1.0)
+    dist = np.sqrt(_dot(P, P))[..., None, :]  # (..., 1, M)
+    axial = s1 * P_ax - p0_ax
+    hidden = (
+        ok
+        & (s1 > 0.0)
+        & (s1 * dist < dist - OCCLUSION_MARGIN)
+        & (axial >= 0.0)
+        & (axial <= length[..., None])
+    )
+    return hidden.any(axis=-2)

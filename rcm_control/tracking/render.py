@@ -1,0 +1,415 @@
+r"""Synthetic stereo endoscope images of the Large Needle Driver, drawn from the TRUE joints.
+
+The scene is a tissue-like textured plane (precomputed once per :class:`StereoRenderer`, with the
+stereo disparity of its depth), the shaft and wrist links as headlight-shaded cylinders, the two
+jaws, and blue painted discs at the marker positions of the tool file. Per frame: a global light
+gain, optional occluder blobs and blur, and additive Gaussian sensor noise drawn from a
+precomputed bank. Everything random comes from the ``rng`` passed to :meth:`render`, so a seed
+fixes the frame. Drawing uses cv2 polygons and ellipses with sub-pixel coordinates.
+
+Cylinders: for an axis through ``p0`` with unit direction ``d`` and radius R, seen from the
+origin, the component ``p_perp`` of ``p0`` orthogonal to ``d`` is the same for every axis point,
+so the occluding contour is two straight generators at the angles
+``phi = +-acos(-R / |p_perp|)`` around ``d`` (measured from ``p_perp``); the visible surface is
+the arc between them through ``phi = pi``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.camera import CAMERA_NODE, StereoCamera, camera_section, pick
+from rcm_control.config import from_mapping, param
+from rcm_control.exceptions import ConfigError
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.tracking.model import ToolModel
+from rcm_control.validation import as_transform
+
+FloatArray = npt.NDArray[np.float64]
+Image = npt.NDArray[np.uint8]
+
+#: cv2 drawing with 4 fractional bits (1/16 px).
+_SHIFT = 4
+_SCALE = float(1 << _SHIFT)
+#: Coarse grids of the tissue texture: cells per image side (low and mid frequency).
+_TEXTURE_GRIDS = ((5, 1.0), (22, 0.35))
+#: Margin [px] of the noise bank so that each frame takes a random crop of it.
+_NOISE_MARGIN = 16
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Look of the synthetic endoscope (the renderer part of ``config/camera.yaml``)."""
+
+    background_seed: int = param("[-] seed of the tissue texture", 0, 2**31 - 1)
+    background_depth: float = param("[m] depth of the tissue plane", 0.01, 10.0)
+    tissue_bgr: tuple[float, ...] = param("[0-255] mean tissue colour, BGR", 0.0, 255.0)
+    tissue_contrast: float = param("[0-255] amplitude of the tissue texture", 0.0, 128.0)
+    vessel_count: int = param("[-] dark vessels on the tissue", 0, 200)
+    vignetting: float = param("[-] brightness loss at the corners", 0.0, 0.9)
+    lighting_variation: float = param("[-] half-range of the per-frame light gain", 0.0, 0.9)
+    sensor_noise: float = param("[0-255] std of the sensor noise", 0.0, 64.0)
+    noise_bank_size: int = param("[-] precomputed noise frames", 1, 64)
+    shaft_bgr: tuple[float, ...] = param("[0-255] shaft colour, BGR", 0.0, 255.0)
+    metal_bgr: tuple[float, ...] = param("[0-255] wrist/jaw colour, BGR", 0.0, 255.0)
+    marker_bgr: tuple[float, ...] = param("[0-255] marker colour, BGR", 0.0, 255.0)
+    marker_radius: float = param("[m] radius of the painted discs", 1e-5, 0.01)
+    marker_min_cos: float = param("[-] min cos(normal, view) of a drawn marker", 0.0, 1.0)
+    marker_jitter_px: float = param("[px] std of the random shift of each marker", 0.0, 20.0)
+    shading_strips: int = param("[-] strips per shaded cylinder", 1, 64)
+    ambient: float = param("[-] ambient share of the shading", 0.0, 1.0)
+    near_clip: float = param("[m] near clipping distance", 1e-4, 1.0)
+    blur_sigma: float = param("[px] Gaussian blur (0 = off)", 0.0, 20.0)
+    occluder_count: int = param("[-] random occluder blobs (0 = off)", 0, 50)
+    occluder_radius: float = param("[px] radius of the occluder blobs", 1.0, 1000.0)
+
+    def __post_init__(self) -> None:
+        for name in ("tissue_bgr", "shaft_bgr", "metal_bgr", "marker_bgr"):
+            if len(getattr(self, name)) != 3:
+                raise ConfigError(f"{CAMERA_NODE}.{name}", getattr(self, name), "must be 3 values")
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike[str] = "camera") -> RenderConfig:
+        """Load from ``config/camera.yaml`` (or another file with an ``rcm_endoscope`` section).
+
+        Raises:
+            ConfigError: a missing or invalid value.
+        """
+        return from_mapping(cls, pick(cls, camera_section(path)), CAMERA_NODE)
+
+
+@dataclass(frozen=True)
+class _Cylinder:
+    p0: FloatArray  # (3,) axis start, left camera frame [m]
+    p1: FloatArray  # (3,) axis end
+    radius: float
+    bgr: FloatArray
+    markers: list[int]  # indices of the markers painted on this part
+
+
+class StereoRenderer:
+    """Draws stereo frames of the tool; see the module docstring.
+
+    Args:
+        kin: the tool's kinematics (markers and shaft from the tool file).
+        cam: the stereo pair.
+        cfg: the look; :meth:`RenderConfig.from_yaml` by default.
+    """
+
+    def __init__(
+        self, kin: PsmKinematics, cam: StereoCamera, cfg: RenderConfig | None = None
+    ) -> None:
+        self.kin, self.cam = kin, cam
+        self.cfg = cfg if cfg is not None else RenderConfig.from_yaml()
+        self.model = ToolModel(kin)
+        self._backgrounds = self._make_backgrounds()
+        self._noise_pos, self._noise_neg = self._make_noise_bank()
+
+    # ------------------------------------------------------------------ precomputation
+    def _make_backgrounds(self) -> tuple[Image, Image]:
+        cfg, cam = self.cfg, self.cam
+        rng = np.random.default_rng(cfg.background_seed)
+        disparity = round(cam.fx * cam.baseline / cfg.background_depth)
+        H, W = cam.height, cam.width + disparity
+        tex = np.zeros((H, W, 3), np.float32)
+        for cells, amp in _TEXTURE_GRIDS:
+            coarse = rng.normal(size=(cells, max(2, cells * W // H), 3)).astype(np.float32)
+            tex += amp * cv2.resize(coarse, (W, H), interpolation=cv2.INTER_CUBIC)
+        # luminance-dominated texture keeps the hue pink
+        lum = tex.mean(axis=2, keepdims=True)
+        tex = 0.7 * lum + 0.3 * tex
+        img = np.asarray(cfg.tissue_bgr, np.float32) + cfg.tissue_contrast * tex
+        vessels = np.zeros((H, W), np.uint8)
+        for _ in range(cfg.vessel_count):
+            steps = rng.normal(0.0, 0.35, size=24).cumsum()  # a smoothly turning random walk
+            heading = rng.uniform(0.0, 2.0 * math.pi) + steps
+            pts = np.cumsum(8.0 * np.column_stack((np.cos(heading), np.sin(heading))), axis=0)
+            pts += rng.uniform((0, 0), (W, H))
+            cv2.polylines(vessels, [pts.astype(np.int32)], False, 255, int(rng.integers(1, 4)))
+        v = cv2.GaussianBlur(vessels, (5, 5), 0).astype(np.float32)[..., None] / 255.0
+        img = img * (1.0 - v * np.array([0.45, 0.5, 0.2], np.float32))  # dark red vessels
+        yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+        r2 = ((xx - cam.cx) / cam.width) ** 2 + ((yy - cam.cy) / cam.height) ** 2
+        img *= (1.0 - cfg.vignetting * np.minimum(r2 / 0.5, 1.0))[..., None]
+        tex_u8 = np.clip(img, 0, 255).astype(np.uint8)
+        left = np.ascontiguousarray(tex_u8[:, : cam.width])
+        right = np.ascontiguousarray(tex_u8[:, disparity : disparity + cam.width])
+        return left, right
+
+    def _make_noise_bank(self) -> tuple[Image, Image]:
+        cfg, cam = self.cfg, self.cam
+        rng = np.random.default_rng(cfg.background_seed + 1)
+        shape = (cfg.noise_bank_size, cam.height + _NOISE_MARGIN, cam.width + _NOISE_MARGIN, 3)
+        n = rng.normal(0.0, cfg.sensor_noise, size=shape).astype(np.float32)
+        return (
+            np.clip(n, 0, 255).astype(np.uint8),
+            np.clip(-n, 0, 255).astype(np.uint8),
+        )
+
+    # ------------------------------------------------------------------ public
+    def render(
+        self,
+        q_true: Any,
+        jaw_true: float,
+        T_c_b_true: Any,
+        rng: np.random.Generator,
+        *,
+        tool_visible: bool = True,
+    ) -> tuple[Image, Image]:
+        """Render one stereo frame.
+
+        Args:
+            q_true: (n,) true joint values.
+            jaw_true: true jaw angle [rad].
+            T_c_b_true: (4, 4) true pose of the PSM base in the left camera frame.
+            rng: source of every random choice of this frame.
+            tool_visible: False draws the scene without the tool (total occlusion).
+
+        Returns:
+            ``(left, right)``: (H, W, 3) uint8 BGR images.
+
+        Raises:
+            ShapeError, NonFiniteError, InputError: bad joints or transform.
+        """
+        q = self.kin.check_q(q_true, "q_true")
+        jaw = float(jaw_true)
+        if not math.isfinite(jaw):
+            raise ConfigError("jaw_true", jaw_true, "must be finite")
+        T_c_b = as_transform(T_c_b_true, "T_c_b_true")
+        cfg = self.cfg
+        gain = 1.0 + cfg.lighting_variation * float(rng.uniform(-1.0, 1.0))
+        parts: list[_Cylinder] = []
+        P_m = n_m = np.zeros((0, 3))
+        hidden = np.zeros((2, 0), dtype=bool)
+        if tool_visible:
+            parts, P_m, n_m, hidden = self._scene(q, jaw, T_c_b)
+        jitter = rng.normal(0.0, cfg.marker_jitter_px, size=(2, len(P_m), 2))
+        occluders = [
+            (rng.uniform((0, 0), (self.cam.width, self.cam.height)), rng.uniform(0.5, 1.0))
+            for _ in range(cfg.occluder_count)
+        ]
+        out = []
+        for e, (offset, bg) in enumerate(
+            zip((0.0, self.cam.baseline), self._backgrounds, strict=True)
+        ):
+            img = cv2.convertScaleAbs(bg, alpha=gain)
+            self._draw_tool(img, parts, P_m, n_m, hidden[e], offset, jitter[e], gain)
+            for centre, scale in occluders:
+                c = (
+                    centre - np.array([self.cam.fx * offset / cfg.background_depth, 0.0])
+                ) * _SCALE
+                r = round(cfg.occluder_radius * scale * _SCALE)
+                colour = tuple(float(x) * gain for x in cfg.tissue_bgr)
+                cv2.circle(img, tuple(int(x) for x in c), r, colour, -1, cv2.LINE_AA, _SHIFT)
+            if cfg.blur_sigma > 0.0:
+                img = cv2.GaussianBlur(img, (0, 0), cfg.blur_sigma)
+            if cfg.sensor_noise > 0.0:
+                k = int(rng.integers(cfg.noise_bank_size))
+                oy, ox = (int(x) for x in rng.integers(_NOISE_MARGIN, size=2))
+                sl = (k, slice(oy, oy + self.cam.height), slice(ox, ox + self.cam.width))
+                cv2.add(img, self._noise_pos[sl], dst=img)
+                cv2.subtract(img, self._noise_neg[sl], dst=img)
+            out.append(img)
+        return out[0], out[1]
+
+    def visible_markers(self, q_true: Any, jaw_true: float, T_c_b_true: Any) -> FloatArray:
+        """Boolean (M,) of the markers that :meth:`render` draws, and their (M, 3) camera points.
+
+        Returns:
+            (M, 4): columns 0..2 the marker centres in the left camera frame [m], column 3 is 1.0
+            for a drawn marker, else 0.0.
+        """
+        q = self.kin.check_q(q_true, "q_true")
+        T_c_b = as_transform(T_c_b_true, "T_c_b_true")
+        _, P_m, n_m, hidden = self._scene(q, float(jaw_true), T_c_b)
+        vis = self._marker_visible(P_m, n_m, hidden[0], 0.0)
+        return np.column_stack((P_m, vis.astype(np.float64)))
+
+    # ------------------------------------------------------------------ geometry
+    def _scene(
+        self, q: FloatArray, jaw: float, T_c_b: FloatArray
+    ) -> tuple[list[_Cylinder], FloatArray, FloatArray, FloatArray]:
+        """Parts to draw, marker points and normals (M, 3), and the hidden mask (2, M) per eye."""
+        kin, model, cfg = self.kin, self.model, self.cfg
+        T_c_nb = (T_c_b @ kin.nb_pose(q))[None]
+        frames = model.in_view_frames(q[None, kin.n_out :], np.array([jaw]))
+        pts, nrm = model.markers_in(T_c_nb, frames)
+        P_m, n_m = pts[0], nrm[0]
+        links = model.marker_links
+        n, nb = kin.n, kin.n_out
+
+        def on(*ls: int) -> list[int]:
+            return [i for i in range(model.n_markers) if links[i] in ls]
+
+        metal, shaft_bgr = np.array(cfg.metal_bgr), np.array(cfg.shaft_bgr)
+        cyl = model.cylinders(T_c_nb, frames)
+        (s0, s1, R), (y0, y1, ry) = cyl[0], cyl[1]
+        T = T_c_nb[0] @ frames[nb][0]
+        stop = T[:3, :3] @ np.array([0.0, 0.0, model.shaft_stop]) + T[:3, 3]
+        parts = [
+            _Cylinder(s0[0], stop, R, shaft_bgr, []),
+            _Cylinder(stop, s1[0], R, metal, on(nb)),
+            _Cylinder(y0[0], y1[0], ry, metal, on(n)),
+        ]
+        rest = cyl[2:]
+        if n - nb >= 2:
+            (w0, w1, rw), rest = rest[0], rest[1:]
+            parts.append(_Cylinder(w0[0], w1[0], rw, metal, on(nb + 1)))
+        for j, (j0, j1, rj) in zip((n + 1, n + 2), rest, strict=True):
+            parts.append(_Cylinder(j0[0], j1[0], rj, metal, on(j)))
+        eyes = np.array([[0.0, 0.0, 0.0], [self.cam.baseline, 0.0, 0.0]])
+        hidden = model.hidden(pts, T_c_nb, frames, eyes)[:, 0]
+        return parts, P_m, n_m, hidden
+
+    def _marker_visible(
+        self, P_m: FloatArray, n_m: FloatArray, hidden: FloatArray, offset: float
+    ) -> FloatArray:
+        """Front-facing, in front of the camera, and not hidden by a part of the tool."""
+        view = np.array([offset, 0.0, 0.0]) - P_m
+        cosv = np.einsum("mi,mi->m", n_m, view) / np.linalg.norm(view, axis=1)
+        return (cosv > self.cfg.marker_min_cos) & (P_m[:, 2] > self.cfg.near_clip) & ~hidden
+
+    # ------------------------------------------------------------------ drawing
+    def _draw_tool(
+        self,
+        img: Image,
+        parts: list[_Cylinder],
+        P_m: FloatArray,
+        n_m: FloatArray,
+        hidden: FloatArray,
+        offset: float,
+        jitter: FloatArray,
+        gain: float,
+    ) -> None:
+        if not parts:
+            return
+        eye = np.array([offset, 0.0, 0.0])
+        vis = self._marker_visible(P_m, n_m, hidden, offset)
+        order = sorted(
+            parts, key=lambda c: -float(np.linalg.norm(0.5 * (c.p0 + c.p1) - eye))
+        )  # far to near
+        for c in order:
+            self._draw_cylinder(img, c.p0 - eye, c.p1 - eye, c.radius, c.bgr * gain)
+            for i in c.markers:
+                if vis[i]:
+                    self._draw_marker(img, P_m[i] - eye, n_m[i], offset, jitter[i], gain)
+
+    def _project(self, P: FloatArray) -> FloatArray:
+        """Pixels of points already in the eye's frame."""
+        return self.cam.project_eye(P)
+
+    def _draw_cylinder(
+        self, img: Image, p0: FloatArray, p1: FloatArray, radius: float, bgr: FloatArray
+    ) -> None:
+        near = self.cfg.near_clip
+        if p0[2] < near and p1[2] < near:
+            return
+        if p0[2] < near or p1[2] < near:  # clip the axis at the near plane
+            s = (near - p0[2]) / (p1[2] - p0[2])
+            clipped = p0 + s * (p1 - p0)
+            p0, p1 = (clipped, p1) if p0[2] < near else (p0, clipped)
+        length = np.linalg.norm(p1 - p0)
+        if length <= 0.0:
+            return
+        d = (p1 - p0) / length
+        perp = p0 - (p0 @ d) * d
+        dist = np.linalg.norm(perp)
+        if dist <= radius:  # looking down the axis: skip
+            return
+        u = perp / dist
+        v = np.cross(d, u)
+        phi0 = math.acos(-radius / dist)
+        phis = np.linspace(phi0, 2.0 * math.pi - phi0, self.cfg.shading_strips + 1)
+        normals = np.cos(phis)[:, None] * u + np.sin(phis)[:, None] * v  # (S+1, 3)
+        ring0 = self._project(p0 + radius * normals)
+        ring1 = self._project(p1 + radius * normals)
+        if not (np.isfinite(ring0).all() and np.isfinite(ring1).all()):
+            return
+        amb = self.cfg.ambient
+        nm = 0.5 * (normals[:-1] + normals[1:])
+        mid = 0.5 * (p0 + p1) + radius * nm
+        lam = np.maximum(
+            0.0,
+            -np.einsum("si,si->s", nm, mid)
+            / (np.linalg.norm(nm, axis=1) * np.linalg.norm(mid, axis=1)),
+        )
+        colours = np.clip(bgr[None] * (amb + (1.0 - amb) * lam)[:, None], 0, 255).tolist()
+        quads = (np.stack((ring0[:-1], ring0[1:], ring1[1:], ring1[:-1]), axis=1) * _SCALE).astype(
+            np.int32
+        )
+        for quad, colour in zip(quads, colours, strict=True):
+            cv2.fillConvexPoly(img, quad, colour, cv2.LINE_AA, _SHIFT)
+
+    def _draw_marker(
+        self,
+        img: Image,
+        P: FloatArray,
+        normal: FloatArray,
+        offset: float,
+        jitter: FloatArray,
+        gain: float,
+    ) -> None:
+        cam, cfg = self.cam, self.cfg
+        uv = self._project(P[None])[0] + jitter
+        Z = float(P[2])
+        r_px = cfg.marker_radius * cam.fx / Z
+        view = -P / np.linalg.norm(P)
+        cosv = float(normal @ view)
+        # the disc's normal projected into the image gives the direction of its short axis
+        n_img = normal[:2] - normal[2] * P[:2] / Z
+        angle = math.degrees(math.atan2(n_img[1], n_img[0])) if np.linalg.norm(n_img) > 0 else 0.0
+        colour = tuple(float(x) * gain * (0.6 + 0.4 * cosv) for x in cfg.marker_bgr)
+        centre = tuple(round(float(x) * _SCALE) for x in uv)
+        axes = (max(1, round(r_px * cosv * _SCALE)), max(1, round(r_px * _SCALE)))
+        cv2.ellipse(img, centre, axes, angle, 0, 360, colour, -1, cv2.LINE_AA, _SHIFT)
+
+
+def draw_overlay(
+    img: Image,
+    predicted: FloatArray,
+    detected: FloatArray,
+    lines: FloatArray,
+    *,
+    colour_model: tuple[int, int, int] = (0, 255, 0),
+    colour_detected: tuple[int, int, int] = (0, 255, 255),
+) -> Image:
+    """Copy of ``img`` with projected model markers (circles), detections (crosses) and lines.
+
+    Args:
+        img: (H, W, 3) BGR image.
+        predicted: (K, 2) projected model markers [px].
+        detected: (J, 2) detected centroids [px].
+        lines: (L, 2) ``(rho, theta)`` predicted shaft contours.
+        colour_model: BGR of the model overlay.
+        colour_detected: BGR of the detections.
+    """
+    out = img.copy()
+    span = 2 * (img.shape[0] + img.shape[1])
+    for rho, theta in lines:
+        c, s = math.cos(theta), math.sin(theta)
+        x0, y0 = c * rho, s * rho
+        p1 = (round(x0 - span * s), round(y0 + span * c))
+        p2 = (round(x0 + span * s), round(y0 - span * c))
+        cv2.line(out, p1, p2, colour_model, 1, cv2.LINE_AA)
+    for u, v in predicted:
+        cv2.circle(out, (round(u), round(v)), 6, colour_model, 1, cv2.LINE_AA)
+    for u, v in detected:
+        cv2.drawMarker(out, (round(u), round(v)), colour_detected, cv2.MARKER_CROSS, 8, 1)
+    return out
+
+
+def write_png(path: str | os.PathLike[str], img: Image) -> None:
+    """Write a BGR image as PNG.
+
+    Raises:
+        ConfigError: the file cannot be written.
+    """
+    if not cv2.imwrite(str(path), img):
+        raise ConfigError("png path", str(path), "cannot be written")

@@ -1,0 +1,643 @@
+r"""The lumped-error tool tracker of Section III-A (Richter et al. 2021), as a core component.
+
+State of particle i: the lumped transform ``E_i = T_bminus_bplus`` (SE(3)) and the in-view
+corrections ``c_i`` (wrist pitch, wrist yaw, jaw). A model point on link k is seen at
+
+.. math:: p^c = T^c_{b-}\, E_i\, FK_{1..n_b}(\tilde q)\, FK_{n_b..k}(\tilde q_{in} + c_i)\, p^k
+
+Motion (random walk): ``E <- E A exp(xi) A^{-1}`` with ``A = FK_{n_b}(q_read)``, i.e. a body
+perturbation of the imaginary link n_b, ``xi ~ N(0, diag(sigma_t^2 I, sigma_r^2 I))`` with
+``sigma = rate sqrt(dt) + gain |dq_out|``, plus Richter's out-of-view joint noise
+``n_j ~ N(0, (factor |dq_j|)^2)`` folded into E through the factor of
+:func:`rcm_control.lumped_error.propagate_joint_errors`. Corrections random-walk too.
+
+Observation: painted markers (Hungarian association + gate, sum likelihood, both cameras) and the
+two shaft contour lines per camera; weights multiply, systematic resampling when
+``N_eff < threshold N``. The estimate is the weighted mean of the particles' link-n_b poses in the
+camera (translation mean + Karcher mean on SO(3)) mapped back to E, and the weighted mean of the
+corrections.
+
+Initialisation: particles around the calibrated hand-eye (E = I), replaced, when the markers allow
+it, by the best of a RANSAC over stereo-triangulated markers (triangles matched to model triangles
+by side lengths, Kabsch, scored with the likelihood) refined by Gauss-Newton on the stereo
+reprojection error. The same is retried after ``reinit_after`` seconds of being lost.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.camera import StereoCamera
+from rcm_control.exceptions import ConfigError, InputError, NonFiniteError, OutOfOrderError
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.linalg import (
+    adjoint,
+    exp6_batch,
+    inverse,
+    log6,
+    mean_rotation,
+)
+from rcm_control.lumped_error import LumpedEstimate, imaginary_poses, propagate_joint_errors
+from rcm_control.tracking.association import gated_assignment, sum_likelihood
+from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.lines import detect_shaft_lines
+from rcm_control.tracking.markers import check_image, detect_markers
+from rcm_control.tracking.model import ToolModel
+from rcm_control.tracking.particle_filter import (
+    effective_sample_size,
+    normalized_weights,
+    systematic_resample,
+)
+from rcm_control.validation import as_transform
+
+__all__ = ["LumpedErrorTracker", "Observation", "TrackerConfig", "TrackerOutput", "shaft_lines"]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+#: Step [rad or m] of the joint-error generators taken from propagate_joint_errors (exact for any
+#: step: one joint's factor is a one-parameter subgroup).
+_GENERATOR_STEP = 1e-3
+#: Finite-difference step of the Gauss-Newton refinement [m, rad].
+_FD_STEP = 1e-6
+#: Marquardt damping of the Gauss-Newton refinement (relative to the diagonal of J^T J).
+_GN_DAMPING = 1e-3
+#: Ridge of the Gauss-Newton normal equations (relative to trace(J^T J)).
+_GN_RIDGE = 1e-12
+#: Fewest matched points for a Gauss-Newton step.
+_GN_MIN_POINTS = 4
+
+
+@dataclass(frozen=True)
+class Observation:
+    """Features of one stereo frame: marker centroids (K, 2) and lines (L, 2) ``(rho, theta)``."""
+
+    markers_left: FloatArray
+    markers_right: FloatArray
+    lines_left: FloatArray
+    lines_right: FloatArray
+
+    @property
+    def n_markers(self) -> int:
+        """Detected markers in both images."""
+        return len(self.markers_left) + len(self.markers_right)
+
+    @property
+    def n_features(self) -> int:
+        """Detected markers and lines in both images."""
+        return self.n_markers + len(self.lines_left) + len(self.lines_right)
+
+
+@dataclass(frozen=True)
+class _View:
+    """States seen from the left camera.
+
+    Holds ``T_c_nb`` (N, 4, 4), marker points and normals (N, M, 3), and the in-view frames
+    ``T_nb_link`` of :meth:`ToolModel.in_view_frames`.
+    """
+
+    T_c_nb: FloatArray
+    points: FloatArray
+    normals: FloatArray
+    frames: dict[int, FloatArray]
+
+
+@dataclass(frozen=True)
+class TrackerOutput:
+    """One tracker step.
+
+    Attributes:
+        estimate: lumped transform and in-view corrections.
+        T_c_tip: (4, 4) corrected tool-tip pose in the left camera frame.
+        T_c_nb: (4, 4) corrected pose of link n_b in the left camera frame.
+        confidence: matched share of the features the estimate predicts, in [0, 1].
+        lost: True when the features vanished or the estimate explains too few of them.
+        n_features: detected markers + lines in both images.
+        t: time of the frame [s].
+        n_eff: effective sample size after the weight update, before any resampling.
+        resampled: whether this step resampled.
+        initialised: whether this step (re-)initialised the particles from the markers.
+    """
+
+    estimate: LumpedEstimate
+    T_c_tip: FloatArray
+    T_c_nb: FloatArray
+    confidence: float
+    lost: bool
+    n_features: int
+    t: float
+    n_eff: float
+    resampled: bool
+    initialised: bool
+
+
+def shaft_lines(
+    T_c_nb: FloatArray, radius: float, cam: StereoCamera, eye_offset: float = 0.0
+) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    r"""Image lines ``(rho, theta)`` (N, 2, 2) of the shaft's occluding contours, batched.
+
+    The shaft is the cylinder of ``radius`` about z of link n_b. With axis point p0, direction d
+    (in the eye's frame), ``p_perp = p0 - (d.p0) d`` and ``A = |p_perp|^2 - R^2``, the tangent
+    planes through the optical centre have normals ``k = (R / sqrt(A)) p_perp -+ p_perp x d``;
+    in pixels ``F = k1/fx, G = k2/fy, D = -k3 + F cx + G cy`` (signs flipped so D >= 0),
+    ``rho = D / |(F, G)|``, ``theta = atan2(G, F)``: the line ``u cos(theta) + v sin(theta) = rho``.
+
+    Returns:
+        ``(lines, valid)``; valid (N,) is False when the camera is inside the cylinder.
+    """
+    p0 = T_c_nb[:, :3, 3] - np.array([eye_offset, 0.0, 0.0])
+    d = T_c_nb[:, :3, 2]
+    perp = p0 - np.einsum("ni,ni->n", p0, d)[:, None] * d
+    A = np.einsum("ni,ni->n", perp, perp) - radius * radius
+    valid = A > 0.0
+    scale = radius / np.sqrt(np.where(valid, A, 1.0))
+    cross = np.cross(perp, d)
+    out = np.empty((T_c_nb.shape[0], 2, 2))
+    for s, sign in enumerate((1.0, -1.0)):
+        k = scale[:, None] * perp - sign * cross
+        F, G = k[:, 0] / cam.fx, k[:, 1] / cam.fy
+        D = -k[:, 2] + F * cam.cx + G * cam.cy
+        flip = np.where(D < 0.0, -1.0, 1.0)
+        F, G, D = F * flip, G * flip, D * flip
+        out[:, s, 0] = D / np.hypot(F, G)
+        out[:, s, 1] = np.arctan2(G, F)
+    return out, valid
+
+
+class LumpedErrorTracker:
+    """Particle-filter tracker of the lumped error and the in-view joint corrections.
+
+    Args:
+        kin: kinematics (markers and shaft from the tool file).
+        cam: the rectified stereo pair.
+        cfg: tracker configuration (:meth:`TrackerConfig.from_yaml` by default).
+        T_c_bminus: (4, 4) calibrated hand-eye (camera <- base).
+        rng: the only source of randomness.
+    """
+
+    def __init__(
+        self,
+        kin: PsmKinematics,
+        cam: StereoCamera,
+        cfg: TrackerConfig | None,
+        T_c_bminus: Any,
+        rng: np.random.Generator,
+    ) -> None:
+        self.kin, self.cam = kin, cam
+        self.cfg = cfg if cfg is not None else TrackerConfig.from_yaml()
+        self.T_c_bminus = as_transform(T_c_bminus, "T_c_bminus")
+        self.rng = rng
+        self.model = ToolModel(kin)
+        self.n_corr = kin.n_in + 1  # wrist corrections + jaw
+        N = self.cfg.num_particles
+        self._E = np.tile(np.eye(4), (N, 1, 1))
+        self._c = np.zeros((N, self.n_corr))
+        self._log_w = np.zeros(N)
+        self._q_prev: FloatArray | None = None
+        self._t_prev: float | None = None
+        self._lost_since: float | None = None
+        self._estimate = LumpedEstimate.identity(kin)
+        self._gain_t = self._per_joint(self.cfg.motion_translation_gain, "motion_translation_gain")
+        self._gain_r = self._per_joint(self.cfg.motion_rotation_gain, "motion_rotation_gain")
+        M = self.model.n_markers
+        self._model_triples = np.array(list(itertools.permutations(range(M), 3)), dtype=np.intp)
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def initialised(self) -> bool:
+        """Whether a first frame has been processed."""
+        return self._t_prev is not None
+
+    @property
+    def particles(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Copies of ``(E (N, 4, 4), corrections (N, n_in + 1), normalised weights (N,))``."""
+        return self._E.copy(), self._c.copy(), normalized_weights(self._log_w)
+
+    def observe(self, left: Any, right: Any) -> Observation:
+        """Validate a stereo pair and detect its markers and shaft lines.
+
+        Raises:
+            ImageError: empty image or not 8-bit BGR. ShapeError: wrong size.
+        """
+        shape = (self.cam.height, self.cam.width)
+        left = check_image(left, "left", shape)
+        right = check_image(right, "right", shape)
+        cfg = self.cfg
+        no_lines = np.zeros((0, 2))
+        return Observation(
+            detect_markers(left, cfg),
+            detect_markers(right, cfg),
+            detect_shaft_lines(left, cfg) if cfg.use_lines else no_lines,
+            detect_shaft_lines(right, cfg) if cfg.use_lines else no_lines,
+        )
+
+    def step(self, left: Any, right: Any, q_read: Any, jaw_read: float, t: float) -> TrackerOutput:
+        """Process one stereo frame with the joint readings taken at the same time.
+
+        Args:
+            left: (H, W, 3) uint8 BGR rectified left image.
+            right: (H, W, 3) uint8 BGR rectified right image.
+            q_read: (n,) joint readings.
+            jaw_read: jaw reading [rad].
+            t: frame time [s], non-decreasing.
+
+        Raises:
+            ImageError, ShapeError: bad images. ShapeError, NonFiniteError: bad readings.
+            OutOfOrderError: ``t`` before the previous frame.
+        """
+        q = self.kin.check_q(q_read, "q_read")
+        jaw = self._check_scalar(jaw_read, "jaw_read")
+        t = self._check_scalar(t, "t")
+        if self._t_prev is not None and t < self._t_prev:
+            raise OutOfOrderError("t", t, self._t_prev)
+        obs = self.observe(left, right)
+        return self.update(obs, q, jaw, t)
+
+    def update(self, obs: Observation, q: FloatArray, jaw: float, t: float) -> TrackerOutput:
+        """:meth:`step` on already detected features (validated inputs)."""
+        cfg = self.cfg
+        initialised = False
+        if self._t_prev is None:
+            self._init_particles(np.eye(4), np.zeros(self.n_corr), q)
+            if cfg.init_from_markers:
+                initialised = self._init_from_markers(obs, q, jaw)
+        else:
+            self._predict(q, t)
+        enough = obs.n_markers >= cfg.min_features
+        resampled = False
+        n_eff = effective_sample_size(normalized_weights(self._log_w))
+        if enough:
+            log_l, _, _ = self.log_likelihood(self._E, self._c, obs, q, jaw)
+            self._log_w = self._log_w + cfg.log_likelihood_scale * log_l
+            self._log_w -= self._log_w.max()
+            w = normalized_weights(self._log_w)
+            n_eff = effective_sample_size(w)
+            if n_eff < cfg.resample_threshold * cfg.num_particles:
+                idx = systematic_resample(w, self.rng)
+                self._E, self._c = self._E[idx], self._c[idx]
+                self._log_w = np.zeros(cfg.num_particles)
+                resampled = True
+        w = normalized_weights(self._log_w)
+        E_mean, c_mean = self._mean(w, q)
+        confidence = self._confidence(E_mean, c_mean, obs, q, jaw) if enough else 0.0
+        lost = (not enough) or confidence < cfg.min_confidence
+        if lost:
+            self._lost_since = t if self._lost_since is None else self._lost_since
+            if (
+                cfg.init_from_markers
+                and not initialised
+                and enough
+                and t - self._lost_since >= cfg.reinit_after
+                and self._init_from_markers(obs, q, jaw)
+            ):
+                initialised = True
+                w = normalized_weights(self._log_w)
+                E_mean, c_mean = self._mean(w, q)
+                confidence = self._confidence(E_mean, c_mean, obs, q, jaw)
+                lost = confidence < cfg.min_confidence
+        if not lost:
+            self._lost_since = None
+        self._q_prev, self._t_prev = q.copy(), t
+        est = LumpedEstimate(E_mean, c_mean[: self.kin.n_in].copy(), float(c_mean[-1]))
+        self._estimate = est
+        T_c_nb, T_c_tip = imaginary_poses(self.kin, q, est, self.T_c_bminus)
+        return TrackerOutput(
+            estimate=est,
+            T_c_tip=T_c_tip,
+            T_c_nb=T_c_nb,
+            confidence=float(confidence),
+            lost=bool(lost),
+            n_features=obs.n_features,
+            t=t,
+            n_eff=n_eff,
+            resampled=resampled,
+            initialised=initialised,
+        )
+
+    # ------------------------------------------------------------------ model
+    def markers_in_camera(self, E: FloatArray, c: FloatArray, q: FloatArray, jaw: float) -> _View:
+        """Link-n_b poses, marker points and normals of states ``(E, c)`` in the left camera."""
+        A = self.kin.nb_pose(q)
+        T_c_nb = self.T_c_bminus @ E @ A
+        q_in = q[self.kin.n_out :][None, :] + c[:, : self.kin.n_in]
+        frames = self.model.in_view_frames(q_in, jaw + c[:, -1])
+        pts, nrm = self.model.markers_in(T_c_nb, frames)
+        return _View(T_c_nb, pts, nrm, frames)
+
+    def expected(
+        self, view: _View, offset: float, min_cos: float | None = None, hidden: Any = None
+    ) -> tuple[FloatArray, Any]:
+        """Pixels (N, M, 2) and expected-visible mask (N, M) of the markers for one eye.
+
+        Expected: facing the eye (cos above ``min_cos``), inside the image, and not hidden by a
+        part of the tool (``hidden`` (N, M) when already computed for this eye).
+        """
+        min_cos = self.cfg.marker_min_cos if min_cos is None else min_cos
+        eye = np.array([offset, 0.0, 0.0])
+        P = view.points
+        to_eye = eye - P
+        cosv = (view.normals * to_eye).sum(axis=2) / np.linalg.norm(to_eye, axis=2)
+        uv = self.cam.project_eye(P, offset)
+        vis = (cosv > min_cos) & self.cam.in_image(uv, self.cfg.image_margin)
+        if hidden is None:
+            hidden = self.model.hidden(P, view.T_c_nb, view.frames, eye[None])[0]
+        return uv, vis & ~hidden
+
+    def log_likelihood(
+        self, E: FloatArray, c: FloatArray, obs: Observation, q: FloatArray, jaw: float
+    ) -> tuple[FloatArray, IntArray, IntArray]:
+        """Log-likelihood (N,) of states ``(E (N, 4, 4), c (N, n_in + 1))``, matched and expected counts.
+
+        Points: ``s = gamma * distance``, gate ``gamma * tau``; lines:
+        ``s = gamma_rho |d rho| + gamma_theta |d theta|``, gate
+        ``gamma_rho rho_th + gamma_theta theta_th``. Both cameras; the product of the sums.
+        """
+        cfg = self.cfg
+        view = self.markers_in_camera(E, c, q, jaw)
+        T_c_nb = view.T_c_nb
+        N = E.shape[0]
+        log_l = np.zeros(N)
+        matched = np.zeros(N, dtype=np.intp)
+        expected = np.zeros(N, dtype=np.intp)
+        point_gate = cfg.point_gamma * cfg.point_gate
+        line_gate = (
+            cfg.line_gamma_rho * cfg.line_gate_rho + cfg.line_gamma_theta * cfg.line_gate_theta
+        )
+        eyes = np.array([[0.0, 0.0, 0.0], [self.cam.baseline, 0.0, 0.0]])
+        hidden = self.model.hidden(view.points, T_c_nb, view.frames, eyes)
+        for e, (offset, dets, lines) in enumerate(
+            (
+                (0.0, obs.markers_left, obs.lines_left),
+                (self.cam.baseline, obs.markers_right, obs.lines_right),
+            )
+        ):
+            uv, vis = self.expected(view, offset, hidden=hidden[e])
+            s = cfg.point_gamma * np.linalg.norm(uv[:, :, None, :] - dets[None, None], axis=3)
+            s[~vis] = np.inf
+            p_sum, kept = sum_likelihood(s, point_gate)
+            log_l += np.log(p_sum)
+            matched += kept
+            expected += vis.sum(axis=1)
+            if cfg.use_lines:
+                pred, valid = shaft_lines(T_c_nb, self.model.shaft_radius, self.cam, offset)
+                end = self.cam.project_eye(T_c_nb[:, None, :3, 3], offset)[:, 0]
+                valid &= self.cam.in_image(end)
+                d_rho = np.abs(pred[:, :, None, 0] - lines[None, None, :, 0])
+                d_theta = np.abs(
+                    np.angle(np.exp(1j * (pred[:, :, None, 1] - lines[None, None, :, 1])))
+                )
+                s_l = cfg.line_gamma_rho * d_rho + cfg.line_gamma_theta * d_theta
+                s_l[~valid] = np.inf
+                l_sum, l_kept = sum_likelihood(s_l, line_gate)
+                log_l += np.log(l_sum)
+                matched += l_kept
+                expected += 2 * valid
+        return log_l, matched, expected
+
+    def _confidence(
+        self, E: FloatArray, c: FloatArray, obs: Observation, q: FloatArray, jaw: float
+    ) -> float:
+        _, matched, expected = self.log_likelihood(E[None], c[None], obs, q, jaw)
+        return float(matched[0]) / float(expected[0]) if expected[0] > 0 else 0.0
+
+    # ------------------------------------------------------------------ filter steps
+    def _perturb(self, E: FloatArray, A: FloatArray, xi: FloatArray) -> FloatArray:
+        """``E A exp(xi) A^{-1}``: body perturbation (N, 6) of the imaginary link n_b."""
+        return E @ A @ exp6_batch(xi) @ inverse(A)
+
+    def _init_particles(self, E0: FloatArray, c0: FloatArray, q: FloatArray) -> None:
+        cfg, N = self.cfg, self.cfg.num_particles
+        sig = np.array([cfg.init_sigma_translation] * 3 + [cfg.init_sigma_rotation] * 3)
+        xi = self.rng.normal(size=(N, 6)) * sig
+        self._E = self._perturb(np.broadcast_to(E0, (N, 4, 4)), self.kin.nb_pose(q), xi)
+        sig_c = np.array([cfg.init_sigma_joint] * self.kin.n_in + [cfg.init_sigma_jaw])
+        self._c = c0[None, :] + self.rng.normal(size=(N, self.n_corr)) * sig_c
+        self._log_w = np.zeros(N)
+
+    def _predict(self, q: FloatArray, t: float) -> None:
+        cfg, kin, N = self.cfg, self.kin, self.cfg.num_particles
+        if self._q_prev is None or self._t_prev is None:
+            return
+        dt = min(max(t - self._t_prev, 0.0), cfg.max_dt)
+        dq = q[: kin.n_out] - self._q_prev[: kin.n_out]
+        sig_t = cfg.sigma_translation_rate * math.sqrt(dt) + float(np.abs(dq) @ self._gain_t)
+        sig_r = cfg.sigma_rotation_rate * math.sqrt(dt) + float(np.abs(dq) @ self._gain_r)
+        xi = self.rng.normal(size=(N, 6)) * np.array([sig_t] * 3 + [sig_r] * 3)
+        A = kin.nb_pose(q)
+        sig_j = cfg.joint_noise_factor * np.abs(dq)
+        if np.any(sig_j > 0.0):
+            # generators of the out-of-view joint errors, as body twists of link n_b
+            Ad = adjoint(inverse(A))
+            gens = np.empty((kin.n_out, 6))
+            for j in range(kin.n_out):
+                e = np.zeros(kin.n_out)
+                e[j] = _GENERATOR_STEP
+                gens[j] = Ad @ log6(propagate_joint_errors(kin, q, e)) / _GENERATOR_STEP
+            xi += (self.rng.normal(size=(N, kin.n_out)) * sig_j) @ gens
+        self._E = self._perturb(self._E, A, xi)
+        sig_c = math.sqrt(dt) * np.array([cfg.sigma_joint_rate] * kin.n_in + [cfg.sigma_jaw_rate])
+        self._c = self._c + self.rng.normal(size=(N, self.n_corr)) * sig_c
+
+    def _mean(self, w: FloatArray, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Weighted mean state: link-n_b poses averaged (Karcher on SO(3)), mapped back to E."""
+        A = self.kin.nb_pose(q)
+        T = self._E @ A  # T_bminus_nb of every particle
+        T_mean = np.eye(4)
+        T_mean[:3, 3] = w @ T[:, :3, 3]
+        T_mean[:3, :3] = mean_rotation(T[:, :3, :3], w)
+        return T_mean @ inverse(A), w @ self._c
+
+    # ------------------------------------------------------------------ initialisation
+    def _stereo_points(self, obs: Observation) -> FloatArray:
+        """Triangulated candidate marker positions (P, 3) from row-matched blobs."""
+        cfg = self.cfg
+        L, R = obs.markers_left, obs.markers_right
+        if len(L) == 0 or len(R) == 0:
+            return np.zeros((0, 3))
+        dv = np.abs(L[:, None, 1] - R[None, :, 1])
+        disp = L[:, None, 0] - R[None, :, 0]
+        ii, jj = np.nonzero((dv < cfg.stereo_row_tolerance) & (disp > 0.0))
+        X = self.cam.triangulate(L[ii], R[jj])
+        ok = (X[:, 2] > cfg.min_depth) & (X[:, 2] < cfg.max_depth)
+        return X[ok]
+
+    def marker_hypotheses(self, obs: Observation, q: FloatArray, jaw: float) -> FloatArray:
+        """Candidate lumped transforms (K, 4, 4) from stereo-triangulated markers (RANSAC-style).
+
+        Every triangle of triangulated points is matched to every ordered model triangle whose
+        side lengths agree within ``init_distance_tolerance``; each match gives a pose by Kabsch.
+        """
+        cfg = self.cfg
+        X = self._stereo_points(obs)
+        if len(X) < 3:
+            return np.zeros((0, 4, 4))
+        data_tri = np.array(list(itertools.combinations(range(len(X)), 3)), dtype=np.intp)
+        q_in = q[None, self.kin.n_out :]
+        pts_nb, _ = self.model.markers_in_nb(q_in, np.array([jaw]))
+        Mp = pts_nb[0]
+
+        def sides(P: FloatArray) -> FloatArray:
+            return np.stack(
+                (
+                    np.linalg.norm(P[:, 0] - P[:, 1], axis=1),
+                    np.linalg.norm(P[:, 0] - P[:, 2], axis=1),
+                    np.linalg.norm(P[:, 1] - P[:, 2], axis=1),
+                ),
+                axis=1,
+            )
+
+        d_data = sides(X[data_tri])
+        keep = d_data.min(axis=1) >= cfg.init_min_side
+        data_tri, d_data = data_tri[keep], d_data[keep]
+        d_model = sides(Mp[self._model_triples])
+        diff = np.abs(d_data[:, None, :] - d_model[None, :, :]).max(axis=2)
+        ti, mi = np.nonzero(diff < cfg.init_distance_tolerance)
+        if ti.size == 0:
+            return np.zeros((0, 4, 4))
+        order = np.argsort(diff[ti, mi])[: cfg.init_max_hypotheses]
+        ti, mi = ti[order], mi[order]
+        src = Mp[self._model_triples[mi]]  # (K, 3, 3) model points in frame n_b
+        dst = X[data_tri[ti]]  # (K, 3, 3) camera points
+        T_c_nb = _kabsch_batch(src, dst)
+        A = self.kin.nb_pose(q)
+        return inverse(self.T_c_bminus) @ T_c_nb @ inverse(A)
+
+    def _init_from_markers(self, obs: Observation, q: FloatArray, jaw: float) -> bool:
+        """Replace the particles by a marker-based hypothesis if one scores better (see class doc)."""
+        hyps = self.marker_hypotheses(obs, q, jaw)
+        if len(hyps) == 0:
+            return False
+        zeros = np.zeros((len(hyps), self.n_corr))
+        log_l, _, _ = self.log_likelihood(hyps, zeros, obs, q, jaw)
+        best = np.argsort(-log_l)[: max(1, min(len(hyps), _N_REFINED))]
+        cands = [self._refine(hyps[i], np.zeros(self.n_corr), obs, q, jaw) for i in best]
+        E_c = np.array([e for e, _ in cands])
+        c_c = np.array([c for _, c in cands])
+        scores, _, _ = self.log_likelihood(E_c, c_c, obs, q, jaw)
+        k = int(np.argmax(scores))
+        w = normalized_weights(self._log_w)
+        E_now, c_now = self._mean(w, q)
+        now, _, _ = self.log_likelihood(E_now[None], c_now[None], obs, q, jaw)
+        if scores[k] <= now[0]:  # keep the current particles unless the markers explain more
+            return False
+        self._init_particles(E_c[k], c_c[k], q)
+        return True
+
+    def _refine(
+        self, E: FloatArray, c: FloatArray, obs: Observation, q: FloatArray, jaw: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """Gauss-Newton on the stereo reprojection error of the associated markers and lines.
+
+        Nine parameters (a body twist of link n_b and the corrections); marker residuals in px,
+        line residuals ``d rho`` [px] and ``d theta * gamma_theta / gamma_rho`` [px-equivalent],
+        and a zero-mean prior of std ``correction_prior_sigma`` on the corrections.
+        The association gate shrinks from ``point_gate`` to ``refine_gate`` over the iterations.
+        """
+        cfg = self.cfg
+        A = self.kin.nb_pose(q)
+        n_par = 6 + self.n_corr
+        steps = np.vstack((np.zeros(n_par), _FD_STEP * np.eye(n_par)))
+        theta_w = cfg.line_gamma_theta / cfg.line_gamma_rho if cfg.line_gamma_rho > 0 else 0.0
+        line_gate = (
+            cfg.line_gamma_rho * cfg.line_gate_rho + cfg.line_gamma_theta * cfg.line_gate_theta
+        )
+        gates = np.geomspace(
+            cfg.point_gate, min(cfg.refine_gate, cfg.point_gate), cfg.refine_iterations
+        )
+        for gate in gates:
+            E_b = self._perturb(np.broadcast_to(E, (n_par + 1, 4, 4)), A, steps[:, :6])
+            c_b = c[None, :] + steps[:, 6:]
+            view = self.markers_in_camera(E_b, c_b, q, jaw)
+            T_c_nb = view.T_c_nb
+            res, jac = [], []
+            n_points = 0
+            for offset, dets, lines in (
+                (0.0, obs.markers_left, obs.lines_left),
+                (self.cam.baseline, obs.markers_right, obs.lines_right),
+            ):
+                uv, vis = self.expected(view, offset, 0.0)  # any front-facing marker
+                if len(dets):
+                    s = np.linalg.norm(uv[:1, :, None, :] - dets[None, None], axis=3)
+                    s[~vis[:1]] = np.inf
+                    _, col = gated_assignment(s, gate)
+                    rows = np.flatnonzero(col[0] >= 0)
+                    n_points += rows.size
+                    res.append((uv[0, rows] - dets[col[0, rows]]).reshape(-1))
+                    jac.append(((uv[1:, rows] - uv[:1, rows]) / _FD_STEP).reshape(n_par, -1).T)
+                if cfg.use_lines and len(lines):
+                    pred, valid = shaft_lines(T_c_nb, self.model.shaft_radius, self.cam, offset)
+                    if not valid.all():
+                        continue
+                    d_rho = pred[:, :, None, 0] - lines[None, None, :, 0]
+                    d_th = np.angle(np.exp(1j * (pred[:, :, None, 1] - lines[None, None, :, 1])))
+                    s_l = cfg.line_gamma_rho * np.abs(d_rho) + cfg.line_gamma_theta * np.abs(d_th)
+                    _, col = gated_assignment(s_l[:1], line_gate)
+                    rows = np.flatnonzero(col[0] >= 0)
+                    for i in rows:
+                        j = col[0, i]
+                        r_i = np.array([d_rho[0, i, j], theta_w * d_th[0, i, j]])
+                        J_i = (
+                            np.stack((d_rho[1:, i, j], theta_w * d_th[1:, i, j]), axis=1)
+                            - r_i[None]
+                        ) / _FD_STEP
+                        res.append(r_i)
+                        jac.append(J_i.T)
+            if n_points < _GN_MIN_POINTS:
+                break
+            r, J = np.concatenate(res), np.vstack(jac)
+            # prior on the corrections (reading = truth, std correction_prior_sigma) in units of
+            # the 1-px residuals: it fixes the directions the markers cannot see (wrist yaw vs
+            # jaw when only one jaw's marker is visible)
+            r = np.concatenate((r, c / cfg.correction_prior_sigma))
+            J_prior = np.zeros((self.n_corr, n_par))
+            J_prior[:, 6:] = np.eye(self.n_corr) / cfg.correction_prior_sigma
+            J = np.vstack((J, J_prior))
+            H = J.T @ J
+            # Marquardt (scale-free) damping; the tiny ridge keeps unobserved parameters fixed
+            H += _GN_DAMPING * np.diag(np.diag(H)) + _GN_RIDGE * np.trace(H) * np.eye(n_par)
+            delta = -np.linalg.solve(H, J.T @ r)
+            if not np.all(np.isfinite(delta)):
+                break
+            E = self._perturb(E[None], A, delta[None, :6])[0]
+            c = c + delta[6:]
+        return E, c
+
+    def _per_joint(self, values: tuple[float, ...], name: str) -> FloatArray:
+        if len(values) != self.kin.n_out:
+            raise ConfigError(f"rcm_tracker.{name}", values, f"needs {self.kin.n_out} values")
+        return np.array(values, dtype=np.float64)
+
+    @staticmethod
+    def _check_scalar(value: Any, name: str) -> float:
+        try:
+            x = float(value)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"{name} must be a number, got {value!r}") from err
+        if not math.isfinite(x):
+            raise NonFiniteError(name, x)
+        return x
+
+
+#: Best-scoring marker hypotheses that get the Gauss-Newton refinement.
+_N_REFINED = 5
+
+
+def _kabsch_batch(src: FloatArray, dst: FloatArray) -> FloatArray:
+    """Rigid transforms (K, 4, 4) with ``dst ~ R src + t`` for point sets (K, m, 3) each."""
+    cs, cd = src.mean(axis=1), dst.mean(axis=1)
+    H = np.einsum("kmi,kmj->kij", src - cs[:, None], dst - cd[:, None])
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(np.einsum("kji,klj->kil", Vt, U)))
+    D = np.tile(np.eye(3), (len(src), 1, 1))
+    D[:, 2, 2] = d
+    R = np.einsum("kji,kjl,klm->kim", Vt, D, np.transpose(U, (0, 2, 1)))
+    T = np.tile(np.eye(4), (len(src), 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = cd - np.einsum("kij,kj->ki", R, cs)
+    return T
