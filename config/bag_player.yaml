@@ -34,6 +34,10 @@ rcm_bag_benchmark:
     joint_rate_hz: 200.0          # [Hz] measured_js and jaw/measured_js rate
     repeats: 3                    # [-] timed passes per mode (best reported)
     seed: 0                       # [-] rng seed of the image content
+    # --tracker: a mock PSM session (config/mock_psm.yaml) rendered and tracked offline
+    tracker_duration_s: 5.0       # [s] bag time
+    tracker_camera_rate_hz: 30.0  # [Hz] stereo frames
+    tracker_qdot: [0.05, 0.0, 0.0, 0.2, 0.0, 0.0]   # [rad/s, rad/s, m/s, rad/s, rad/s, rad/s] servo_jv
 
 # Offline tracking (rcm-replay BAG, no --rate). Topics, synchronisation, seed and the camera and
 # filter configs come from config/tracker_node.yaml (the live tracker's parameters); these add:

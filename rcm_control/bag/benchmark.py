@@ -83,11 +83,61 @@ def _use(m: BagMessage) -> None:
         np.asarray(m.msg.position, dtype=np.float64)
 
 
+def tracker_pass(settings: dict[str, Any], tmp: Path) -> None:
+    """Render a mock PSM session, track it offline, print speed and accuracy."""
+    from rcm_control.bag.offline import OfflineSettings, build_tracker, track_bag
+    from rcm_control.bag.synthetic import SessionSpec, record_mock_session
+    from rcm_control.camera import StereoCamera, load_hand_eye
+    from rcm_control.config import from_mapping
+    from rcm_control.kinematics import PsmKinematics
+    from rcm_control.mock_psm import MockPsm, MockPsmConfig
+    from rcm_control.tracking.render import RenderConfig, StereoRenderer
+
+    p = load_yaml("mock_psm", node="mock_psm")
+    kin = PsmKinematics.from_config(p["arm"], p["tool"])
+    names = {f for f in MockPsmConfig.__dataclass_fields__}
+    T_c_b, T_c_bminus = load_hand_eye(p["camera_config"])
+    arm = MockPsm(kin, from_mapping(MockPsmConfig, {k: p[k] for k in names}, "mock_psm"), T_c_b)
+    cam = StereoCamera.from_config(p["camera_config"])
+    renderer = StereoRenderer(kin, cam, RenderConfig.from_yaml(p["camera_config"]))
+    joint_hz = float(settings["joint_rate_hz"])
+    spec = SessionSpec(
+        start_ns=1_700_000_000 * _NS_PER_S,
+        steps=round(float(settings["tracker_duration_s"]) * joint_hz),
+        joint_period_ns=round(_NS_PER_S / joint_hz),
+        frame_every=max(1, round(joint_hz / float(settings["tracker_camera_rate_hz"]))),
+        qdot=tuple(settings["tracker_qdot"]),
+    )
+    s = OfflineSettings.from_config()
+    rng = np.random.default_rng(int(settings["seed"]))
+    t = time.perf_counter()
+    unc = record_mock_session(tmp / "session", arm, renderer, cam, T_c_bminus, s, spec, rng)
+    print(f"tracker bag: {len(unc)} stereo frames rendered in {time.perf_counter() - t:.2f} s")
+    kin2, tracker, frame = build_tracker()
+    t = time.perf_counter()
+    rep = track_bag(tmp / "session", tmp / "tracked", kin2, tracker, s, frame)
+    wall = time.perf_counter() - t
+    dur = spec.steps * spec.joint_period_ns / _NS_PER_S
+    gt = rep.vs_ground_truth
+    print(
+        f"offline tracking  : {rep.frames / wall:6.1f} frames/s, {dur / wall:5.2f}x real time "
+        f"({rep.tracked}/{rep.frames} tracked)"
+    )
+    if gt is not None:
+        print(
+            f"  tip error vs truth: median {gt.position_median_m * 1e3:.2f} mm "
+            f"(uncorrected {np.median(unc[:, 0]) * 1e3:.2f} mm), "
+            f"{np.degrees(gt.rotation_median_rad):.2f} deg "
+            f"(uncorrected {np.degrees(np.median(unc[:, 1])):.2f} deg)"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     settings = dict(load_yaml("bag_player", node="rcm_bag_benchmark"))
     ap = argparse.ArgumentParser(prog="python -m rcm_control.bag.benchmark")
     ap.add_argument("--duration", type=float, help="bag time to generate [s]")
     ap.add_argument("--keep", help="write the bag here (kept) instead of a temporary dir")
+    ap.add_argument("--tracker", action="store_true", help="also time offline tracking")
     args = ap.parse_args(argv)
     if args.duration is not None:
         settings["duration_s"] = args.duration
@@ -111,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"{label:18s}: {stats.messages / best:9.0f} msg/s, {size / best:7.0f} MiB/s, "
                 f"{dur / best:6.1f}x real time"
             )
+        if args.tracker:
+            tracker_pass(settings, Path(tmp))
     return 0
 
 

@@ -330,3 +330,32 @@ def track_bag(
     report.vs_recorded = _match(run.poses, run.recorded, slop_ns)
     (Path(output) / REPORT_FILE).write_text(yaml.safe_dump(report.as_dict(), sort_keys=False))
     return report
+
+
+def build_tracker(tracker_node: str = "tracker_node") -> tuple[PsmKinematics, Tracker, str]:
+    """The live tracker's setup from its node config: kinematics, seeded tracker, camera frame.
+
+    Returns:
+        ``(kin, tracker, left_camera_frame_id)``.
+
+    Raises:
+        ConfigError: a missing or invalid value in the configs it names.
+    """
+    from rcm_control.camera import StereoCamera, load_hand_eye
+    from rcm_control.config import require
+    from rcm_control.tracking.tracker import LumpedErrorTracker, TrackerConfig
+
+    where = f"{tracker_node}.rcm_tracker"
+    p = load_yaml(tracker_node, node="rcm_tracker")
+    kin = PsmKinematics.from_config(require(p, "arm", where), require(p, "tool", where))
+    camera = require(p, "camera_config", where)
+    cam = StereoCamera.from_config(camera)
+    _, T_c_bminus = load_hand_eye(camera)
+    tracker = LumpedErrorTracker(
+        kin,
+        cam,
+        TrackerConfig.from_yaml(require(p, "tracker_config", where)),
+        T_c_bminus,
+        np.random.default_rng(int(require(p, "seed", where))),
+    )
+    return kin, tracker, cam.frame_id("left")

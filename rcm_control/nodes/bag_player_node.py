@@ -6,8 +6,10 @@ with ``/clock`` (rosgraph_msgs/Clock) carrying bag time, so nodes started with
 (no re-serialization). Pacing runs on the steady clock; the schedule arithmetic is
 :class:`rcm_control.bag.replay.PlaybackSchedule`.
 
-``rcm-replay BAG`` (no ``--rate``) is the offline mode: a deterministic pass over the bag without
-DDS (:func:`rcm_control.bag.replay.replay`), printing per-topic counts and throughput.
+``rcm-replay BAG`` (no ``--rate``) is the offline mode, deterministic and without DDS: the
+tracker of ``config/tracker_node.yaml`` runs over the bag (:func:`rcm_control.bag.offline.track_bag`),
+its outputs go to a new bag ``BAG_replay`` with a report against the ground truth and the
+recorded tracker outputs. ``--check`` only decodes the bag and prints counts and throughput.
 
 Parameters: config/bag_player.yaml (``rcm_bag_player: ros__parameters:``); extra ``--ros-args``
 after the command are passed on.
@@ -16,9 +18,11 @@ after the command are passed on.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -30,6 +34,13 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from rcm_control.bag.offline import (
+    REPORT_FILE,
+    ErrorStats,
+    OfflineSettings,
+    build_tracker,
+    track_bag,
+)
 from rcm_control.bag.reader import BagMessage, BagReader
 from rcm_control.bag.replay import PlaybackSchedule, ReplayWindow, iter_window, replay
 from rcm_control.config import param
@@ -182,11 +193,16 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, help="replay this much bag time [s]")
     ap.add_argument("--loop", action="store_true", help="online: loop forever")
     ap.add_argument("--lenient", action="store_true", help="read truncated/damaged bags")
+    ap.add_argument("--check", action="store_true", help="offline: decode only, no tracker")
+    ap.add_argument("--output", help="offline: output bag (default BAG_replay)")
+    ap.add_argument(
+        "--tracker-config", default="tracker_node", help="offline: tracker node config file"
+    )
     return ap
 
 
-def offline(args: argparse.Namespace) -> int:
-    """Offline pass: decode every selected message in time order, print counts and speed."""
+def check(args: argparse.Namespace) -> int:
+    """Offline pass without the tracker: decode every selected message, print counts and speed."""
     window = ReplayWindow.from_yaml()
     if args.start is not None or args.duration is not None:
         window = ReplayWindow(args.start or 0.0, args.duration or 0.0)
@@ -207,10 +223,45 @@ def offline(args: argparse.Namespace) -> int:
     for topic, n in sorted(stats.counts.items()):
         print(f"{topic:45s} {n:8d}")
     speed = stats.duration_s / wall if wall > 0 else float("inf")
-    print(f"{stats.messages} messages, {stats.duration_s:.3f} s of bag time in {wall:.3f} s ")
+    print(f"{stats.messages} messages, {stats.duration_s:.3f} s of bag time in {wall:.3f} s")
     print(f"({stats.messages / wall:.0f} msg/s, {speed:.1f}x real time)")
     for p in stats.problems:
         print(f"problem: {p}", file=sys.stderr)
+    return 0
+
+
+def _print_errors(label: str, e: ErrorStats | None) -> None:
+    if e is None:
+        print(f"{label}: no reference in the bag")
+        return
+    print(
+        f"{label} ({e.matched} poses): position mean {e.position_mean_m * 1e3:.2f} mm, "
+        f"median {e.position_median_m * 1e3:.2f} mm, p95 {e.position_p95_m * 1e3:.2f} mm; "
+        f"rotation mean {math.degrees(e.rotation_mean_rad):.2f} deg, "
+        f"p95 {math.degrees(e.rotation_p95_rad):.2f} deg"
+    )
+
+
+def track(args: argparse.Namespace) -> int:
+    """Offline tracking: run the tracker over the bag, write the output bag and the report."""
+    out = Path(args.output) if args.output else Path(str(Path(args.bag)).rstrip("/") + "_replay")
+    t0 = time.perf_counter()
+    try:
+        kin, tracker, frame = build_tracker(args.tracker_config)
+        settings = OfflineSettings.from_config(args.tracker_config)
+        rep = track_bag(args.bag, out, kin, tracker, settings, frame, strict=not args.lenient)
+    except RcmError as err:
+        print(f"rcm-replay: {err}", file=sys.stderr)
+        return 1
+    wall = time.perf_counter() - t0
+    span = (rep.last_ns - rep.first_ns) / 1e9
+    print(f"{out}: {rep.tracked} tracked, {rep.lost} lost of {rep.frames} stereo pairs")
+    print(f"skipped (no fresh measured_js): {rep.skipped_no_joint_state}, errors: {rep.errors}")
+    _print_errors("vs ground truth", rep.vs_ground_truth)
+    _print_errors("vs recorded tracker", rep.vs_recorded)
+    speed = span / wall if wall > 0 else float("inf")
+    print(f"{span:.2f} s of bag time in {wall:.2f} s ({speed:.2f}x real time)")
+    print(f"report: {out / REPORT_FILE}")
     return 0
 
 
@@ -218,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     args = _parser().parse_args(remove_ros_args(argv)[1:])
     if args.rate is None:
-        return offline(args)
+        return check(args) if args.check else track(args)
     overrides = [
         Parameter("bag", Parameter.Type.STRING, args.bag),
         Parameter("rate", Parameter.Type.DOUBLE, float(args.rate)),

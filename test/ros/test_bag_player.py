@@ -130,10 +130,10 @@ def test_rcm_replay_online_process(ros_context, executor, spin_until, bag, domai
 
 
 def test_rcm_replay_offline(bag, capsys):
-    assert replay_main(["rcm-replay", str(bag)]) == 0
+    assert replay_main(["rcm-replay", str(bag), "--check"]) == 0
     out = capsys.readouterr().out
     assert f"{N_JS + N_IMG} messages" in out and "x real time" in out
-    assert replay_main(["rcm-replay", str(bag / "missing")]) == 1
+    assert replay_main(["rcm-replay", str(bag / "missing"), "--check"]) == 1
 
 
 def rclpy_node(ctx, name, **kw):
