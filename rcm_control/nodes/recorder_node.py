@@ -151,13 +151,17 @@ class RecorderNode(Node):
             mode == "auto"
             and any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
         )
+        # latched topics (every publisher transient-local): subscribe so, to get their history
+        latched = bool(infos) and all(
+            i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos
+        )
+        reliability = ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
+        durability = DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE
         qos = QoSProfile(
             history=HistoryPolicy.KEEP_LAST,
             depth=self.params.qos_depth,
-            reliability=ReliabilityPolicy.BEST_EFFORT
-            if best_effort
-            else ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.VOLATILE,
+            reliability=reliability,
+            durability=durability,
         )
         self.counts[topic] = 0
         self._subs[topic] = self.create_subscription(

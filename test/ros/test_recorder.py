@@ -179,3 +179,39 @@ def test_sigkill_loses_at_most_the_last_flush(domain_id, tmp_path):
     assert repair(bag).message_count == recovered
     with RosbagsReader(bag) as rr:
         assert sum(1 for _ in rr.messages()) >= on_disk
+
+
+def test_latched_and_best_effort_topics(ros_context, executor, spin_until, tmp_path):
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import CameraInfo, JointState
+
+    pub_node = Node("latched_publisher", context=ros_context)
+    executor.add_node(pub_node)
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    info_pub = pub_node.create_publisher(CameraInfo, "/endoscope/left/camera_info", latched)
+    info_pub.publish(CameraInfo(width=640, height=512))  # before the recorder exists
+    fast = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    js_pub = pub_node.create_publisher(JointState, JS, fast)
+    rec = RecorderNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("output_dir", Parameter.Type.STRING, str(tmp_path)),
+            Parameter("bag_name", Parameter.Type.STRING, "latched"),
+            Parameter("topics", Parameter.Type.STRING_ARRAY, ["/endoscope/left/camera_info", JS]),
+            Parameter("discovery_period_s", Parameter.Type.DOUBLE, 0.05),
+        ],
+    )
+    executor.add_node(rec)
+    assert spin_until(executor, lambda: len(rec.recorded_topics) == 2, 10)
+    assert spin_until(executor, lambda: js_pub.get_subscription_count() > 0, 10)
+    assert spin_until(executor, lambda: rec.counts["/endoscope/left/camera_info"] == 1, 10)
+    for i in range(5):
+        js_pub.publish(JointState(name=["a"], position=[float(i)]))
+    assert spin_until(executor, lambda: rec.counts[JS] >= 1, 10)  # best effort: matched
+    rec.close()
+    (info,) = [
+        m.msg
+        for m in BagReader(tmp_path / "latched").open().messages(["/endoscope/left/camera_info"])
+    ]
+    assert (info.width, info.height) == (640, 512)
