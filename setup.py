@@ -51,6 +51,7 @@ setup(
         "console_scripts": [
             "rcm-kinematics-demo = rcm_control.examples.lumped_error_demo:main",
             "rcm-kinematics-bench = rcm_control.examples.kinematics_bench:main",
+            "rcm-benchmark = rcm_control.sim.cli:main",
             "rcm-recorder = rcm_control.nodes.recorder_node:main",
             "rcm-replay = rcm_control.nodes.bag_player_node:main",
             "rcm-bag = rcm_control.bag.cli:main",

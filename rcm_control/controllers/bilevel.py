@@ -1,0 +1,111 @@
+r"""Full-chain bilevel resolved-rate control (paper eqs. 14-18).
+
+High level: with the tool-tip error :math:`v_n` (eq. 14, body frame of the tip),
+:math:`A = [Ad^n_{n_b}] \tilde D` (6 x 4: the tip twist produced by a linear+roll twist of link
+n_b, eq. 15), the true in-view Jacobian :math:`J = J^{n_b}_n` (6 x (n - n_b)) and the projector
+:math:`N = I - J J^{\dagger}` onto the directions the in-view chain cannot produce, eq. 17 reads
+
+.. math:: \hat v_{n_b} = \arg\min_{x} \| v_n - A x - J J^{\dagger} (v_n - A x) \|
+   = \arg\min_x \| N v_n - N A x \|.
+
+Its minimum-norm solution is :math:`\hat v_{n_b} = (N A)^{\dagger} N v_n = (N A)^{\dagger} v_n`
+(N is a symmetric idempotent whose range contains that of N A, so
+:math:`(NA)^{\dagger} N = (NA)^{\dagger}`). Special cases: no in-view joints gives
+:math:`A^{\dagger} v_n`; a 6-DoF in-view chain gives N = 0 and :math:`\hat v_{n_b} = 0`. Then eq.
+15 gives the in-view objective :math:`\hat v^{n_b}_n = v_n - A \hat v_{n_b}`, the out-of-view law
+(eq. 13) runs on :math:`\hat v_{n_b}` and the in-view law (eq. 16) is
+:math:`\dot q_{n_b+1:n} = -\frac{\alpha}{dt} J^{\dagger} \hat v^{n_b}_n`. Their predicted tip
+twists add up to :math:`-\frac{\alpha}{dt}` times the part of :math:`v_n` the whole chain can
+produce, so under-actuated in-view chains (a 5-DoF tool) work unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.controllers.base import BatchOutput, Controller, ImaginaryChain
+from rcm_control.controllers.resolved_rate import (
+    body_error,
+    d_matrix,
+    out_of_view_rates,
+    out_of_view_step,
+)
+from rcm_control.linalg import adjoint_batch, inverse_batch, pinv_batch
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def bilevel_split(
+    A: FloatArray, J_in: FloatArray, v_n: FloatArray, rcond: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Eqs. 15 and 17 in closed form (see the module docstring).
+
+    Args:
+        A: (B, 6, 4) ``Ad^n_{n_b} D~``.
+        J_in: (B, 6, m) in-view body Jacobian of the tip (m may be 0).
+        v_n: (B, 6) tip error twist.
+        rcond: relative singular-value cut-off of the pseudo-inverses.
+
+    Returns:
+        ``(v_hat_nb (B, 4), v_hat_in (B, 6), J_in_pinv (B, m, 6))``.
+    """
+    B = v_n.shape[0]
+    J_pinv = pinv_batch(J_in, rcond) if J_in.shape[2] else np.zeros((B, 0, 6))
+    N = np.eye(6) - J_in @ J_pinv
+    v_hat = np.einsum("bij,bj->bi", pinv_batch(N @ A, rcond), v_n)
+    v_in = v_n - np.einsum("bij,bj->bi", A, v_hat)
+    return v_hat, v_in, J_pinv
+
+
+def bilevel_rates(
+    ctrl: Controller, chain: ImaginaryChain, q_paper: FloatArray, v_n: FloatArray, gain: float
+) -> FloatArray:
+    """Joint rates (B, n) of the bilevel law for tip errors ``v_n`` (B, 6); gain = alpha/dt."""
+    kin, links = ctrl.kin, chain.frames.links
+    T_bplus_nb, T_bplus_tip = links[:, kin.n_out], chain.frames.tip
+    T_tip_nb = inverse_batch(T_bplus_tip) @ T_bplus_nb
+    A = adjoint_batch(T_tip_nb) @ d_matrix(q_paper, ctrl.config.min_lever_m)
+    J_in = ctrl.chain.jacobian(links, T_bplus_tip, kin.n)[:, :, kin.n_out :]
+    v_hat, v_in, J_pinv = bilevel_split(A, J_in, v_n, ctrl.config.pinv_rcond)
+    qdot = np.empty((v_n.shape[0], kin.n))
+    qdot[:, : kin.n_out] = out_of_view_rates(q_paper, v_hat, gain, ctrl.config.min_lever_m)
+    qdot[:, kin.n_out :] = -gain * np.einsum("bij,bj->bi", J_pinv, v_in)
+    return qdot
+
+
+class ResolvedRateController(Controller):
+    """The paper's RR controller on the tracked imaginary chain.
+
+    Bilevel on the tool tip (``chain="full"``) or eq. 13 on link n_b (``chain="out_of_view"``).
+    """
+
+    name = "rr"
+
+    def step_batch(
+        self,
+        q_read: FloatArray,
+        T_bminus_bplus: FloatArray,
+        in_view_correction: FloatArray,
+        T_c_goal: FloatArray,
+        dt: float,
+    ) -> BatchOutput:
+        """One command per episode (see :meth:`Controller.step_batch`)."""
+        chain = self.imaginary_chain(q_read, T_bminus_bplus, in_view_correction)
+        return rr_step(self, chain, T_c_goal, dt)
+
+
+def rr_step(
+    ctrl: Controller, chain: ImaginaryChain, T_c_goal: FloatArray, dt: float
+) -> BatchOutput:
+    """Resolved-rate command of ``ctrl``: eq. 13 (out-of-view chain) or the bilevel law (full)."""
+    if ctrl.out_of_view:
+        return out_of_view_step(ctrl, chain, T_c_goal, dt)
+    T_c_tip = chain.T_c_bplus @ chain.frames.tip
+    v_n, e_c = body_error(T_c_tip, T_c_goal)
+    qdot = bilevel_rates(
+        ctrl, chain, ctrl.chain.paper_coordinates(chain.q), v_n, ctrl.config.alpha / dt
+    )
+    return BatchOutput(
+        qdot, np.linalg.norm(e_c[:, :3], axis=1), np.linalg.norm(e_c[:, 3:], axis=1)
+    )

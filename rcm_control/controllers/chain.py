@@ -1,0 +1,142 @@
+r"""Vectorised forward kinematics and body Jacobians of a :class:`PsmKinematics` chain.
+
+The controllers and the simulator step thousands of episodes at once, so they need FK and
+Jacobians over a leading batch axis, which Pinocchio does not offer. :class:`BatchChain` is built
+from the same modified-DH rows as the Pinocchio model (``JointSpec.placement``) and is tested
+against it to 1e-12. Joint ``i`` (1-based) turns about, or slides along, the z axis of frame
+``link<i>``, whose origin lies on that axis, so the body Jacobian column of a frame F is
+
+.. math:: J_i = \begin{bmatrix} R_F^T (z_i \times (p_F - o_i)) \\ R_F^T z_i \end{bmatrix}
+   \text{ (revolute)}, \qquad \begin{bmatrix} R_F^T z_i \\ 0 \end{bmatrix} \text{ (prismatic)}.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.exceptions import ConfigError, ShapeError
+from rcm_control.kinematics import PsmKinematics
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Index of the insertion joint and of the roll joint in the out-of-view chain (paper order).
+PITCH, INSERTION, ROLL = 1, 2, 3
+
+
+@dataclass(frozen=True)
+class ChainFrames:
+    """FK of a batch of configurations.
+
+    Attributes:
+        links: (B, n + 1, 4, 4) poses of link0..link n in the base frame.
+        tip: (B, 4, 4) pose of the tool tip in the base frame.
+    """
+
+    links: FloatArray
+    tip: FloatArray
+
+
+class BatchChain:
+    """Batched FK/Jacobians for one kinematic model (the read chain or the true chain).
+
+    Args:
+        kin: the model; the out-of-view chain must be the paper's yaw, pitch, insertion, roll.
+
+    Raises:
+        ConfigError: the out-of-view chain is not (revolute, revolute, prismatic, revolute).
+    """
+
+    def __init__(self, kin: PsmKinematics) -> None:
+        types = tuple(j.type for j in kin.joints[: kin.n_out])
+        if types != ("revolute", "revolute", "prismatic", "revolute"):
+            raise ConfigError(
+                "kinematics.n_out_of_view",
+                kin.n_out,
+                f"out-of-view joint types {types} are not "
+                "(revolute, revolute, prismatic, revolute) as the paper's decomposition needs",
+            )
+        self.kin = kin
+        self.n, self.n_out, self.n_in = kin.n, kin.n_out, kin.n_in
+        self.placements = np.array([j.placement() for j in kin.joints])  # (n, 4, 4)
+        self.prismatic = np.array(kin.is_prismatic)
+        self.tooltip = np.array(kin.tooltip_offset)
+        self.shaft_offset = kin.shaft_offset
+
+    def check_batch(self, q: FloatArray, name: str = "q") -> FloatArray:
+        """Validate a (B, n) batch of joint vectors.
+
+        Raises:
+            ShapeError: wrong shape.
+        """
+        arr = np.asarray(q, dtype=np.float64)
+        if arr.ndim != 2 or arr.shape[1] != self.n:
+            raise ShapeError(name, (-1, self.n), arr.shape)
+        return arr
+
+    def forward(self, q: FloatArray, upto: int | None = None) -> ChainFrames:
+        """FK of joints 1..``upto`` (default all) for a batch ``q`` (B, n).
+
+        Returns:
+            Link poses (B, upto + 1, 4, 4); ``tip`` is only meaningful when ``upto == n``.
+        """
+        m = self.n if upto is None else upto
+        B = q.shape[0]
+        links = np.empty((B, m + 1, 4, 4))
+        links[:, 0] = np.eye(4)
+        for i in range(m):
+            M = self.placements[i]
+            A = np.empty((B, 4, 4))
+            if self.prismatic[i]:
+                A[:] = M
+                A[:, :, 3] += q[:, i, None] * M[:, 2]
+            else:
+                c, s = np.cos(q[:, i])[:, None], np.sin(q[:, i])[:, None]
+                A[:, :, 0] = c * M[:, 0] + s * M[:, 1]
+                A[:, :, 1] = c * M[:, 1] - s * M[:, 0]
+                A[:, :, 2] = M[:, 2]
+                A[:, :, 3] = M[:, 3]
+            links[:, i + 1] = links[:, i] @ A
+        tip = links[:, m] @ self.tooltip
+        return ChainFrames(links, tip)
+
+    def jacobian(self, links: FloatArray, T_base_frame: FloatArray, joints: int) -> FloatArray:
+        """Body Jacobian (B, 6, joints) of a frame w.r.t. joints 1..``joints``.
+
+        Args:
+            links: (B, >= joints + 1, 4, 4) link poses from :meth:`forward`.
+            T_base_frame: (B, 4, 4) pose of the frame (on the chain after those joints).
+            joints: how many leading joints.
+        """
+        z = links[:, 1 : joints + 1, :3, 2]  # (B, k, 3) joint axes in the base frame
+        o = links[:, 1 : joints + 1, :3, 3]
+        p = T_base_frame[:, None, :3, 3]
+        v = np.where(self.prismatic[None, :joints, None], z, np.cross(z, p - o))
+        w = np.where(self.prismatic[None, :joints, None], 0.0, z)
+        Rt = np.swapaxes(T_base_frame[:, :3, :3], -1, -2)
+        J = np.empty((links.shape[0], 6, joints))
+        J[:, :3] = Rt @ np.swapaxes(v, -1, -2)
+        J[:, 3:] = Rt @ np.swapaxes(w, -1, -2)
+        return J
+
+    def world_jacobian(
+        self, links: FloatArray, T_base_frame: FloatArray, joints: int
+    ) -> FloatArray:
+        """Base-aligned Jacobian (B, 6, joints) (Pinocchio ``LOCAL_WORLD_ALIGNED``).
+
+        Rows: velocity of the frame origin and angular velocity, both in the base frame.
+        """
+        z = links[:, 1 : joints + 1, :3, 2]
+        o = links[:, 1 : joints + 1, :3, 3]
+        p = T_base_frame[:, None, :3, 3]
+        v = np.where(self.prismatic[None, :joints, None], z, np.cross(z, p - o))
+        w = np.where(self.prismatic[None, :joints, None], 0.0, z)
+        return np.concatenate((np.swapaxes(v, -1, -2), np.swapaxes(w, -1, -2)), axis=1)
+
+    def paper_coordinates(self, q: FloatArray) -> FloatArray:
+        """Batched :meth:`PsmKinematics.paper_coordinates`: (B, 4) with q3 = RCM-to-link-4 [m]."""
+        qp = np.array(q[:, : self.n_out])
+        qp[:, INSERTION] += self.shaft_offset
+        return qp

@@ -1,0 +1,143 @@
+"""``rcm-benchmark``: run the Section V-A simulation study and write its report.
+
+Example: ``rcm-benchmark --study both --jobs 2 --out bench`` writes ``bench/results.csv``,
+``bench/summary.md`` and ``bench/error_vs_level.png``; ``--quick`` runs a small version.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from rcm_control.exceptions import RcmError
+from rcm_control.sim.benchmark import (
+    ReportConfig,
+    plan,
+    plot_error_vs_level,
+    run_benchmark,
+    write_csv,
+    write_summary,
+)
+from rcm_control.sim.protocol import STUDIES, ProtocolConfig
+
+
+def parse_levels(text: str) -> list[float]:
+    """``"0,33.3,100"`` -> [0.0, 33.3, 100.0] (percent of e_max, each in [0, 100])."""
+    try:
+        levels = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(
+            f"--levels: not a comma-separated list of numbers: {text!r}"
+        ) from err
+    if not levels or any(not 0.0 <= x <= 100.0 for x in levels):
+        raise argparse.ArgumentTypeError(f"--levels: percents must lie in [0, 100]: {text!r}")
+    return levels
+
+
+def build_parser(proto: ProtocolConfig) -> argparse.ArgumentParser:
+    """The command-line interface."""
+    names = [m.name for m in proto.methods]
+    p = argparse.ArgumentParser(prog="rcm-benchmark", description=__doc__.splitlines()[0])
+    p.add_argument("--study", choices=[*STUDIES, "both"], default="both")
+    p.add_argument(
+        "--controllers", default=",".join(names), help=f"comma-separated subset of {names}"
+    )
+    p.add_argument(
+        "--levels",
+        type=parse_levels,
+        default=None,
+        help="percents of e_max (default: the protocol's levels)",
+    )
+    p.add_argument(
+        "--episodes", type=int, default=None, help=f"episodes per level (default {proto.episodes})"
+    )
+    p.add_argument("--seed", type=int, default=proto.seed)
+    p.add_argument("--jobs", type=int, default=1, help="worker processes")
+    p.add_argument("--quick", action="store_true", help="few episodes at the table levels only")
+    p.add_argument(
+        "--tool",
+        default=None,
+        help="tool config (config/tool/<name>.yaml), default from kinematics.yaml",
+    )
+    p.add_argument("--out", type=Path, default=Path("benchmark_out"))
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``rcm-benchmark``."""
+    try:
+        proto = ProtocolConfig.from_yaml()
+        rep = ReportConfig.from_yaml()
+    except RcmError as err:
+        print(f"rcm-benchmark: {err}", file=sys.stderr)
+        return 2
+    args = build_parser(proto).parse_args(argv)
+    methods = [m.strip() for m in args.controllers.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in {x.name for x in proto.methods}]
+    if unknown or not methods:
+        print(
+            f"rcm-benchmark: unknown --controllers {unknown or args.controllers}", file=sys.stderr
+        )
+        return 2
+    studies = list(STUDIES) if args.study == "both" else [args.study]
+    episodes = (
+        args.episodes
+        if args.episodes is not None
+        else (rep.quick_episodes if args.quick else proto.episodes)
+    )
+    levels = args.levels or (
+        list(rep.quick_levels_percent) if args.quick else list(proto.grid_levels_percent())
+    )
+    if episodes < 1 or args.jobs < 1:
+        print("rcm-benchmark: --episodes and --jobs must be >= 1", file=sys.stderr)
+        return 2
+    items = plan(
+        studies,
+        methods,
+        levels,
+        episodes,
+        args.seed,
+        args.jobs,
+        rep.min_chunk_episodes,
+        tool=args.tool,
+    )
+    total = len(studies) * len(methods) * len(levels) * episodes
+    bar = tqdm(total=total, unit="ep", disable=args.no_progress, desc="rcm-benchmark")
+    try:
+        result = run_benchmark(items, args.jobs, progress=bar.update)
+    except RcmError as err:
+        print(f"rcm-benchmark: {err}", file=sys.stderr)
+        return 2
+    finally:
+        bar.close()
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_csv(result.rows, args.out / "results.csv")
+    command = "rcm-benchmark " + " ".join(
+        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
+    )
+    header = [
+        f"Command: `{command}` (seed {args.seed}, {episodes} episodes per level, {len(levels)} levels, "
+        f"studies {', '.join(studies)}, methods {', '.join(methods)}"
+        f"{', tool ' + args.tool if args.tool else ''}).",
+        "",
+        f"Run: {len(result.rows)} episodes, {result.controller_steps} controller steps "
+        f"in {result.wall_time_s:.1f} s "
+        f"on {args.jobs} process(es): {result.steps_per_second:,.0f} controller steps/s.",
+    ]
+    write_summary(result.rows, proto, rep, args.out / "summary.md", header)
+    plot_error_vs_level(result.rows, proto, args.out / "error_vs_level.png")
+    print(
+        f"{len(result.rows)} episodes, {result.controller_steps} controller steps "
+        f"in {result.wall_time_s:.1f} s: "
+        f"{result.steps_per_second:,.0f} controller steps/s -> {args.out}/"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,397 @@
+"""The simulation protocol of paper Section V-A: episode sampling, batched rollout, metrics.
+
+Two studies: ``out_of_view`` (goal = link n_b pose, joints 1..n_b controlled) and ``full`` (goal
+= tool-tip pose, all joints). Per episode, true start and end configurations give the start and
+end poses by FK of the true chain, so the goals are reachable; the out-of-view readings carry a
+constant bias ``e = +-level * e_max`` (a seeded random sign per joint), and both the true and the
+read joints of the start and end configurations lie inside the (sampling) joint limits. During
+``steps`` control steps the goal moves from the start to the end pose (position linear,
+orientation slerp) over the first ``goal_steps`` and then holds; an episode ends early once the
+true pose is within the convergence tolerances of the final goal.
+
+Step k (k = 0..steps-1): goal ``s = min((k + 1) / goal_steps, 1)``; the oracle gives the exact
+lumped transform of the current joints; the controller's command passes the safety stage; the
+plant integrates it for ``dt``; the tracking error is the true pose against the step's goal.
+Metrics: final errors (at convergence or at the last step), RMS tracking errors over the steps
+run, converged flag, steps used.
+
+Every episode's sample depends only on (seed, study, level, episode), so any split of the work
+over processes gives the same results.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.config import load_yaml, require
+from rcm_control.controllers import ControllerConfig, make_controller
+from rcm_control.controllers.chain import BatchChain
+from rcm_control.exceptions import ConfigError
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.linalg import (
+    interpolate_batch,
+    position_orientation_error_batch,
+)
+from rcm_control.safety import SafetyLimits, make_safe_batch
+from rcm_control.sim.oracle import exact_lumped_batch
+from rcm_control.sim.plant import integrate_joints
+from rcm_control.validation import require_range
+
+FloatArray = npt.NDArray[np.float64]
+
+STUDIES = ("out_of_view", "full")
+#: Integer key of a level in the seed: level percent * this.
+_LEVEL_KEY_SCALE = 1000
+#: Levels [%] closer than this are the same level; sampling intervals may be empty by this much [rad, m].
+_LEVEL_TOL, _BOUND_TOL = 1e-9, 1e-12
+
+
+@dataclass(frozen=True)
+class Method:
+    """A compared method: a controller name plus IK overrides, and its label in the tables."""
+
+    name: str
+    controller: str
+    label: str
+    ik_overrides: tuple[tuple[str, Any], ...] = ()
+
+    def config(self, base: ControllerConfig, study: str) -> ControllerConfig:
+        """Controller settings of this method in ``study``."""
+        ik = (
+            dataclasses.replace(base.ik, **dict(self.ik_overrides))
+            if self.ik_overrides
+            else base.ik
+        )
+        return dataclasses.replace(base, chain=study, ik=ik)
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """Every number of the protocol (``config/benchmark.yaml``; units in the field names)."""
+
+    episodes: int
+    levels: int
+    table_levels_percent: tuple[float, ...]
+    add_table_levels: bool
+    threshold_percent: float
+    e_max: tuple[float, ...]  # (n_b,) [rad, rad, m, rad]
+    steps: int
+    goal_steps: int
+    dt_s: float
+    converged_position_m: float
+    converged_rotation_rad: float
+    seed: int
+    converged_median_mm: float
+    converged_median_deg: float
+    insertion_lower_m: float
+    roll_range_rad: tuple[float, float]
+    in_view_range_fraction: float
+    T_c_b: FloatArray
+    methods: tuple[Method, ...]
+    paper: dict[str, Any]
+
+    @classmethod
+    def from_yaml(cls, name: str = "benchmark") -> ProtocolConfig:
+        """Load and validate ``config/<name>.yaml``.
+
+        Raises:
+            ConfigError: a value is missing or out of range.
+        """
+        data = load_yaml(name)
+        p = require(data, "protocol", name)
+        s = require(data, "sampling", name)
+        cam = require(data, "camera", name)
+        em = require(p, "e_max", "protocol")
+
+        def integer(key: str, lo: int) -> int:
+            v = require(p, key, "protocol")
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ConfigError(f"protocol.{key}", v, f"must be an integer >= {lo}")
+            return v
+
+        def num(
+            d: dict[str, Any], where: str, key: str, lo: float | None = None, **kw: Any
+        ) -> float:
+            return require_range(f"{where}.{key}", require(d, key, where), lo, **kw)
+
+        e_max = (
+            math.radians(num(em, "protocol.e_max", "yaw_deg", 0.0)),
+            math.radians(num(em, "protocol.e_max", "pitch_deg", 0.0)),
+            num(em, "protocol.e_max", "insertion_m", 0.0),
+            math.radians(num(em, "protocol.e_max", "roll_deg", 0.0)),
+        )
+        roll = tuple(float(x) for x in require(s, "roll_range_rad", "sampling"))
+        if len(roll) != 2 or roll[0] >= roll[1]:
+            raise ConfigError(
+                "sampling.roll_range_rad", roll, "must be [lower, upper], lower < upper"
+            )
+        pos = np.array(require(cam, "position_m", "camera"), dtype=np.float64)
+        rpy = np.array(require(cam, "rpy_rad", "camera"), dtype=np.float64)
+        if pos.shape != (3,) or rpy.shape != (3,) or not np.isfinite([*pos, *rpy]).all():
+            raise ConfigError("camera", cam, "position_m and rpy_rad must be 3 finite numbers")
+        methods = []
+        for mname, m in require(data, "methods", name).items():
+            m = dict(m)
+            ctrl = str(require(m, "controller", f"methods.{mname}"))
+            label = str(m.pop("label", mname))
+            m.pop("controller")
+            methods.append(Method(str(mname), ctrl, label, tuple(sorted(m.items()))))
+        steps, goal_steps = integer("steps", 1), integer("goal_steps", 1)
+        if goal_steps > steps:
+            raise ConfigError("protocol.goal_steps", goal_steps, f"must be <= steps={steps}")
+        add = require(p, "add_table_levels", "protocol")
+        if not isinstance(add, bool):
+            raise ConfigError("protocol.add_table_levels", add, "must be true or false")
+        return cls(
+            episodes=integer("episodes", 1),
+            levels=integer("levels", 2),
+            table_levels_percent=tuple(
+                require_range("protocol.table_levels_percent", x, 0.0, 100.0)
+                for x in require(p, "table_levels_percent", "protocol")
+            ),
+            add_table_levels=add,
+            threshold_percent=num(p, "protocol", "threshold_percent", 0.0),
+            e_max=e_max,
+            steps=steps,
+            goal_steps=goal_steps,
+            dt_s=num(p, "protocol", "dt_s", 0.0, lo_open=True),
+            converged_position_m=1e-3
+            * num(p, "protocol", "converged_position_mm", 0.0, lo_open=True),
+            converged_rotation_rad=math.radians(
+                num(p, "protocol", "converged_rotation_deg", 0.0, lo_open=True)
+            ),
+            seed=integer("seed", 0),
+            converged_median_mm=num(p, "protocol", "converged_median_mm", 0.0, lo_open=True),
+            converged_median_deg=num(p, "protocol", "converged_median_deg", 0.0, lo_open=True),
+            insertion_lower_m=num(s, "sampling", "insertion_lower_m", 0.0),
+            roll_range_rad=(roll[0], roll[1]),
+            in_view_range_fraction=num(s, "sampling", "in_view_range_fraction", 0.0, hi=1.0),
+            T_c_b=_pose_from_rpy(pos, rpy),
+            methods=tuple(methods),
+            paper=dict(data.get("paper") or {}),
+        )
+
+    def grid_levels_percent(self) -> tuple[float, ...]:
+        """The protocol's levels [%]: 100 (i - 1) / (levels - 1), plus the table levels if asked."""
+        grid = [100.0 * i / (self.levels - 1) for i in range(self.levels)]
+        if self.add_table_levels:
+            grid += [
+                x for x in self.table_levels_percent if min(abs(x - g) for g in grid) > _LEVEL_TOL
+            ]
+        return tuple(sorted(grid))
+
+    def method(self, name: str) -> Method:
+        """The method called ``name``.
+
+        Raises:
+            ConfigError: unknown method.
+        """
+        for m in self.methods:
+            if m.name == name:
+                return m
+        raise ConfigError(
+            "methods", name, f"unknown method (known: {[m.name for m in self.methods]})"
+        )
+
+
+def _pose_from_rpy(p: FloatArray, rpy: FloatArray) -> FloatArray:
+    r, pi, y = rpy
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(pi),
+        math.sin(pi),
+        math.cos(y),
+        math.sin(y),
+    )
+    T = np.eye(4)
+    T[:3, :3] = [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+    T[:3, 3] = p
+    return T
+
+
+@dataclass(frozen=True)
+class Episodes:
+    """A batch of E episodes of one study.
+
+    Attributes:
+        level_percent: (E,) error level [%].
+        index: (E,) episode number within its level.
+        q_start, q_end: (E, n) true start and end joints.
+        bias: (E, n) reading bias (``q_read = q_true - bias``; zero on in-view joints).
+    """
+
+    level_percent: FloatArray
+    index: npt.NDArray[np.intp]
+    q_start: FloatArray
+    q_end: FloatArray
+    bias: FloatArray
+
+
+def sampling_bounds(
+    kin: PsmKinematics, proto: ProtocolConfig, study: str
+) -> tuple[FloatArray, FloatArray]:
+    """Per-joint sampling bounds (n,) [rad, m] before the error-dependent intersection."""
+    lo, hi = np.array(kin.lower, dtype=np.float64), np.array(kin.upper, dtype=np.float64)
+    lo[kin.insertion_index] = max(lo[kin.insertion_index], proto.insertion_lower_m)
+    roll = kin.n_out - 1
+    lo[roll], hi[roll] = (
+        max(lo[roll], proto.roll_range_rad[0]),
+        min(hi[roll], proto.roll_range_rad[1]),
+    )
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    f = proto.in_view_range_fraction
+    lo[kin.n_out :] = mid[kin.n_out :] - f * half[kin.n_out :]
+    hi[kin.n_out :] = mid[kin.n_out :] + f * half[kin.n_out :]
+    if study == "out_of_view":
+        lo[kin.n_out :] = hi[kin.n_out :] = 0.0
+    return lo, hi
+
+
+def make_episodes(
+    kin: PsmKinematics,
+    proto: ProtocolConfig,
+    study: str,
+    levels_percent: list[float] | tuple[float, ...],
+    episodes: int | None = None,
+) -> Episodes:
+    """Sample the episodes of ``study`` at the given levels [%] (seeded per level and episode).
+
+    Raises:
+        ConfigError: unknown study, or no joint value keeps both true and read inside the limits.
+    """
+    if study not in STUDIES:
+        raise ConfigError("study", study, f"must be one of {STUDIES}")
+    n_ep = proto.episodes if episodes is None else episodes
+    lo, hi = sampling_bounds(kin, proto, study)
+    e_max = np.array(proto.e_max)
+    rows: dict[str, list[Any]] = {k: [] for k in ("level", "index", "q0", "q1", "bias")}
+    for level in levels_percent:
+        lvl = require_range("level_percent", level, 0.0, 100.0)
+        for ep in range(n_ep):
+            ss = np.random.SeedSequence(
+                [proto.seed, STUDIES.index(study), round(lvl * _LEVEL_KEY_SCALE), ep]
+            )
+            rng = np.random.default_rng(ss)
+            e = rng.choice([-1.0, 1.0], size=kin.n_out) * (lvl / 100.0) * e_max
+            a, b = lo.copy(), hi.copy()
+            # read = true - e inside [lo, hi]  <=>  true inside [lo + e, hi + e]
+            a[: kin.n_out] = np.maximum(lo[: kin.n_out], lo[: kin.n_out] + e)
+            b[: kin.n_out] = np.minimum(hi[: kin.n_out], hi[: kin.n_out] + e)
+            if np.any(a > b + _BOUND_TOL):
+                j = int(np.flatnonzero(a > b + _BOUND_TOL)[0])
+                raise ConfigError(
+                    "protocol.e_max",
+                    proto.e_max,
+                    f"joint {kin.joint_names[j]} has no valid value at {lvl}%",
+                )
+            b = np.maximum(a, b)
+            bias = np.zeros(kin.n)
+            bias[: kin.n_out] = e
+            rows["level"].append(lvl)
+            rows["index"].append(ep)
+            rows["q0"].append(rng.uniform(a, b))
+            rows["q1"].append(rng.uniform(a, b))
+            rows["bias"].append(bias)
+    return Episodes(
+        np.array(rows["level"], dtype=np.float64),
+        np.array(rows["index"], dtype=np.intp),
+        np.array(rows["q0"]).reshape(-1, kin.n),
+        np.array(rows["q1"]).reshape(-1, kin.n),
+        np.array(rows["bias"]).reshape(-1, kin.n),
+    )
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    """Per-episode metrics (E,) of one batch rollout, and the controller steps it ran."""
+
+    final_pos_mm: FloatArray
+    final_ori_deg: FloatArray
+    track_pos_mm: FloatArray
+    track_ori_deg: FloatArray
+    converged: npt.NDArray[np.bool_]
+    steps: npt.NDArray[np.intp]
+    controller_steps: int
+
+
+def rollout(
+    kin: PsmKinematics,
+    study: str,
+    method: Method,
+    episodes: Episodes,
+    proto: ProtocolConfig,
+    ctrl_config: ControllerConfig,
+    limits: SafetyLimits,
+) -> RolloutResult:
+    """Run all ``episodes`` of ``study`` with ``method`` at once (see the module docstring)."""
+    chain = BatchChain(kin)
+    nb, E, dt = kin.n_out, episodes.q_start.shape[0], proto.dt_s
+    upto = nb if study == "out_of_view" else kin.n
+
+    def frame_pose(q: FloatArray) -> FloatArray:
+        f = chain.forward(q, upto)
+        return proto.T_c_b @ (f.links[:, nb] if study == "out_of_view" else f.tip)
+
+    ctrl = make_controller(method.controller, kin, method.config(ctrl_config, study), proto.T_c_b)
+    T_start, T_end = frame_pose(episodes.q_start), frame_pose(episodes.q_end)
+    q, bias = episodes.q_start.copy(), episodes.bias.copy()
+    eye = np.eye(4)
+
+    def estimate(q_true: FloatArray, q_read: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return exact_lumped_batch(chain, q_read, q_true, eye), q_true[:, nb:] - q_read[:, nb:]
+
+    q_read = q - bias
+    ctrl.reset_batch(q_read, *estimate(q, q_read))
+    idx = np.arange(E)
+    sum_p, sum_r = np.zeros(E), np.zeros(E)
+    out_p, out_r = np.zeros(E), np.zeros(E)
+    conv, steps = np.zeros(E, dtype=bool), np.zeros(E, dtype=np.intp)
+    total = 0
+    for k in range(proto.steps):
+        s = min((k + 1) / proto.goal_steps, 1.0)
+        goal = T_end if s >= 1.0 else interpolate_batch(T_start, T_end, s)
+        q_read = q - bias
+        out = ctrl.step_batch(q_read, *estimate(q, q_read), goal, dt)
+        qdot, _ = make_safe_batch(out.qdot, q_read, limits, dt)
+        q = integrate_joints(q, qdot, dt, kin.lower, kin.upper)
+        total += idx.size
+        T_true = frame_pose(q)
+        ep, er = position_orientation_error_batch(T_true, goal)
+        sum_p[idx] += ep**2
+        sum_r[idx] += er**2
+        fp, fr = position_orientation_error_batch(T_true, T_end)
+        done = (fp < proto.converged_position_m) & (fr < proto.converged_rotation_rad)
+        last = k == proto.steps - 1
+        rec = np.ones_like(done) if last else done
+        g = idx[rec]
+        out_p[g], out_r[g], conv[g], steps[g] = fp[rec], fr[rec], done[rec], k + 1
+        if last:
+            break
+        if done.any():
+            keep = np.flatnonzero(~done)
+            if keep.size == 0:
+                break
+            idx, q, bias = idx[keep], q[keep], bias[keep]
+            T_start, T_end = T_start[keep], T_end[keep]
+            ctrl.select(keep)
+    n_steps = np.maximum(steps, 1)
+    return RolloutResult(
+        1e3 * out_p,
+        np.degrees(out_r),
+        1e3 * np.sqrt(sum_p / n_steps),
+        np.degrees(np.sqrt(sum_r / n_steps)),
+        conv,
+        steps,
+        total,
+    )
