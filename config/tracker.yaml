@@ -59,13 +59,18 @@ rcm_tracker:
     init_distance_tolerance: 0.003       # [m] triangle side lengths must agree within this
     init_min_side: 0.0025                # [m] shortest side of a usable triangle
     init_max_hypotheses: 400             # [-] most pose hypotheses scored
+    init_roll_steps: 72                  # [-] shaft hypotheses: roll samples about the axis (5 deg)
+    init_shift_step: 0.001               # [m] shaft hypotheses: axial step ...
+    init_shift_count: 12                 # [-] ... this many each side of the markers' centroid
     refine_iterations: 15                # [-] Gauss-Newton steps on the reprojection error
     refine_gate: 6.0                     # [px] association gate of the refinement
     correction_prior_sigma: 0.1          # [rad] refinement prior: in-view corrections ~ N(0, this^2)
     # --- lost / re-initialisation
     min_features: 4                      # [-] fewer detected markers + lines (both images) = lost
-    min_confidence: 0.35                 # [-] matched share of the expected features below this = lost
-    reinit_after: 0.3                    # [s] re-initialise from the markers after this long lost
+    min_confidence: 0.5                  # [-] matched share of the expected features below this = lost
+    reinit_confidence: 0.8               # [-] below this the tracker tries a marker re-initialisation
+    reinit_after: 0.3                    # [s] ... after this long, and at most this often
+    reinit_margin: 0.5                   # [-] log-likelihood gain a re-initialisation must bring
 
 # Synthetic evaluation of rcm-tracker-bench (rcm_control.tracking.bench). The trajectory is on the
 # TRUE joints (q_true = centre + amplitude sin(2 pi t / period + phase)); the readings are

@@ -67,6 +67,9 @@ class TrackerConfig:
     init_distance_tolerance: float = param("[m] triangle side agreement", 0.0, 0.1)
     init_min_side: float = param("[m] shortest usable triangle side", 0.0, 0.1)
     init_max_hypotheses: int = param("[-] pose hypotheses scored", 1, 100000)
+    init_roll_steps: int = param("[-] roll samples of the shaft hypotheses", 1, 3600)
+    init_shift_step: float = param("[m] axial step of the shaft hypotheses", 1e-5, 0.1)
+    init_shift_count: int = param("[-] axial steps each side of the markers", 0, 1000)
     refine_iterations: int = param("[-] Gauss-Newton steps", 0, 100)
     refine_gate: float = param("[px] refinement association gate", 0.1, 1e3)
     correction_prior_sigma: float = param(
@@ -74,7 +77,9 @@ class TrackerConfig:
     )
     min_features: int = param("[-] fewer detected features = lost", 0, 1000)
     min_confidence: float = param("[-] matched share below this = lost", 0.0, 1.0)
-    reinit_after: float = param("[s] re-initialise after this long lost", 0.0, 1e3)
+    reinit_after: float = param("[s] re-initialise after this long weak", 0.0, 1e3)
+    reinit_confidence: float = param("[-] confidence below this is weak", 0.0, 1.0)
+    reinit_margin: float = param("[-] log-likelihood gain a re-initialisation needs", 0.0, 1e3)
 
     def __post_init__(self) -> None:
         w = TRACKER_NODE

@@ -18,6 +18,9 @@ from rcm_control.tracking.config import TrackerConfig
 FloatArray = npt.NDArray[np.float64]
 Image = npt.NDArray[np.uint8]
 
+#: Growth [px] of a blob for its weighted centroid (covers the anti-aliased rim).
+_CENTROID_PAD = 1
+
 
 class ImageError(InputError):
     """An image is empty, of the wrong size, or not 8-bit BGR."""
@@ -57,21 +60,50 @@ def marker_mask(img: Image, cfg: TrackerConfig) -> Image:
     return mask
 
 
-def detect_markers(img: Any, cfg: TrackerConfig) -> FloatArray:
-    """Centroids (K, 2) [px] of the painted markers in a BGR image.
+def detect_marker_blobs(img: Any, cfg: TrackerConfig) -> tuple[FloatArray, FloatArray]:
+    """Centroids (K, 2) [px] and areas (K,) [px^2] of the painted-marker blobs in a BGR image.
 
     Contours of the thresholded mask whose area lies in [marker_min_area, marker_max_area]; the
-    centroid is the intensity-free moment centroid of the contour.
+    centroid weighs the pixels of the blob (grown by one pixel) by their blueness
+    ``B - max(G, R)``, so that partly covered rim pixels count by their coverage.
 
     Raises:
         ImageError: bad image.
     """
     img = check_image(img, "image")
-    contours, _ = cv2.findContours(marker_mask(img, cfg), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    out = []
+    mask = marker_mask(img, cfg)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    out, areas = [], []
+    H, W = mask.shape
+    pad = _CENTROID_PAD
     for c in contours:
-        m = cv2.moments(c)
-        area = m["m00"]
-        if cfg.marker_min_area <= area <= cfg.marker_max_area and area > 0.0:
-            out.append((m["m10"] / area, m["m01"] / area))
-    return np.array(out, dtype=np.float64).reshape(-1, 2)
+        area = cv2.contourArea(c)
+        if not (cfg.marker_min_area <= area <= cfg.marker_max_area and area > 0.0):
+            continue
+        x, y, w, h = cv2.boundingRect(c)
+        x0, y0 = max(0, x - pad), max(0, y - pad)
+        x1, y1 = min(W, x + w + pad), min(H, y + h + pad)
+        # blueness-weighted centroid over the blob grown by `pad`: anti-aliased edge pixels
+        # count by their coverage instead of all-or-nothing
+        patch = img[y0:y1, x0:x1].astype(np.int16)
+        blue = np.clip(patch[..., 0] - np.maximum(patch[..., 1], patch[..., 2]), 0, None)
+        blob = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.drawContours(blob, [c - np.array([x0, y0])], -1, 255, -1)
+        blob = cv2.dilate(blob, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8))
+        wgt = blue.astype(np.float64) * (blob > 0)
+        total = wgt.sum()
+        if total <= 0.0:
+            continue
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        out.append(((wgt * xx).sum() / total, (wgt * yy).sum() / total))
+        areas.append(area)
+    return np.array(out, dtype=np.float64).reshape(-1, 2), np.array(areas, dtype=np.float64)
+
+
+def detect_markers(img: Any, cfg: TrackerConfig) -> FloatArray:
+    """Centroids (K, 2) [px] of the painted markers (see :func:`detect_marker_blobs`).
+
+    Raises:
+        ImageError: bad image.
+    """
+    return detect_marker_blobs(img, cfg)[0]

@@ -20,7 +20,10 @@ corrections.
 Initialisation: particles around the calibrated hand-eye (E = I), replaced, when the markers allow
 it, by the best of a RANSAC over stereo-triangulated markers (triangles matched to model triangles
 by side lengths, Kabsch, scored with the likelihood) refined by Gauss-Newton on the stereo
-reprojection error. The same is retried after ``reinit_after`` seconds of being lost.
+reprojection error. The same is retried (at most every ``reinit_after`` seconds) when the
+confidence stays below ``reinit_confidence`` for ``reinit_after`` seconds, and at once when the
+features come back after vanishing; a hypothesis replaces the particles only if its likelihood
+beats the current estimate's by ``reinit_margin`` and its confidence reaches ``min_confidence``.
 """
 
 from __future__ import annotations
@@ -201,7 +204,9 @@ class LumpedErrorTracker:
         self._log_w = np.zeros(N)
         self._q_prev: FloatArray | None = None
         self._t_prev: float | None = None
-        self._lost_since: float | None = None
+        self._weak_since: float | None = None  # start of the current low-confidence spell
+        self._last_reinit: float | None = None  # time of the last marker re-initialisation try
+        self._was_blind = False  # the previous frame had too few features
         self._estimate = LumpedEstimate.identity(kin)
         self._gain_t = self._per_joint(self.cfg.motion_translation_gain, "motion_translation_gain")
         self._gain_r = self._per_joint(self.cfg.motion_rotation_gain, "motion_rotation_gain")
@@ -287,22 +292,24 @@ class LumpedErrorTracker:
         E_mean, c_mean = self._mean(w, q)
         confidence = self._confidence(E_mean, c_mean, obs, q, jaw) if enough else 0.0
         lost = (not enough) or confidence < cfg.min_confidence
-        if lost:
-            self._lost_since = t if self._lost_since is None else self._lost_since
-            if (
-                cfg.init_from_markers
-                and not initialised
-                and enough
-                and t - self._lost_since >= cfg.reinit_after
-                and self._init_from_markers(obs, q, jaw)
-            ):
+        weak = (not enough) or confidence < cfg.reinit_confidence
+        self._weak_since = (t if self._weak_since is None else self._weak_since) if weak else None
+        if (
+            cfg.init_from_markers
+            and not initialised
+            and enough
+            and self._weak_since is not None
+            and (self._was_blind or t - self._weak_since >= cfg.reinit_after)
+            and (self._last_reinit is None or t - self._last_reinit >= cfg.reinit_after)
+        ):
+            self._last_reinit = t
+            if self._init_from_markers(obs, q, jaw):
                 initialised = True
                 w = normalized_weights(self._log_w)
                 E_mean, c_mean = self._mean(w, q)
                 confidence = self._confidence(E_mean, c_mean, obs, q, jaw)
                 lost = confidence < cfg.min_confidence
-        if not lost:
-            self._lost_since = None
+        self._was_blind = not enough
         self._q_prev, self._t_prev = q.copy(), t
         est = LumpedEstimate(E_mean, c_mean[: self.kin.n_in].copy(), float(c_mean[-1]))
         self._estimate = est
@@ -508,9 +515,79 @@ class LumpedErrorTracker:
         A = self.kin.nb_pose(q)
         return inverse(self.T_c_bminus) @ T_c_nb @ inverse(A)
 
+    def shaft_hypotheses(self, obs: Observation, q: FloatArray) -> FloatArray:
+        """Candidate lumped transforms (K, 4, 4) from the left shaft contours and the markers.
+
+        The two contour lines and the optical centre span two tangent planes (normals n1, n2);
+        the shaft axis is parallel to ``n1 x n2`` and lies in their bisecting plane at distance R
+        from both, which fixes it from one image. Its sign points away from the calibrated RCM.
+        Roll about the axis and the position along it are then gridded (``init_roll_steps``,
+        ``init_shift_step`` around the detected markers' centroid) for the likelihood to score.
+        """
+        cfg, cam = self.cfg, self.cam
+        lines, dets = obs.lines_left, obs.markers_left
+        if len(lines) < 2 or len(dets) == 0:
+            return np.zeros((0, 4, 4))
+        R = self.model.shaft_radius
+        out = []
+        A_inv = inverse(self.kin.nb_pose(q))
+        p_rcm = self.T_c_bminus[:3, 3]
+        for i, j in itertools.combinations(range(min(len(lines), cfg.line_max_count)), 2):
+            n = []
+            for rho, theta in (lines[i], lines[j]):
+                c, s_ = math.cos(theta), math.sin(theta)
+                v = np.array([cam.fx * c, cam.fy * s_, cam.cx * c + cam.cy * s_ - rho])
+                n.append(v / np.linalg.norm(v))
+            d = np.cross(n[0], n[1])
+            if np.linalg.norm(d) < _MIN_PLANE_ANGLE:
+                continue
+            d /= np.linalg.norm(d)
+            # the bisecting plane whose direction lies between the two half-spaces
+            for n2 in (n[1], -n[1]):
+                b = np.cross(d, n[0] - n2)
+                if np.linalg.norm(b) < _MIN_PLANE_ANGLE:
+                    continue
+                b /= np.linalg.norm(b)
+                if b[2] < 0.0:
+                    b = -b
+                dist = R / abs(b @ n[0])
+                p_axis = dist * b
+                if not (cfg.min_depth < p_axis[2] < cfg.max_depth):
+                    continue
+                dd = d if (p_axis - p_rcm) @ d > 0.0 else -d
+                # axis point nearest (in the image) to the markers' centroid
+                m = dets.mean(axis=0)
+                ray = np.array([(m[0] - cam.cx) / cam.fx, (m[1] - cam.cy) / cam.fy, 1.0])
+                # closest points of the axis and the centroid's viewing ray
+                w0 = p_axis
+                a_, b_, c_ = dd @ dd, dd @ ray, ray @ ray
+                d_, e_ = dd @ w0, ray @ w0
+                den = a_ * c_ - b_ * b_
+                s0 = (b_ * e_ - c_ * d_) / den if abs(den) > 1e-12 else 0.0
+                shifts = s0 + cfg.init_shift_step * np.arange(
+                    -cfg.init_shift_count, cfg.init_shift_count + 1
+                )
+                x0 = np.cross(dd, [0.0, 0.0, 1.0])
+                x0 /= np.linalg.norm(x0)
+                y0 = np.cross(dd, x0)
+                for phi in np.linspace(0.0, 2.0 * math.pi, cfg.init_roll_steps, endpoint=False):
+                    x = math.cos(phi) * x0 + math.sin(phi) * y0
+                    Rm = np.column_stack((x, np.cross(dd, x), dd))
+                    for sh in shifts:
+                        T = np.eye(4)
+                        T[:3, :3] = Rm
+                        T[:3, 3] = p_axis + sh * dd
+                        out.append(T)
+        if not out:
+            return np.zeros((0, 4, 4))
+        T_c_nb = np.array(out)
+        return inverse(self.T_c_bminus) @ T_c_nb @ A_inv
+
     def _init_from_markers(self, obs: Observation, q: FloatArray, jaw: float) -> bool:
         """Replace the particles by a marker-based hypothesis if one scores better (see class doc)."""
-        hyps = self.marker_hypotheses(obs, q, jaw)
+        hyps = np.concatenate(
+            (self.marker_hypotheses(obs, q, jaw), self.shaft_hypotheses(obs, q)), axis=0
+        )
         if len(hyps) == 0:
             return False
         zeros = np.zeros((len(hyps), self.n_corr))
@@ -524,7 +601,10 @@ class LumpedErrorTracker:
         w = normalized_weights(self._log_w)
         E_now, c_now = self._mean(w, q)
         now, _, _ = self.log_likelihood(E_now[None], c_now[None], obs, q, jaw)
-        if scores[k] <= now[0]:  # keep the current particles unless the markers explain more
+        # keep the current particles unless the markers explain clearly more, and enough
+        if scores[k] <= now[0] + self.cfg.reinit_margin:
+            return False
+        if self._confidence(E_c[k], c_c[k], obs, q, jaw) < self.cfg.min_confidence:
             return False
         self._init_particles(E_c[k], c_c[k], q)
         return True
@@ -624,6 +704,8 @@ class LumpedErrorTracker:
         return x
 
 
+#: Tangent planes closer than this (|n1 x n2|) give no shaft axis.
+_MIN_PLANE_ANGLE = 1e-3
 #: Best-scoring marker hypotheses that get the Gauss-Newton refinement.
 _N_REFINED = 5
 

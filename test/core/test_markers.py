@@ -1,0 +1,119 @@
+"""Marker and shaft-line detection on rendered frames (rcm_control.tracking.markers / lines)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from rcm_control.camera import StereoCamera, load_hand_eye
+from rcm_control.exceptions import InputError, ShapeError
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.tracking.bench import BenchConfig, true_joints
+from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.lines import detect_shaft_lines, normalise_lines
+from rcm_control.tracking.markers import ImageError, check_image, detect_marker_blobs
+from rcm_control.tracking.model import ToolModel
+from rcm_control.tracking.render import StereoRenderer
+from rcm_control.tracking.tracker import shaft_lines
+
+
+@pytest.fixture(scope="module")
+def setup():
+    kin = PsmKinematics.from_config()
+    cam = StereoCamera.from_config()
+    T_c_b, _ = load_hand_eye()
+    ren = StereoRenderer(kin, cam)
+    return kin, cam, T_c_b, ren, TrackerConfig.from_yaml(), BenchConfig.from_yaml()
+
+
+def test_detector_finds_unoccluded_markers_within_half_a_pixel(setup):
+    """Markers whose blob has its full expected area (not overlapped by a nearer part) are found
+    within 0.5 px of their projections (95 %; the rest, slivers hidden at the rim, within 1 px)."""
+    kin, cam, T_c_b, ren, cfg, bench = setup
+    rng = np.random.default_rng(0)
+    errors, full, drawn = [], 0, 0
+    for t in np.linspace(0.0, 20.0, 12):
+        q, jaw = true_joints(bench, t)
+        left, right = ren.render(q, jaw, T_c_b, rng)
+        vm = ren.visible_markers(q, jaw, T_c_b)
+        P = vm[vm[:, 3] > 0, :3]
+        normals = _normals_in_camera(kin, T_c_b, q, jaw)[vm[:, 3] > 0]
+        for img, uv in zip((left, right), cam.project(P), strict=True):
+            det, area = detect_marker_blobs(img, cfg)
+            drawn += len(uv)
+            C = np.linalg.norm(uv[:, None] - det[None], axis=2)
+            rows, cols = linear_sum_assignment(C)
+            r_px = ren.cfg.marker_radius * cam.fx / P[rows, 2]
+            cosv = np.abs(np.einsum("mi,mi->m", normals[rows], -P[rows])) / np.linalg.norm(
+                P[rows], axis=1
+            )
+            expected = np.pi * r_px**2 * cosv
+            clean = np.abs(area[cols] / expected - 1.0) < 0.1
+            full += int(clean.sum())
+            errors.extend(C[rows, cols][clean])
+    errors = np.array(errors)
+    assert full >= 0.5 * drawn  # most markers are not overlapped by another part
+    assert np.mean(errors < 0.5) >= 0.95, errors
+    assert np.median(errors) < 0.15
+    assert errors.max() < 1.0
+
+
+def _normals_in_camera(kin, T_c_b, q, jaw):
+    model = ToolModel(kin)
+    T_c_nb = (T_c_b @ kin.nb_pose(q))[None]
+    _, n = model.markers_in(T_c_nb, model.in_view_frames(q[None, kin.n_out :], np.array([jaw])))
+    return n[0]
+
+
+def test_shaft_lines_match_the_projected_contours(setup):
+    kin, cam, T_c_b, ren, cfg, bench = setup
+    rng = np.random.default_rng(1)
+    for t in (0.0, 5.0, 12.0):
+        q, jaw = true_joints(bench, t)
+        left, right = ren.render(q, jaw, T_c_b, rng)
+        T_c_nb = (T_c_b @ kin.nb_pose(q))[None]
+        for img, offset in ((left, 0.0), (right, cam.baseline)):
+            pred, valid = shaft_lines(T_c_nb, kin.shaft.radius, cam, offset)
+            assert valid[0]
+            det = detect_shaft_lines(img, cfg)
+            for rho, theta in pred[0]:  # each contour has a detected line close to it
+                d_rho = np.abs(det[:, 0] - rho)
+                d_theta = np.abs(np.angle(np.exp(1j * (det[:, 1] - theta))))
+                assert np.any((d_rho < 3.0) & (d_theta < 0.02)), (rho, theta, det)
+
+
+def test_line_normalisation_is_unique():
+    out = normalise_lines(np.array([[-10.0, 0.5], [10.0, 0.5 + np.pi], [5.0, 4.0]]))
+    assert (out[:, 0] >= 0).all() and (np.abs(out[:, 1]) <= np.pi).all()
+    np.testing.assert_allclose(out[0], out[1])
+    np.testing.assert_allclose(out[2], [5.0, 4.0 - 2 * np.pi])
+
+
+def test_bad_images_raise_typed_errors(setup):
+    cfg = setup[4]
+    with pytest.raises(ImageError):
+        detect_marker_blobs(np.zeros((0, 0, 3), np.uint8), cfg)
+    with pytest.raises(ImageError):
+        detect_marker_blobs(np.zeros((10, 10, 3), np.float32), cfg)
+    with pytest.raises(ImageError):
+        detect_shaft_lines(np.zeros((10, 10), np.uint8), cfg)
+    with pytest.raises(ImageError):
+        check_image([[1, 2, 3]], "img")
+    with pytest.raises(ShapeError):
+        check_image(np.zeros((10, 10, 3), np.uint8), "img", (20, 10))
+    assert issubclass(ImageError, InputError)
+
+
+def test_empty_scene_has_no_markers(setup):
+    _kin, _cam, T_c_b, ren, cfg, _bench = setup
+    left, _ = ren.render(
+        np.array([0.0, 0.0, 0.13, 0, 0, 0]),
+        0.3,
+        T_c_b,
+        np.random.default_rng(0),
+        tool_visible=False,
+    )
+    assert len(detect_marker_blobs(left, cfg)[0]) == 0
+    tight = dataclasses.replace(cfg, line_max_count=0)
+    assert detect_shaft_lines(left, tight).shape == (0, 2)

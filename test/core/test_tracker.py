@@ -1,0 +1,286 @@
+"""Lumped-error particle-filter tracker (rcm_control.tracking.tracker and its parts)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from rcm_control.camera import StereoCamera, load_hand_eye
+from rcm_control.exceptions import (
+    ConfigError,
+    InputError,
+    NonFiniteError,
+    OutOfOrderError,
+    ShapeError,
+)
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.linalg import adjoint, exp6, exp6_batch, inverse, log6, position_orientation_error
+from rcm_control.lumped_error import lumped_transform, propagate_joint_errors
+from rcm_control.tracking.association import gated_assignment, sum_likelihood
+from rcm_control.tracking.bench import BenchConfig, true_joints
+from rcm_control.tracking.markers import ImageError
+from rcm_control.tracking.particle_filter import (
+    effective_sample_size,
+    needs_resampling,
+    normalized_weights,
+    systematic_resample,
+)
+from rcm_control.tracking.render import StereoRenderer
+from rcm_control.tracking.tracker import LumpedErrorTracker, TrackerConfig
+
+
+@pytest.fixture(scope="module")
+def world():
+    kin = PsmKinematics.from_config()
+    cam = StereoCamera.from_config()
+    T_c_b, T_c_bminus = load_hand_eye()
+    ren = StereoRenderer(kin, cam)
+    bench = BenchConfig.from_yaml()
+    e = np.zeros(kin.n)
+    e[: kin.n_out] = bench.error_fraction * np.array(bench.e_max)
+    e[kin.n_out :] = bench.in_view_error
+    return kin, cam, T_c_b, T_c_bminus, ren, bench, e
+
+
+def truth(world, t):
+    """Readings and the exact state (E, corrections) at time t of the bench sequence."""
+    kin, _cam, T_c_b, T_c_bminus, _ren, bench, e = world
+    q_true, jaw_true = true_joints(bench, t)
+    q_read, jaw_read = q_true - e, jaw_true - bench.jaw_error
+    E = lumped_transform(kin, q_read, q_true, inverse(T_c_bminus) @ T_c_b)
+    c = np.concatenate((e[kin.n_out :], [bench.jaw_error]))
+    return q_true, jaw_true, q_read, jaw_read, E, c
+
+
+def make_tracker(world, seed=0, **overrides):
+    kin, cam, _T_c_b, T_c_bminus, *_ = world
+    cfg = dataclasses.replace(TrackerConfig.from_yaml(), **overrides)
+    return LumpedErrorTracker(kin, cam, cfg, T_c_bminus, np.random.default_rng(seed))
+
+
+# ---------------------------------------------------------------------- particle-filter pieces
+def test_weights_neff_and_systematic_resampling():
+    w = normalized_weights(np.array([0.0, np.log(3.0), -np.inf, np.log(4.0)]))
+    np.testing.assert_allclose(w, [0.125, 0.375, 0.0, 0.5])
+    assert effective_sample_size(np.full(8, 1 / 8)) == pytest.approx(8.0)
+    assert effective_sample_size(np.array([1.0, 0, 0, 0])) == pytest.approx(1.0)
+    assert needs_resampling(np.array([0.97, 0.01, 0.01, 0.01]), 0.5)
+    assert not needs_resampling(np.full(4, 0.25), 0.5)
+    idx = systematic_resample(np.array([0.5, 0.5, 0.0, 0.0]), np.random.default_rng(0))
+    assert sorted(idx.tolist()) == [0, 0, 1, 1]
+    counts = np.bincount(
+        systematic_resample(np.array([0.1, 0.2, 0.3, 0.4] * 25) / 25, np.random.default_rng(1)),
+        minlength=100,
+    )
+    # low variance: every particle is copied floor(N w) or ceil(N w) times
+    np.testing.assert_array_less(
+        np.abs(counts - np.array([0.1, 0.2, 0.3, 0.4] * 25) * 4), 1.0 + 1e-9
+    )
+    with pytest.raises(InputError):
+        normalized_weights(np.array([-np.inf, -np.inf]))
+
+
+def test_fast_gated_assignment_equals_hungarian():
+    rng = np.random.default_rng(0)
+    gate = 3.0
+    s = rng.uniform(0.0, 5.0, size=(400, 6, 5))
+    s[:, 5] = np.inf  # an invisible feature
+    s[::7, 0] = s[::7, 1]  # force conflicts in some particles
+    cost, col = gated_assignment(s, gate)
+    for i in range(len(s)):
+        g = np.minimum(s[i], gate)
+        r, c = linear_sum_assignment(g)
+        best = g[r, c].sum() + (s.shape[1] - len(r)) * gate
+        kept = np.isfinite(cost[i])
+        ours = cost[i][kept].sum() + (s.shape[1] - kept.sum()) * gate
+        assert ours == pytest.approx(best)
+        used = col[i][kept]
+        assert len(set(used.tolist())) == len(used)  # a detection is used once
+    P, _n = sum_likelihood(s, gate)
+    kept = np.isfinite(cost)
+    expected = np.where(kept, np.exp(-np.where(kept, cost, 0)), 0).sum(1) + (
+        6 - kept.sum(1)
+    ) * np.exp(-gate)
+    np.testing.assert_allclose(P, expected)
+
+
+def test_joint_error_generators_reproduce_propagate_joint_errors(world):
+    kin = world[0]
+    q = np.array([0.1, -0.3, 0.05, 0.7, 0.2, -0.1])
+    A = kin.nb_pose(q)
+    n = np.array([0.01, -0.02, 0.003, 0.05])
+    for j in range(kin.n_out):
+        e = np.zeros(kin.n_out)
+        e[j] = 1e-3
+        zeta = log6(propagate_joint_errors(kin, q, e)) / 1e-3
+        e[j] = n[j]
+        X = propagate_joint_errors(kin, q, e)
+        body = adjoint(inverse(A)) @ (n[j] * zeta)
+        np.testing.assert_allclose(A @ exp6(body) @ inverse(A), X, atol=1e-12)
+
+
+def test_exp6_batch_matches_pinocchio():
+    rng = np.random.default_rng(2)
+    xi = rng.normal(size=(30, 6))
+    xi[:5, 3:] *= 1e-9
+    xi[5:8, 3:] = 0.0
+    T = exp6_batch(xi)
+    for i in range(len(xi)):
+        np.testing.assert_allclose(T[i], exp6(xi[i]), atol=1e-12)
+
+
+# ---------------------------------------------------------------------- likelihood
+def test_likelihood_peaks_at_the_true_state(world):
+    kin, cam, T_c_b, _T_c_bminus, ren, _bench, _e = world
+    look = dataclasses.replace(ren.cfg, marker_jitter_px=0.0)
+    ren0 = StereoRenderer(kin, cam, look)
+    trk = make_tracker(world)
+    for t in (0.0, 6.0):
+        q_true, jaw_true, q_read, jaw_read, E, c = truth(world, t)
+        obs = trk.observe(*ren0.render(q_true, jaw_true, T_c_b, np.random.default_rng(0)))
+        A = kin.nb_pose(q_read)
+        steps = []
+        for k in range(6):  # 1 mm and 1 deg body perturbations of link n_b, both signs
+            for sign in (1.0, -1.0):
+                xi = np.zeros(6)
+                xi[k] = sign * (1e-3 if k < 3 else np.radians(1.0))
+                steps.append((E @ A @ exp6(xi) @ inverse(A), c))
+        for k in range(3):  # 2 deg on each correction
+            for sign in (1.0, -1.0):
+                dc = np.zeros(3)
+                dc[k] = sign * np.radians(2.0)
+                steps.append((E, c + dc))
+        Es = np.array([E] + [s[0] for s in steps])
+        cs = np.array([c] + [s[1] for s in steps])
+        log_l, matched, expected = trk.log_likelihood(Es, cs, obs, q_read, jaw_read)
+        assert matched[0] >= expected[0] - 1  # (nearly) every expected feature is found
+        # the truth beats every perturbation except where a direction is unobservable: the
+        # wrist yaw and the jaw are seen through one jaw marker only, so at least one of each
+        # opposite pair must lose
+        assert (log_l[1:] <= log_l[0] + 1e-9).mean() >= 0.8
+        pairs = log_l[1:].reshape(-1, 2)
+        assert (pairs.min(axis=1) < log_l[0]).all()
+        # the marker and line scores fall off clearly for 1 mm
+        assert log_l[0] - log_l[1:7].max() > 0.05
+
+
+# ---------------------------------------------------------------------- filter behaviour
+def test_resampling_branch_runs_on_low_neff(world):
+    kin, _cam, T_c_b, _T_c_bminus, ren, _bench, _e = world
+    q_true, jaw_true, q_read, jaw_read, E, c = truth(world, 0.0)
+    trk = make_tracker(world, init_from_markers=False, num_particles=50)
+    left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(0))
+    first = trk.step(left, right, q_read, jaw_read, 0.0)  # particles around E = I (far off)
+    # put one particle at the truth and the rest where they are: N_eff collapses to ~1
+    E_all, c_all, _ = trk.particles
+    E_all[0], c_all[0] = E, c
+    trk._E, trk._c = E_all, c_all
+    trk._log_w = np.zeros(50)
+    left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(1))
+    out = trk.step(left, right, q_read, jaw_read, 1 / 30)
+    assert out.n_eff < 0.5 * 50 and out.resampled
+    assert not first.resampled or first.n_eff < 25
+    dp, _ = position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))
+    assert dp < 0.003  # the survivors are the good particle's copies
+    # identical particles: N_eff = N, no resampling
+    trk._E = np.repeat(E[None], 50, axis=0)
+    trk._c = np.repeat(c[None], 50, axis=0)
+    trk._log_w = np.zeros(50)
+    obs = trk.observe(left, right)
+    trk.cfg = dataclasses.replace(
+        trk.cfg,
+        sigma_translation_rate=0.0,
+        sigma_rotation_rate=0.0,
+        sigma_joint_rate=0.0,
+        sigma_jaw_rate=0.0,
+        joint_noise_factor=0.0,
+        motion_translation_gain=(0.0,) * 4,
+        motion_rotation_gain=(0.0,) * 4,
+    )
+    again = trk.update(obs, q_read, jaw_read, 2 / 30)
+    assert again.n_eff == pytest.approx(50.0) and not again.resampled
+
+
+def test_filter_converges_on_a_short_seeded_sequence(world):
+    kin, _cam, T_c_b, T_c_bminus, ren, _bench, _e = world
+    trk = make_tracker(world, seed=3)
+    rng = np.random.default_rng(3)
+    errors, calibrated = [], []
+    for k in range(36):  # 1.2 s at 30 Hz
+        t = k / 30
+        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+        T_true = T_c_b @ kin.tip_pose(q_true)
+        errors.append(position_orientation_error(out.T_c_tip, T_true)[0])
+        calibrated.append(position_orientation_error(T_c_bminus @ kin.tip_pose(q_read), T_true)[0])
+        assert not out.lost
+    assert min(calibrated) > 0.05  # 50 % e_max: the calibrated chain is centimetres off
+    assert np.median(errors[15:]) < 0.003
+    assert max(errors[15:]) < 0.006
+
+
+def test_images_without_the_tool_are_lost_never_confident(world):
+    _kin, _cam, T_c_b, _T_c_bminus, ren, _bench, _e = world
+    trk = make_tracker(world, seed=4)
+    rng = np.random.default_rng(4)
+    q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, 0.0)
+    out = trk.step(
+        *ren.render(q_true, jaw_true, T_c_b, rng, tool_visible=False), q_read, jaw_read, 0.0
+    )
+    assert out.lost and out.confidence == 0.0
+    for k in range(1, 4):  # tracking first, then the tool disappears
+        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, k / 30)
+    assert not out.lost
+    for k in range(4, 10):
+        out = trk.step(
+            *ren.render(q_true, jaw_true, T_c_b, rng, tool_visible=False), q_read, jaw_read, k / 30
+        )
+        assert out.lost and out.confidence < trk.cfg.min_confidence
+
+
+def test_initialisation_from_markers_and_shaft_finds_the_pose(world):
+    kin, _cam, T_c_b, T_c_bminus, ren, _bench, _e = world
+    for seed, t in ((5, 0.0), (6, 4.0)):
+        trk = make_tracker(world, seed=seed)
+        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+        left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(seed))
+        obs = trk.observe(left, right)
+        A = kin.nb_pose(q_read)
+        T_true = T_c_b @ kin.nb_pose(q_true)
+        hyps = np.concatenate(
+            (trk.marker_hypotheses(obs, q_read, jaw_read), trk.shaft_hypotheses(obs, q_read))
+        )
+        errs = np.array([position_orientation_error(T_c_bminus @ h @ A, T_true) for h in hyps])
+        near = (errs[:, 0] < 0.002) & (errs[:, 1] < np.radians(5.0))
+        assert near.any()
+        out = trk.update(obs, q_read, jaw_read, t)  # first frame: initialises
+        assert out.initialised and not out.lost
+        dp, dr = position_orientation_error(out.T_c_nb, T_true)
+        assert dp < 0.005 and dr < np.radians(5.0)
+        calibrated = position_orientation_error(T_c_bminus @ A, T_true)
+        assert calibrated[0] > 0.05  # what E = I would give
+
+
+def test_bad_input_raises_typed_errors(world):
+    _kin, _cam, T_c_b, _T_c_bminus, ren, _bench, _e = world
+    trk = make_tracker(world)
+    q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, 0.0)
+    left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(0))
+    with pytest.raises(ShapeError):
+        trk.step(left[:-1], right, q_read, jaw_read, 0.0)
+    with pytest.raises(ImageError):
+        trk.step(left.astype(np.float32), right, q_read, jaw_read, 0.0)
+    with pytest.raises(ImageError):
+        trk.step(left[..., 0], right, q_read, jaw_read, 0.0)
+    with pytest.raises(ImageError):
+        trk.step(np.zeros((0, 0, 3), np.uint8), right, q_read, jaw_read, 0.0)
+    with pytest.raises(ShapeError):
+        trk.step(left, right, q_read[:5], jaw_read, 0.0)
+    with pytest.raises(NonFiniteError):
+        trk.step(left, right, q_read, float("nan"), 0.0)
+    trk.step(left, right, q_read, jaw_read, 1.0)
+    with pytest.raises(OutOfOrderError):
+        trk.step(left, right, q_read, jaw_read, 0.5)
+    with pytest.raises(ConfigError, match="marker_open_kernel"):
+        dataclasses.replace(TrackerConfig.from_yaml(), marker_open_kernel=4)
