@@ -55,6 +55,7 @@ setup(
             "rcm-recorder = rcm_control.nodes.recorder_node:main",
             "rcm-replay = rcm_control.nodes.bag_player_node:main",
             "rcm-bag = rcm_control.bag.cli:main",
+            "rcm-tracker-bench = rcm_control.tracking.bench:main",
         ],
     },
 )
