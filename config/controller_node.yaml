@@ -1,0 +1,33 @@
+# rcm_controller node: runs one controller at a fixed rate and streams servo_jv. Units in brackets.
+rcm_controller:
+  ros__parameters:
+    arm: psm_classic                  # config/arm/<arm>.yaml
+    tool: lnd_400006                  # config/tool/<tool>.yaml
+    camera_config: camera             # config/<camera_config>.yaml: calibrated hand-eye T_c_bminus
+    controllers_config: controllers   # config/<controllers_config>.yaml: solver settings of each law
+    controller: rr                    # rr (bilevel, default) | rr_out_of_view | ik | baseline
+    rate_hz: 200.0                    # [Hz] control rate
+    gain_per_s: 4.0                   # [1/s] error decay rate; per tick alpha = gain_per_s / rate_hz
+    camera_frame_id: endoscope_left_optical   # the only frame goals may be given in
+    # topics
+    measured_js_topic: /PSM1/measured_js
+    jaw_measured_js_topic: /PSM1/jaw/measured_js
+    lumped_error_topic: /rcm_tracker/lumped_error            # geometry_msgs/TransformStamped
+    in_view_correction_topic: /rcm_tracker/in_view_correction  # sensor_msgs/JointState
+    goal_topic: /rcm_controller/goal                  # in: geometry_msgs/PoseStamped (camera frame)
+    jaw_goal_topic: /rcm_controller/jaw_goal          # in: sensor_msgs/JointState, name jaw [rad]
+    servo_jv_topic: /PSM1/servo_jv                    # out: sensor_msgs/JointState velocity
+    jaw_servo_jp_topic: /PSM1/jaw/servo_jp            # out: jaw position in reading coordinates
+    status_topic: /rcm_controller/status              # out: std_msgs/String (status: reason)
+    goal_reached_topic: /rcm_controller/goal_reached  # out: std_msgs/Bool
+    error_topic: /rcm_controller/error                # out: std_msgs/Float64MultiArray [m, rad]
+    diagnostics_topic: /diagnostics                   # out: diagnostic_msgs/DiagnosticArray
+    diagnostics_period_s: 0.5                         # [s]
+    # supervisor (rcm_control/supervisor.py)
+    joint_state_timeout_s: 0.1        # [s] measured_js older than this stops the arm (10 periods at 100 Hz)
+    tracker_timeout_s: 0.25           # [s] tracker estimate older than this stops the arm
+    goal_tolerance_m: 0.0005          # [m] goal reached below this estimated position error
+    goal_tolerance_rad: 0.0087        # [rad] and below this orientation error (0.5 deg)
+    divergence_margin_m: 0.01         # [m] error 10 mm above its best since the goal ...
+    divergence_cycles: 200            # [-] ... for 200 cycles (1 s at 200 Hz) stops motion
+    workspace_margin_m: 0.005         # [m] reach tolerance of the goal workspace check

@@ -1,0 +1,33 @@
+# mock_psm node: a simulated dVRK PSM with hidden joint-reading errors and a synthetic stereo
+# endoscope, on the dVRK CRTK topics. Units in brackets.
+mock_psm:
+  ros__parameters:
+    arm: psm_classic                  # config/arm/<arm>.yaml
+    tool: lnd_400006                  # config/tool/<tool>.yaml
+    camera_config: camera             # config/<camera_config>.yaml: cameras, true + calibrated hand-eye, look
+    seed: 3                           # [-] seed of the renderer's noise
+    joint_rate_hz: 100.0              # [Hz] measured_js etc. (dVRK default 100 Hz; up to 1000)
+    camera_rate_hz: 30.0              # [Hz] stereo images (0 disables the camera)
+    # hidden state (rcm_control/mock_psm.py)
+    initial_q: [0.0, 0.0, 0.12, 0.0, 0.0, 0.0]   # [rad, rad, m, rad, rad, rad] initial readings
+    initial_jaw: 0.35                 # [rad] initial jaw reading
+    # e = q_true - q_read: out-of-view yaw, pitch [rad], insertion [m], roll [rad], in-view wrist [rad]
+    reading_error: [0.0, 0.0873, 0.008, 0.2618, 0.0524, -0.0349]   # 0, 5 deg, 8 mm, 15 deg, 3 deg, -2 deg
+    jaw_reading_error: 0.0349         # [rad] 2 deg
+    command_timeout_s: 0.05           # [s] servo_jv older than this stops the arm
+    # topics (dVRK >= 2.3 CRTK names under the arm namespace)
+    measured_js_topic: /PSM1/measured_js
+    setpoint_js_topic: /PSM1/setpoint_js
+    jaw_measured_js_topic: /PSM1/jaw/measured_js
+    measured_cp_topic: /PSM1/measured_cp
+    local_measured_cp_topic: /PSM1/local/measured_cp
+    servo_jv_topic: /PSM1/servo_jv
+    servo_jp_topic: /PSM1/servo_jp
+    jaw_servo_jp_topic: /PSM1/jaw/servo_jp
+    base_frame_id: PSM1_base          # frame of measured_cp (base_frame = identity, as the dVRK default)
+    local_frame_id: PSM1_local        # frame of local/measured_cp (the RCM)
+    stereo_rig: /endoscope            # images on <rig>/{left,right}/image_raw and camera_info
+    # ground truth, for evaluation only (never read by the tracker or controller)
+    ground_truth_js_topic: /ground_truth/PSM1/measured_js          # true joints + jaw
+    ground_truth_tool_pose_topic: /ground_truth/PSM1/tool_pose     # true tool tip, camera frame
+    ground_truth_jaw_tip_topic: /ground_truth/PSM1/jaw_tip_pose    # true jaw tip, camera frame

@@ -1,0 +1,197 @@
+"""rcm_controller: the chosen controller behind the safety supervisor, streaming servo_jv.
+
+Inputs: measured_js, jaw/measured_js, the tracker's lumped error and in-view corrections, a goal
+PoseStamped in the camera frame and a jaw goal. Every tick: one ``ControlSupervisor.step``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, TransformStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64MultiArray, String
+
+from rcm_control.camera import load_hand_eye
+from rcm_control.config import param
+from rcm_control.controllers import (
+    CONTROLLER_NAMES,
+    ControllerConfig,
+    goal_in_camera,
+    make_controller,
+)
+from rcm_control.exceptions import ConfigError, InputError
+from rcm_control.lumped_error import LumpedEstimate
+from rcm_control.nodes import conversions as cv
+from rcm_control.nodes.common import KinematicsParams, now_s, report_dropped, run
+from rcm_control.nodes.params import declare_config, shipped_defaults
+from rcm_control.safety import SafetyLimits
+from rcm_control.supervisor import ControlSupervisor, Status, SupervisorConfig
+
+NODE_NAME = "rcm_controller"
+
+
+@dataclass(frozen=True)
+class ControllerNodeParams:
+    """Rate, controller choice, frames and topics of the controller node."""
+
+    camera_config: str = param("config file with the calibrated hand-eye")
+    controllers_config: str = param("config file with the controllers' settings")
+    controller: str = param(f"controller: one of {CONTROLLER_NAMES}")
+    rate_hz: float = param("control rate [Hz]", 1.0, 2000.0)
+    gain_per_s: float = param("error decay rate [1/s]", 0.01, 100.0)
+    camera_frame_id: str = param("frame id goals must be expressed in")
+    measured_js_topic: str = param("in: measured_js")
+    jaw_measured_js_topic: str = param("in: jaw/measured_js")
+    lumped_error_topic: str = param("in: tracker lumped error (TransformStamped)")
+    in_view_correction_topic: str = param("in: tracker in-view corrections (JointState)")
+    goal_topic: str = param("in: goal PoseStamped in the camera frame")
+    jaw_goal_topic: str = param("in: jaw goal JointState [rad]")
+    servo_jv_topic: str = param("out: joint velocity command")
+    jaw_servo_jp_topic: str = param("out: jaw position command")
+    status_topic: str = param("out: status string")
+    goal_reached_topic: str = param("out: goal reached flag")
+    error_topic: str = param("out: estimated goal error [m, rad]")
+    diagnostics_topic: str = param("out: diagnostics")
+    diagnostics_period_s: float = param("diagnostics period [s]", 0.01, 60.0)
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLER_NAMES:
+            raise ConfigError(
+                f"{NODE_NAME}.controller", self.controller, f"must be one of {CONTROLLER_NAMES}"
+            )
+        if self.gain_per_s / self.rate_hz > 1.0:
+            raise ConfigError(
+                f"{NODE_NAME}.gain_per_s",
+                self.gain_per_s,
+                f"gain_per_s / rate_hz must be <= 1 (rate_hz={self.rate_hz})",
+            )
+
+
+class ControllerNode(Node):
+    """Parameters -> config, messages -> arrays, one supervisor step per tick, command out."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        defaults = shipped_defaults("controller_node", NODE_NAME)
+        self.kin = declare_config(self, KinematicsParams, defaults).build()
+        p = self.p = declare_config(self, ControllerNodeParams, defaults)
+        sup_cfg = declare_config(self, SupervisorConfig, defaults)
+        self.dt = 1.0 / p.rate_hz
+        _, T_c_bminus = load_hand_eye(p.camera_config)
+        cfg = ControllerConfig.from_yaml(p.controllers_config)
+        cfg = dataclasses.replace(cfg, alpha=p.gain_per_s * self.dt)
+        ctrl = make_controller(p.controller, self.kin, cfg, T_c_bminus)
+        self.sup = ControlSupervisor(
+            self.kin,
+            ctrl,
+            SafetyLimits.from_yaml(self.kin, p.controllers_config),
+            sup_cfg,
+            T_c_bminus,
+        )
+        self.known_frames = {p.camera_frame_id: np.eye(4)}
+        self.jaw_goal: float | None = None
+        self.jaw_correction = 0.0
+        self.in_view_correction = None
+        self.last = None
+        self.pub_jv = self.create_publisher(JointState, p.servo_jv_topic, 10)
+        self.pub_jaw = self.create_publisher(JointState, p.jaw_servo_jp_topic, 10)
+        self.pub_status = self.create_publisher(String, p.status_topic, 10)
+        self.pub_reached = self.create_publisher(Bool, p.goal_reached_topic, 10)
+        self.pub_error = self.create_publisher(Float64MultiArray, p.error_topic, 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, p.diagnostics_topic, 10)
+        self.create_subscription(JointState, p.measured_js_topic, self._on_js, 10)
+        self.create_subscription(TransformStamped, p.lumped_error_topic, self._on_lumped, 10)
+        self.create_subscription(JointState, p.in_view_correction_topic, self._on_correction, 10)
+        self.create_subscription(PoseStamped, p.goal_topic, self._on_goal, 10)
+        self.create_subscription(JointState, p.jaw_goal_topic, self._on_jaw_goal, 10)
+        self.create_timer(self.dt, self._tick)
+        self.create_timer(p.diagnostics_period_s, self._diagnostics)
+        self.ticks = 0
+
+    # inputs -------------------------------------------------------------------
+    def _on_js(self, msg: JointState) -> None:
+        try:
+            self.sup.on_joints(cv.joint_positions(msg, self.kin), cv.stamp_to_s(msg.header.stamp))
+        except InputError as err:
+            report_dropped(self, "measured_js", err)
+
+    def _on_correction(self, msg: JointState) -> None:
+        try:
+            self.in_view_correction, self.jaw_correction = cv.corrections_from_msg(msg, self.kin)
+        except InputError as err:
+            report_dropped(self, "in_view_correction", err)
+
+    def _on_lumped(self, msg: TransformStamped) -> None:
+        try:
+            if self.in_view_correction is None:
+                raise InputError("lumped error before any in-view correction")
+            est = LumpedEstimate(
+                cv.transform_to_matrix(msg, "lumped_error"),
+                self.in_view_correction,
+                self.jaw_correction,
+            )
+            self.sup.on_estimate(est, cv.stamp_to_s(msg.header.stamp))
+        except InputError as err:
+            report_dropped(self, "lumped_error", err)
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        try:
+            T = goal_in_camera(
+                cv.pose_to_matrix(msg.pose, "goal"), msg.header.frame_id, self.known_frames
+            )
+            self.sup.set_goal(T)
+            self.get_logger().info(f"new goal at {T[:3, 3].round(4).tolist()} m")
+        except InputError as err:
+            self.get_logger().error(f"goal rejected: {err}")
+            self.pub_status.publish(String(data=f"goal_rejected: {err}"))
+
+    def _on_jaw_goal(self, msg: JointState) -> None:
+        try:
+            self.jaw_goal = cv.scalar_joint(msg, "jaw", what="jaw_goal")
+        except InputError as err:
+            report_dropped(self, "jaw_goal", err)
+
+    # the tick -----------------------------------------------------------------
+    def _tick(self) -> None:
+        t = now_s(self)
+        cmd = self.sup.step(t, self.dt)
+        self.last = cmd
+        self.ticks += 1
+        self.pub_jv.publish(cv.joint_state(t, self.kin.joint_names, velocity=cmd.qdot))
+        if self.jaw_goal is not None and cmd.status.moving:
+            # the arm servos its reading: command the reading that puts the true jaw at the goal
+            self.pub_jaw.publish(cv.joint_state(t, ["jaw"], [self.jaw_goal - self.jaw_correction]))
+        self.pub_status.publish(String(data=f"{cmd.status.value}: {cmd.reason}"))
+        self.pub_reached.publish(Bool(data=cmd.status is Status.GOAL_REACHED))
+        self.pub_error.publish(Float64MultiArray(data=[cmd.error_pos_m, cmd.error_rot_rad]))
+
+    def _diagnostics(self) -> None:
+        if self.last is None:
+            return
+        level = DiagnosticStatus.OK if self.last.status.moving else DiagnosticStatus.WARN
+        st = DiagnosticStatus(
+            level=level,
+            name=f"{NODE_NAME}: {self.p.controller}",
+            message=f"{self.last.status.value}: {self.last.reason}",
+            hardware_id=self.kin.name,
+        )
+        st.values = [
+            KeyValue(key="ticks", value=str(self.ticks)),
+            KeyValue(key="error_pos_m", value=f"{self.last.error_pos_m:.6f}"),
+            KeyValue(key="error_rot_rad", value=f"{self.last.error_rot_rad:.6f}"),
+        ]
+        self.pub_diag.publish(DiagnosticArray(header=cv.header(now_s(self)), status=[st]))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

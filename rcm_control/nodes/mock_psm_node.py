@@ -1,0 +1,162 @@
+"""mock_psm: stands in for the dVRK arm and its stereo endoscope (core: mock_psm, tracking.render).
+
+Subscribes servo_jv (the bridge topic), servo_jp (position, optional velocity feed-forward) and
+jaw/servo_jp; publishes measured_js (the erroneous readings), setpoint_js, jaw/measured_js,
+measured_cp and local/measured_cp (FK of the readings, as the dVRK does), stereo images and
+camera_info, and ground truth in a separate namespace.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, JointState
+
+from rcm_control.camera import StereoCamera, load_hand_eye
+from rcm_control.config import param
+from rcm_control.exceptions import InputError
+from rcm_control.mock_psm import MockPsm, MockPsmConfig
+from rcm_control.nodes import conversions as cv
+from rcm_control.nodes.common import KinematicsParams, now_s, report_dropped, run
+from rcm_control.nodes.params import declare_config, shipped_defaults
+from rcm_control.tracking.render import RenderConfig, StereoRenderer
+
+NODE_NAME = "mock_psm"
+
+
+@dataclass(frozen=True)
+class MockPsmNodeParams:
+    """Rates and topics of the mock PSM node."""
+
+    camera_config: str = param("config file with cameras, hand-eye and renderer look")
+    seed: int = param("renderer noise seed [-]", 0, 2**31 - 1)
+    joint_rate_hz: float = param("joint state rate [Hz]", 1.0, 1000.0)
+    camera_rate_hz: float = param("stereo image rate [Hz] (0 = no camera)", 0.0, 120.0)
+    measured_js_topic: str = param("out: measured_js")
+    setpoint_js_topic: str = param("out: setpoint_js")
+    jaw_measured_js_topic: str = param("out: jaw/measured_js")
+    measured_cp_topic: str = param("out: measured_cp")
+    local_measured_cp_topic: str = param("out: local/measured_cp")
+    servo_jv_topic: str = param("in: servo_jv")
+    servo_jp_topic: str = param("in: servo_jp")
+    jaw_servo_jp_topic: str = param("in: jaw/servo_jp")
+    base_frame_id: str = param("frame id of measured_cp")
+    local_frame_id: str = param("frame id of local/measured_cp")
+    stereo_rig: str = param("namespace of the stereo camera topics")
+    ground_truth_js_topic: str = param("out: true joints (evaluation only)")
+    ground_truth_tool_pose_topic: str = param(
+        "out: true tool pose in the camera (evaluation only)"
+    )
+    ground_truth_jaw_tip_topic: str = param("out: true jaw tip in the camera (evaluation only)")
+
+
+class MockPsmNode(Node):
+    """One simulated arm: a physics timer at joint_rate_hz and a camera timer at camera_rate_hz."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        defaults = shipped_defaults("mock_psm", NODE_NAME)
+        kin = self.kin = declare_config(self, KinematicsParams, defaults).build()
+        p = self.p = declare_config(self, MockPsmNodeParams, defaults)
+        T_c_b_true, _ = load_hand_eye(p.camera_config)
+        self.arm = MockPsm(kin, declare_config(self, MockPsmConfig, defaults), T_c_b_true)
+        self.rng = np.random.default_rng(p.seed)
+        self.names = list(kin.joint_names)
+        pub = self.create_publisher
+        self.pub_js = pub(JointState, p.measured_js_topic, 10)
+        self.pub_sp = pub(JointState, p.setpoint_js_topic, 10)
+        self.pub_jaw = pub(JointState, p.jaw_measured_js_topic, 10)
+        self.pub_cp = pub(PoseStamped, p.measured_cp_topic, 10)
+        self.pub_local_cp = pub(PoseStamped, p.local_measured_cp_topic, 10)
+        self.pub_gt_js = pub(JointState, p.ground_truth_js_topic, 10)
+        self.pub_gt_tip = pub(PoseStamped, p.ground_truth_tool_pose_topic, 10)
+        self.pub_gt_jaw = pub(PoseStamped, p.ground_truth_jaw_tip_topic, 10)
+        self.create_subscription(JointState, p.servo_jv_topic, self._on_servo_jv, 10)
+        self.create_subscription(JointState, p.servo_jp_topic, self._on_servo_jp, 10)
+        self.create_subscription(JointState, p.jaw_servo_jp_topic, self._on_jaw, 10)
+        self.cam = StereoCamera.from_config(p.camera_config)
+        self.t_last = now_s(self)
+        self.create_timer(1.0 / p.joint_rate_hz, self._physics)
+        if p.camera_rate_hz > 0.0:
+            self.renderer = StereoRenderer(kin, self.cam, RenderConfig.from_yaml(p.camera_config))
+            rig = p.stereo_rig.rstrip("/")
+            self.pub_img = {e: pub(Image, f"{rig}/{e}/image_raw", 2) for e in ("left", "right")}
+            self.pub_info = {
+                e: pub(CameraInfo, f"{rig}/{e}/camera_info", 2) for e in ("left", "right")
+            }
+            self.create_timer(1.0 / p.camera_rate_hz, self._camera)
+
+    # commands -----------------------------------------------------------------
+    def _on_servo_jv(self, msg: JointState) -> None:
+        try:
+            self.arm.servo_jv(cv.joint_velocities(msg, self.kin), now_s(self))
+        except InputError as err:
+            report_dropped(self, "servo_jv", err)
+
+    def _on_servo_jp(self, msg: JointState) -> None:
+        try:
+            self.arm.servo_jp(cv.joint_positions(msg, self.kin, "servo_jp"))
+        except InputError as err:
+            report_dropped(self, "servo_jp", err)
+
+    def _on_jaw(self, msg: JointState) -> None:
+        try:
+            self.arm.jaw_servo_jp(cv.scalar_joint(msg, "jaw", what="jaw/servo_jp"))
+        except InputError as err:
+            report_dropped(self, "jaw/servo_jp", err)
+
+    # timers -------------------------------------------------------------------
+    def _physics(self) -> None:
+        t = now_s(self)
+        dt = t - self.t_last
+        if dt <= 0.0:
+            return
+        self.t_last = t
+        arm = self.arm
+        arm.step(t, dt)
+        self.pub_js.publish(cv.joint_state(t, self.names, arm.q_read, arm.last_velocity))
+        self.pub_sp.publish(cv.joint_state(t, self.names, arm.q_read))
+        self.pub_jaw.publish(cv.joint_state(t, ["jaw"], [arm.jaw_read]))
+        T_base_tip = arm.T_base_tip_read()
+        self.pub_cp.publish(cv.pose_stamped(t, self.p.base_frame_id, T_base_tip))
+        self.pub_local_cp.publish(cv.pose_stamped(t, self.p.local_frame_id, T_base_tip))
+        self.pub_gt_js.publish(
+            cv.joint_state(t, [*self.names, "jaw"], [*arm.q_true, arm.jaw_true])
+        )
+        cam_frame = self.cam.frame_id("left")
+        self.pub_gt_tip.publish(cv.pose_stamped(t, cam_frame, arm.T_c_tip_true()))
+        if self.kin.jaw is not None:
+            self.pub_gt_jaw.publish(cv.pose_stamped(t, cam_frame, arm.T_c_jaw_tip_true()))
+
+    def _camera(self) -> None:
+        t = now_s(self)
+        left, right = self.renderer.render(
+            self.arm.q_true, self.arm.jaw_true, self.arm.T_c_b_true, self.rng
+        )
+        for eye, img in (("left", left), ("right", right)):
+            frame = self.cam.frame_id(eye)
+            self.pub_img[eye].publish(cv.array_to_image(t, frame, img))
+            self.pub_info[eye].publish(
+                cv.camera_info(
+                    t,
+                    frame,
+                    self.cam.width,
+                    self.cam.height,
+                    self.cam.K,
+                    self.cam.P(eye),
+                    self.cam.D,
+                    self.cam.R,
+                )
+            )
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(MockPsmNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
