@@ -1,0 +1,1 @@
+"""The closed-loop thread-grasp demo: goals, success criterion and report (core, no ROS)."""

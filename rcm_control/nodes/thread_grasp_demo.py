@@ -1,0 +1,260 @@
+"""The main job: mock PSM, tracker and controller as separate processes, a thread-grasp trial.
+
+For each controller of ``config/demo.yaml`` the three nodes are started on localhost (DDS on
+loopback, one domain id for the run), this process sends the approach and grasp goals of 20 thread
+points, scores every grasp from the mock's ground truth, and stops the nodes with SIGINT. Writes
+``report.json`` and ``report.md`` and the nodes' logs to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, String
+
+from rcm_control.camera import load_hand_eye
+from rcm_control.config import load_yaml, resolve
+from rcm_control.demo.thread_trial import (
+    GoalResult,
+    GraspGoal,
+    ThreadTrialConfig,
+    TrialReport,
+    grasp_error,
+    make_goals,
+)
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.nodes import conversions as cv
+from rcm_control.nodes.launch import NodeProcess, fresh_domain_id
+
+NODES = {
+    "mock_psm": "rcm_control.nodes.mock_psm_node",
+    "rcm_tracker": "rcm_control.nodes.tracker_node",
+    "rcm_controller": "rcm_control.nodes.controller_node",
+}
+
+
+class DemoProbe(Node):
+    """Sends goals to the controller and listens to its status and to the ground truth."""
+
+    def __init__(self, context: Context, ctrl_params: dict, mock_params: dict) -> None:
+        super().__init__("rcm_demo", context=context)
+        self.frame_id = ctrl_params["camera_frame_id"]
+        self.pub_goal = self.create_publisher(PoseStamped, ctrl_params["goal_topic"], 10)
+        self.pub_jaw = self.create_publisher(JointState, ctrl_params["jaw_goal_topic"], 10)
+        self.reached = False
+        self.reached_since: float | None = None
+        self.status = ""
+        self.T_c_jaw_tip: np.ndarray | None = None
+        self.create_subscription(Bool, ctrl_params["goal_reached_topic"], self._on_reached, 10)
+        self.create_subscription(String, ctrl_params["status_topic"], self._on_status, 10)
+        self.create_subscription(
+            PoseStamped, mock_params["ground_truth_jaw_tip_topic"], self._on_gt, 10
+        )
+
+    def _on_reached(self, msg: Bool) -> None:
+        if msg.data and not self.reached:
+            self.reached_since = time.monotonic()
+        self.reached = msg.data
+        if not msg.data:
+            self.reached_since = None
+
+    def _on_status(self, msg: String) -> None:
+        self.status = msg.data
+
+    def _on_gt(self, msg: PoseStamped) -> None:
+        self.T_c_jaw_tip = cv.pose_to_matrix(msg.pose, "ground truth")
+
+    def send(self, T_c_goal: np.ndarray, jaw: float) -> None:
+        t = self.get_clock().now().nanoseconds * 1e-9
+        self.reached, self.reached_since = False, None
+        self.pub_jaw.publish(cv.joint_state(t, ["jaw"], [jaw]))
+        self.pub_goal.publish(cv.pose_stamped(t, self.frame_id, T_c_goal))
+
+
+def spin_for(ex: SingleThreadedExecutor, predicate, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.01)
+        if predicate():
+            return True
+    return False
+
+
+def run_trial(
+    name: str,
+    goals: list[GraspGoal],
+    cfg: ThreadTrialConfig,
+    domain_id: int,
+    log_dir: Path,
+    record: bool = True,
+) -> tuple[list[GoalResult], str]:
+    """One controller's trial; returns the results and a note if start-up failed."""
+    ctrl_params = load_yaml("controller_node", node="rcm_controller")
+    mock_params = load_yaml("mock_psm", node="mock_psm")
+    procs = [
+        NodeProcess(
+            mod,
+            domain_id,
+            ["-p", f"controller:={name}"] if key == "rcm_controller" else [],
+            log_dir / f"{name}_{key}.log",
+            key,
+        )
+        for key, mod in NODES.items()
+    ]
+    if record:
+        rec_args = [
+            "--params-file",
+            str(resolve("demo_recorder")),
+            "-p",
+            f"output_dir:={log_dir / 'bags'}",
+            "-p",
+            f"bag_name:={name}",
+        ]
+        procs.insert(
+            0,
+            NodeProcess(
+                "rcm_control.nodes.recorder_node",
+                domain_id,
+                rec_args,
+                log_dir / f"{name}_recorder.log",
+                "rcm_recorder",
+            ),
+        )
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    results: list[GoalResult] = []
+    note = ""
+    try:
+        for p in procs:
+            p.start()
+        probe = DemoProbe(ctx, ctrl_params, mock_params)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(probe)
+        ready = spin_for(
+            ex,
+            lambda: probe.T_c_jaw_tip is not None and probe.status.startswith("no_goal"),
+            cfg.startup_timeout_s,
+        )
+        if not ready:
+            dead = [p.name for p in procs if not p.running()]
+            return [], (
+                f"{name}: nodes not ready after {cfg.startup_timeout_s} s "
+                f"(status {probe.status!r}, exited: {dead})"
+            )
+        for g in goals:
+            t0 = time.monotonic()
+
+            def settled() -> bool:
+                return (
+                    probe.reached_since is not None
+                    and time.monotonic() - probe.reached_since >= cfg.settle_s
+                )
+
+            probe.send(g.T_c_approach, cfg.jaw_opening)
+            approach = spin_for(ex, settled, cfg.approach_timeout_s)
+            probe.send(g.T_c_grasp, cfg.jaw_opening)
+            grasp = spin_for(ex, settled, cfg.reach_timeout_s)
+            err = grasp_error(probe.T_c_jaw_tip, g.point_c)
+            results.append(
+                GoalResult(
+                    name,
+                    g.index,
+                    err <= cfg.success_tolerance_m,
+                    err * 1e3,
+                    approach,
+                    grasp,
+                    time.monotonic() - t0,
+                    probe.status.split(":")[0],
+                )
+            )
+            print(
+                f"  {name:8s} goal {g.index:2d}: grasp error {err * 1e3:6.2f} mm "
+                f"{'OK ' if results[-1].success else 'MISS'} ({results[-1].final_status})",
+                flush=True,
+            )
+        ex.remove_node(probe)
+        probe.destroy_node()
+    finally:
+        codes = {p.name: p.stop() for p in procs}
+        rclpy.try_shutdown(context=ctx)
+        bad = {k: v for k, v in codes.items() if v not in (0, None)}
+        if bad:
+            note = (note + " " if note else "") + f"{name}: non-zero exit codes {bad}"
+    return results, note
+
+
+def bag_summary(bag_dir: Path, controllers: tuple[str, ...]) -> list[str]:
+    """One line per recorded bag, read back with the bag reader: messages per topic."""
+    from collections import Counter
+
+    from rcm_control.bag.reader import read_messages
+
+    lines = []
+    for name in controllers:
+        path = bag_dir / name
+        if not path.exists():
+            lines.append(f"bag {path}: missing")
+            continue
+        counts = Counter(topic for topic, *_ in read_messages(path))
+        lines.append(
+            f"bag {path}: {sum(counts.values())} messages, "
+            f"{counts.get('/PSM1/servo_jv', 0)} servo_jv, "
+            f"{counts.get('/rcm_tracker/lumped_error', 0)} lumped_error, "
+            f"{counts.get('/ground_truth/PSM1/tool_pose', 0)} ground-truth poses"
+        )
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--out", type=Path, default=Path("out/demo"))
+    ap.add_argument("--goals", type=int, default=None, help="override n_goals (quick runs)")
+    ap.add_argument("--controllers", default=None, help="comma list, e.g. rr,ik")
+    ap.add_argument("--no-record", action="store_true", help="do not record MCAP bags")
+    args = ap.parse_args(argv)
+    cfg = ThreadTrialConfig.from_yaml()
+    if args.goals is not None:
+        import dataclasses
+
+        cfg = dataclasses.replace(cfg, n_goals=args.goals)
+    controllers = tuple(args.controllers.split(",")) if args.controllers else cfg.controllers
+    domain_id = fresh_domain_id()
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    kin = PsmKinematics.from_config()
+    T_c_b_true, _ = load_hand_eye()
+    goals = make_goals(kin, T_c_b_true, cfg, np.random.default_rng(cfg.seed))
+    args.out.mkdir(parents=True, exist_ok=True)
+    report = TrialReport()
+    t_start = time.monotonic()
+    print(
+        f"thread-grasp demo: {len(goals)} goals x {list(controllers)}, ROS_DOMAIN_ID={domain_id}"
+        ", discovery LOCALHOST",
+        flush=True,
+    )
+    for name in controllers:
+        results, note = run_trial(name, goals, cfg, domain_id, args.out, not args.no_record)
+        report.results += results
+        if note:
+            report.notes.append(note)
+            print("  " + note, flush=True)
+    if not args.no_record:
+        report.notes += bag_summary(args.out / "bags", controllers)
+    report.notes.append(f"wall time {time.monotonic() - t_start:.1f} s")
+    report.write(args.out, controllers, cfg.success_tolerance_m)
+    print("\n" + report.table_markdown(controllers))
+    print(f"report: {args.out / 'report.md'}  ({report.notes[-1]})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
