@@ -1,1 +1,38 @@
-"""ROS 2 bag I/O (MCAP storage) without rclpy: writer, reader and repair, deterministic replay."""
+"""ROS 2 bag I/O (MCAP storage) without rclpy: writer, reader and repair, deterministic replay.
+
+>>> with BagWriter("bags/run1", BagWriterConfig.from_yaml()) as bag:
+...     bag.add_topic("/PSM1/measured_js", "sensor_msgs/msg/JointState")
+...     bag.write("/PSM1/measured_js", t_ns, cdr_bytes)
+>>> for topic, msgtype, t_ns, msg in read_messages("bags/run1"):
+...     ...
+
+Offline tracking (:mod:`rcm_control.bag.offline`) and synthetic sessions
+(:mod:`rcm_control.bag.synthetic`) are not imported here: they pull in the tracker.
+"""
+
+from rcm_control.bag.reader import (
+    BagMessage,
+    BagReader,
+    TopicInfo,
+    image_array,
+    read_messages,
+    repair,
+)
+from rcm_control.bag.replay import PlaybackSchedule, ReplayStats, ReplayWindow, replay
+from rcm_control.bag.writer import BagWriter, BagWriterConfig, parse_topic_list
+
+__all__ = [
+    "BagMessage",
+    "BagReader",
+    "BagWriter",
+    "BagWriterConfig",
+    "PlaybackSchedule",
+    "ReplayStats",
+    "ReplayWindow",
+    "TopicInfo",
+    "image_array",
+    "parse_topic_list",
+    "read_messages",
+    "repair",
+    "replay",
+]
