@@ -246,19 +246,30 @@ def read_csv(path: Path) -> list[dict[str, Any]]:
     return out
 
 
+_CELL_INDEX: list[Any] = [
+    None,
+    {},
+]  # [rows the index was built for, {(study, method, level): rows}]
+
+
+def cell(
+    rows: list[dict[str, Any]], study: str, method: str, level: float
+) -> list[dict[str, Any]]:
+    """The rows of one (study, method, level) cell (indexed once per rows list)."""
+    if _CELL_INDEX[0] is not rows:
+        index: dict[tuple[str, str, float], list[dict[str, Any]]] = {}
+        for r in rows:
+            key = (r["study"], r["controller"], round(r["level_percent"] / LEVEL_TOL))
+            index.setdefault(key, []).append(r)
+        _CELL_INDEX[0], _CELL_INDEX[1] = rows, index
+    return _CELL_INDEX[1].get((study, method, round(level / LEVEL_TOL)), [])
+
+
 def stats(
     rows: list[dict[str, Any]], study: str, method: str, level: float, metric: str
 ) -> tuple[float, float] | None:
     """(median, IQR/2) of ``metric`` over the episodes of one cell; None when there are none."""
-    vals = np.array(
-        [
-            r[metric]
-            for r in rows
-            if r["study"] == study
-            and r["controller"] == method
-            and abs(r["level_percent"] - level) < LEVEL_TOL
-        ]
-    )
+    vals = np.array([r[metric] for r in cell(rows, study, method, level)])
     if vals.size == 0:
         return None
     q1, med, q3 = np.percentile(vals, [25, 50, 75])
@@ -278,7 +289,35 @@ METRIC_ROWS = (
 
 #: Why our numbers differ from the paper's, per (study, method, kind); kind "final" or "track".
 #: Written after inspecting the committed full run (docs/benchmark); used when a cell differs.
-EXPLANATIONS: dict[tuple[str, str, str], str] = {}
+_IK_BEST_FIT = (
+    "Our IK returns the least-squares best fit of the erroneous 4-DoF chain when the goal lies "
+    "outside its workspace, and moving alpha of the way to that best fit every step acts like a "
+    "damped resolved-rate step: its fixed point satisfies J~^T W r = 0, which for a goal the true "
+    "chain can reach is the goal itself, so it converges and tracks like RR. The paper's large IK "
+    "errors fit a solver whose unconverged answers are unusable: our 'hold on failure' policy, which "
+    "refuses them, fails at every non-zero level. How the paper's private IK treated an unconverged "
+    "solve is not stated (PyTorch Kinematics, which the paper uses, restarts IK from random "
+    "configurations, so an unconverged answer may jump between branches; an untested hypothesis)."
+)
+_AT_THRESHOLD = (
+    "83.3% puts |e_4| at 75 deg, at the stability bound (tau = 75.6 deg for these pitch limits), "
+    "where outcomes are bimodal (the paper's IQR/2 there is 10 mm), so the median of a single "
+    "level can fall on either side (see the convergence table and the neighbouring grid levels in "
+    "error_vs_level.png). At 100% neither converges and the step-600 error of an oscillating "
+    "controller depends on the sampled goals and joint limits."
+)
+EXPLANATIONS: dict[tuple[str, str, str], str] = {
+    ("out_of_view", "ik", "track"): _IK_BEST_FIT,
+    ("out_of_view", "ik", "final"): _IK_BEST_FIT,
+    ("out_of_view", "rr", "final"): _AT_THRESHOLD,
+    ("full", "rr", "final"): _AT_THRESHOLD,
+    ("full", "ik", "final"): _AT_THRESHOLD,
+    ("out_of_view", "rr", "track"): (
+        "Our link-4 orientation tracking error is larger at low levels because start and end rolls "
+        "are sampled over +-180 deg (the paper gives no range), so the slerped goal turns the shaft "
+        "fast during its 60 moving steps; the position tracking errors agree with the paper."
+    ),
+}
 
 #: Generic reasons shared by every method.
 GENERIC_TRACK = (
@@ -498,13 +537,7 @@ def write_summary(
         for m in methods:
             rates = []
             for lv in tl:
-                c = [
-                    r["converged"]
-                    for r in rows
-                    if r["study"] == study
-                    and r["controller"] == m.name
-                    and abs(r["level_percent"] - lv) < LEVEL_TOL
-                ]
+                c = [r["converged"] for r in cell(rows, study, m.name, lv)]
                 rates.append(f"{100 * np.mean(c):.0f}" if c else "n/a")
             lines.append(f"| {m.label} | " + " | ".join(rates) + " |")
         lines.append("")
@@ -554,15 +587,7 @@ def plot_error_vs_level(rows: list[dict[str, Any]], proto: ProtocolConfig, path:
                 cells = [
                     (
                         lv,
-                        np.array(
-                            [
-                                r[metric]
-                                for r in rows
-                                if r["study"] == study
-                                and r["controller"] == m.name
-                                and abs(r["level_percent"] - lv) < LEVEL_TOL
-                            ]
-                        ),
+                        np.array([r[metric] for r in cell(rows, study, m.name, lv)]),
                     )
                     for lv in levels
                 ]

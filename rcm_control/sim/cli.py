@@ -7,6 +7,7 @@ Example: ``rcm-benchmark --study both --jobs 2 --out bench`` writes ``bench/resu
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 from pathlib import Path
@@ -18,6 +19,7 @@ from rcm_control.sim.benchmark import (
     ReportConfig,
     plan,
     plot_error_vs_level,
+    read_csv,
     run_benchmark,
     write_csv,
     write_summary,
@@ -65,7 +67,19 @@ def build_parser(proto: ProtocolConfig) -> argparse.ArgumentParser:
     )
     p.add_argument("--out", type=Path, default=Path("benchmark_out"))
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="rewrite summary.md and the figure from OUT/results.csv and OUT/run.json (no rollouts)",
+    )
     return p
+
+
+def write_report(out: Path, proto: ProtocolConfig, rep: ReportConfig, header: list[str]) -> None:
+    """summary.md and error_vs_level.png from ``out/results.csv``."""
+    rows = read_csv(out / "results.csv")
+    write_summary(rows, proto, rep, out / "summary.md", header)
+    plot_error_vs_level(rows, proto, out / "error_vs_level.png")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,6 +91,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rcm-benchmark: {err}", file=sys.stderr)
         return 2
     args = build_parser(proto).parse_args(argv)
+    if args.report_only:
+        try:
+            header = json.loads((args.out / "run.json").read_text())["header"]
+            write_report(args.out, proto, rep, header)
+        except (OSError, KeyError, ValueError) as err:
+            print(
+                f"rcm-benchmark: cannot rebuild the report from {args.out}: {err}", file=sys.stderr
+            )
+            return 2
+        print(f"report rewritten -> {args.out}/summary.md")
+        return 0
     methods = [m.strip() for m in args.controllers.split(",") if m.strip()]
     unknown = [m for m in methods if m not in {x.name for x in proto.methods}]
     if unknown or not methods:
@@ -129,8 +154,8 @@ def main(argv: list[str] | None = None) -> int:
         f"in {result.wall_time_s:.1f} s "
         f"on {args.jobs} process(es): {result.steps_per_second:,.0f} controller steps/s.",
     ]
-    write_summary(result.rows, proto, rep, args.out / "summary.md", header)
-    plot_error_vs_level(result.rows, proto, args.out / "error_vs_level.png")
+    (args.out / "run.json").write_text(json.dumps({"header": header}, indent=1))
+    write_report(args.out, proto, rep, header)
     print(
         f"{len(result.rows)} episodes, {result.controller_steps} controller steps "
         f"in {result.wall_time_s:.1f} s: "

@@ -106,6 +106,10 @@ def test_cli_writes_csv_summary_and_figure(tmp_path):
     summary = (out / "summary.md").read_text()
     assert "Table II" in summary and "[0.5±0.2]" in summary and "controller steps/s" in summary
     assert (out / "error_vs_level.png").read_bytes()[:4] == b"\x89PNG"
+    (out / "summary.md").unlink()
+    assert cli.main(["--report-only", "--out", str(out)]) == 0  # rebuilt from results.csv
+    assert (out / "summary.md").read_text() == summary
+    assert cli.main(["--report-only", "--out", str(out / "missing")]) == 2
 
 
 def test_cli_rejects_bad_arguments(tmp_path, capsys):
