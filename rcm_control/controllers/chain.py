@@ -26,6 +26,15 @@ FloatArray = npt.NDArray[np.float64]
 PITCH, INSERTION, ROLL = 1, 2, 3
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross products over the last axis (np.cross is slow on small stacked arrays)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
 @dataclass(frozen=True)
 class ChainFrames:
     """FK of a batch of configurations.
@@ -87,18 +96,16 @@ class BatchChain:
         links = np.empty((B, m + 1, 4, 4))
         links[:, 0] = np.eye(4)
         for i in range(m):
-            M = self.placements[i]
-            A = np.empty((B, 4, 4))
+            P = links[:, i] @ self.placements[i]  # constant part, then the joint motion
+            out = links[:, i + 1]
             if self.prismatic[i]:
-                A[:] = M
-                A[:, :, 3] += q[:, i, None] * M[:, 2]
+                out[:] = P
+                out[:, :, 3] += q[:, i, None] * P[:, :, 2]
             else:
                 c, s = np.cos(q[:, i])[:, None], np.sin(q[:, i])[:, None]
-                A[:, :, 0] = c * M[:, 0] + s * M[:, 1]
-                A[:, :, 1] = c * M[:, 1] - s * M[:, 0]
-                A[:, :, 2] = M[:, 2]
-                A[:, :, 3] = M[:, 3]
-            links[:, i + 1] = links[:, i] @ A
+                out[:, :, 0] = c * P[:, :, 0] + s * P[:, :, 1]
+                out[:, :, 1] = c * P[:, :, 1] - s * P[:, :, 0]
+                out[:, :, 2:] = P[:, :, 2:]
         tip = links[:, m] @ self.tooltip
         return ChainFrames(links, tip)
 
@@ -113,7 +120,7 @@ class BatchChain:
         z = links[:, 1 : joints + 1, :3, 2]  # (B, k, 3) joint axes in the base frame
         o = links[:, 1 : joints + 1, :3, 3]
         p = T_base_frame[:, None, :3, 3]
-        v = np.where(self.prismatic[None, :joints, None], z, np.cross(z, p - o))
+        v = np.where(self.prismatic[None, :joints, None], z, _cross(z, p - o))
         w = np.where(self.prismatic[None, :joints, None], 0.0, z)
         Rt = np.swapaxes(T_base_frame[:, :3, :3], -1, -2)
         J = np.empty((links.shape[0], 6, joints))
@@ -131,7 +138,7 @@ class BatchChain:
         z = links[:, 1 : joints + 1, :3, 2]
         o = links[:, 1 : joints + 1, :3, 3]
         p = T_base_frame[:, None, :3, 3]
-        v = np.where(self.prismatic[None, :joints, None], z, np.cross(z, p - o))
+        v = np.where(self.prismatic[None, :joints, None], z, _cross(z, p - o))
         w = np.where(self.prismatic[None, :joints, None], 0.0, z)
         return np.concatenate((np.swapaxes(v, -1, -2), np.swapaxes(w, -1, -2)), axis=1)
 

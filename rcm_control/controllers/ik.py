@@ -43,6 +43,11 @@ BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.intp]
 
 
+def _norm(x: FloatArray) -> FloatArray:
+    """Row norms of a (B, k) array (cheaper than np.linalg.norm on small batches)."""
+    return np.sqrt(np.einsum("bi,bi->b", x, x))
+
+
 def solve_ik_batch(
     chain: BatchChain,
     q_fixed: FloatArray,
@@ -88,8 +93,8 @@ def solve_ik_batch(
         e = pose_error_batch(T, T_base_goal[active])
         r = e * weight
         cost = np.einsum("bi,bi->b", r, r)
-        ok = (np.linalg.norm(e[:, :3], axis=1) < config.position_tolerance_m) & (
-            np.linalg.norm(e[:, 3:], axis=1) < config.rotation_tolerance_rad
+        ok = (_norm(e[:, :3]) < config.position_tolerance_m) & (
+            _norm(e[:, 3:]) < config.rotation_tolerance_rad
         )
         evaluations[active] += 1
         better = (cost < best_cost[active]) | ok
@@ -107,8 +112,8 @@ def solve_ik_batch(
         # projected gradient: drop components that would push a joint at its limit outwards
         free = ~(((xb <= lower) & (g > 0.0)) | ((xb >= upper) & (g < 0.0)))
         g_p = np.where(free, g, 0.0)
-        scale = np.linalg.norm(J, axis=(1, 2)) * np.linalg.norm(rb, axis=1)
-        stationary = np.linalg.norm(g_p, axis=1) <= config.stationarity_tolerance * scale
+        scale = np.sqrt(np.einsum("bij,bij->b", J, J)) * _norm(rb)
+        stationary = _norm(g_p) <= config.stationarity_tolerance * scale
         keep = ~stationary
         go, J, xb, g_p, free = go[keep], J[keep], xb[keep], g_p[keep], free[keep]
         if go.size == 0:
@@ -118,7 +123,7 @@ def solve_ik_batch(
         H = np.swapaxes(J, 1, 2) @ J + (lam[go] ** 2)[:, None, None] * np.eye(m)
         dx = -np.linalg.solve(H, g_p[..., None])[..., 0]
         x_new = np.clip(xb + dx, lower, upper)
-        moving = np.linalg.norm(x_new - xb, axis=1) >= config.step_tolerance
+        moving = _norm(x_new - xb) >= config.step_tolerance
         x[go] = x_new
         active = go[moving]
     return best_x, converged, evaluations
