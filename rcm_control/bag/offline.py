@@ -34,6 +34,7 @@ from rcm_control.bag.messages import (
     scalar_joint,
     stamp_ns,
 )
+from rcm_control.bag.open_loop import OpenLoopController
 from rcm_control.bag.reader import BagMessage, BagReader
 from rcm_control.bag.writer import BagWriter, BagWriterConfig, default_typestore
 from rcm_control.config import from_mapping, load_yaml, param
@@ -119,6 +120,42 @@ class ErrorStats:
         )
 
 
+@dataclass
+class CommandStats:
+    """Offline open-loop commands against the recorded ones (nearest stamp within the slop).
+
+    Attributes:
+        matched: compared command pairs.
+        rms: root mean square of the per-joint velocity differences [rad/s or m/s].
+        max: largest absolute per-joint difference [rad/s or m/s].
+    """
+
+    matched: int
+    rms: float
+    max: float
+
+
+def _match_commands(
+    out: list[tuple[int, FloatArray]], ref: list[tuple[int, FloatArray]], slop_ns: int
+) -> CommandStats | None:
+    if not out or not ref:
+        return None
+    ref_t = np.array([t for t, _ in ref])
+    order = np.argsort(ref_t, kind="stable")
+    ref_t = ref_t[order]
+    diffs = []
+    for t, v in out:
+        k = int(np.searchsorted(ref_t, t))
+        cands = [i for i in (k - 1, k) if 0 <= i < ref_t.size]
+        i = min(cands, key=lambda i: abs(int(ref_t[i]) - t))
+        if abs(int(ref_t[i]) - t) <= slop_ns:
+            diffs.append(v - ref[order[i]][1])
+    if not diffs:
+        return None
+    d = np.array(diffs)
+    return CommandStats(len(diffs), float(np.sqrt(np.mean(d**2))), float(np.abs(d).max()))
+
+
 def _p95(x: FloatArray) -> float:
     return float(np.percentile(x, 95.0))
 
@@ -139,6 +176,9 @@ class OfflineReport:
     last_ns: int = 0
     vs_ground_truth: ErrorStats | None = None
     vs_recorded: ErrorStats | None = None
+    commands: int = 0
+    command_status: dict[str, int] = dataclasses.field(default_factory=dict)
+    vs_recorded_commands: CommandStats | None = None
     problems: list[str] = dataclasses.field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
@@ -177,10 +217,14 @@ class _Run:
         writer: BagWriter,
         report: OfflineReport,
         camera_frame_id: str,
+        controller: OpenLoopController | None,
     ) -> None:
         self.kin, self.tracker, self.s, self.w, self.report = kin, tracker, s, writer, report
         self.camera_frame_id = camera_frame_id
-        self.out = OutputMessages(default_typestore())
+        self.controller = controller
+        self.ts = default_typestore()
+        self.recorded_commands: list[tuple[int, FloatArray]] = []
+        self.out = OutputMessages(self.ts)
         self.q_read: FloatArray | None = None
         self.js_ns: int | None = None
         self.jaw_read = 0.0
@@ -191,13 +235,23 @@ class _Run:
         self.recorded: list[tuple[int, FloatArray]] = []
 
     def on_message(self, m: BagMessage) -> None:
-        s = self.s
+        s, ctl = self.s, self.controller
+        if ctl is not None:
+            ctl.advance(m.t_ns, self.w, self.ts)
         try:
             if m.topic == s.measured_js_topic:
                 t = stamp_ns(m.msg.header)
                 if self.js_ns is not None and t < self.js_ns:
                     raise InputError(f"measured_js stamp {t} older than {self.js_ns}")
                 self.q_read, self.js_ns = joint_positions(m.msg, self.kin), t
+                if ctl is not None:
+                    ctl.on_joints(self.q_read, t / NS_PER_S)
+            elif ctl is not None and m.topic == ctl.s.goal_topic:
+                ctl.on_goal(m.msg)
+            elif ctl is not None and m.topic == ctl.s.servo_jv_topic:
+                v = np.asarray(m.msg.velocity, dtype=np.float64)
+                v = v[self.kin.order_from_names(list(m.msg.name))] if len(m.msg.name) else v
+                self.recorded_commands.append((stamp_ns(m.msg.header), v))
             elif m.topic == s.jaw_measured_js_topic:
                 self.jaw_read = scalar_joint(m.msg, "jaw")
             elif m.topic in (s.left_image_topic, s.right_image_topic):
@@ -254,6 +308,8 @@ class _Run:
             return
         r.tracked += 1
         est = out.estimate
+        if self.controller is not None:
+            self.controller.on_estimate(est, t)
         self.w.write(
             s.lumped_error_topic,
             t_ns,
@@ -282,6 +338,7 @@ def track_bag(
     *,
     writer_config: BagWriterConfig | None = None,
     strict: bool = True,
+    controller: OpenLoopController | None = None,
 ) -> OfflineReport:
     """Run ``tracker`` over a recorded bag and write its outputs and a report.
 
@@ -294,6 +351,8 @@ def track_bag(
         camera_frame_id: frame id of the output tool poses (the left camera's optical frame).
         writer_config: output bag splitting (default ``config/recorder.yaml``).
         strict: see :class:`BagReader`.
+        controller: optional open-loop controller fed with the readings, the estimates and the
+            recorded goals; its commands go to the output bag (never to an arm).
 
     Returns:
         the report (also written as YAML).
@@ -314,6 +373,8 @@ def track_bag(
             s.ground_truth_tool_pose_topic,
             s.tool_pose_topic,
         ]
+        if controller is not None:
+            optional += [controller.s.goal_topic, controller.s.servo_jv_topic]
         topics = needed + [t for t in optional if t in available]
         with BagWriter(
             output, writer_config or BagWriterConfig.from_yaml(), custom_data={"source": str(bag)}
@@ -321,13 +382,22 @@ def track_bag(
             w.add_topic(s.lumped_error_topic, OutputMessages.TRANSFORM_STAMPED)
             w.add_topic(s.in_view_correction_topic, OutputMessages.JOINT_STATE)
             w.add_topic(s.tool_pose_topic, OutputMessages.POSE_STAMPED)
-            run = _Run(kin, tracker, s, w, report, camera_frame_id)
+            if controller is not None:
+                controller.add_topics(w)
+            run = _Run(kin, tracker, s, w, report, camera_frame_id, controller)
             for m in reader.messages(topics):
                 run.on_message(m)
         report.problems += [str(p) for p in reader.problems]
     slop_ns = round(s.match_slop_s * NS_PER_S)
     report.vs_ground_truth = _match(run.poses, run.ground_truth, slop_ns)
     report.vs_recorded = _match(run.poses, run.recorded, slop_ns)
+    if controller is not None:
+        report.commands = len(controller.commands)
+        report.command_status = dict(controller.statuses)
+        report.problems += [f"goal rejected: {g}" for g in controller.rejected_goals]
+        report.vs_recorded_commands = _match_commands(
+            controller.commands, run.recorded_commands, slop_ns
+        )
     (Path(output) / REPORT_FILE).write_text(yaml.safe_dump(report.as_dict(), sort_keys=False))
     return report
 

@@ -10,6 +10,7 @@ given ``rng``, so a seed fixes the bag.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -59,8 +60,11 @@ def record_mock_session(
     rng: np.random.Generator,
     *,
     writer_config: BagWriterConfig | None = None,
+    extra: Sequence[tuple[str, str, int, bytes | memoryview]] = (),
 ) -> FloatArray:
     """Write a synthetic session into a new bag.
+
+    ``extra`` messages ``(topic, msgtype, t_ns, cdr)`` (e.g. recorded goals) are written too.
 
     Returns:
         (frames, 2): per stereo frame, the position [m] and rotation [rad] error of the
@@ -110,9 +114,15 @@ def record_mock_session(
             (s.ground_truth_tool_pose_topic, POSE_STAMPED),
         ):
             w.add_topic(topic, typ)
+        for topic, typ in dict((e[0], e[1]) for e in extra).items():
+            w.add_topic(topic, typ)
+        pending = sorted(extra, key=lambda e: e[2])
         dt = spec.joint_period_ns / NS_PER_S
         for i in range(spec.steps):
             t = spec.start_ns + i * spec.joint_period_ns
+            while pending and pending[0][2] <= t:
+                topic, _, t_extra, data = pending.pop(0)
+                w.write(topic, t_extra, data)
             arm.servo_jv(qdot, t / NS_PER_S)
             arm.step(t / NS_PER_S, dt)
             w.write(s.measured_js_topic, t, joints(t, list(kin.joint_names), arm.q_read))

@@ -9,7 +9,9 @@ with ``/clock`` (rosgraph_msgs/Clock) carrying bag time, so nodes started with
 ``rcm-replay BAG`` (no ``--rate``) is the offline mode, deterministic and without DDS: the
 tracker of ``config/tracker_node.yaml`` runs over the bag (:func:`rcm_control.bag.offline.track_bag`),
 its outputs go to a new bag ``BAG_replay`` with a report against the ground truth and the
-recorded tracker outputs. ``--check`` only decodes the bag and prints counts and throughput.
+recorded tracker outputs; ``--controller`` also runs the controller node's supervised controller
+open loop on the recorded goals (:mod:`rcm_control.bag.open_loop`). ``--check`` only decodes the
+bag and prints counts and throughput.
 
 Parameters: config/bag_player.yaml (``rcm_bag_player: ros__parameters:``); extra ``--ros-args``
 after the command are passed on.
@@ -41,6 +43,7 @@ from rcm_control.bag.offline import (
     build_tracker,
     track_bag,
 )
+from rcm_control.bag.open_loop import build_open_loop
 from rcm_control.bag.reader import BagMessage, BagReader
 from rcm_control.bag.replay import PlaybackSchedule, ReplayWindow, iter_window, replay
 from rcm_control.config import param
@@ -198,6 +201,14 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--tracker-config", default="tracker_node", help="offline: tracker node config file"
     )
+    ap.add_argument(
+        "--controller", action="store_true", help="offline: also run the controller, open loop"
+    )
+    ap.add_argument(
+        "--controller-config",
+        default="controller_node",
+        help="offline: controller node config file",
+    )
     return ap
 
 
@@ -249,7 +260,10 @@ def track(args: argparse.Namespace) -> int:
     try:
         kin, tracker, frame = build_tracker(args.tracker_config)
         settings = OfflineSettings.from_config(args.tracker_config)
-        rep = track_bag(args.bag, out, kin, tracker, settings, frame, strict=not args.lenient)
+        ctl = build_open_loop(kin, args.controller_config) if args.controller else None
+        rep = track_bag(
+            args.bag, out, kin, tracker, settings, frame, strict=not args.lenient, controller=ctl
+        )
     except RcmError as err:
         print(f"rcm-replay: {err}", file=sys.stderr)
         return 1
@@ -259,6 +273,12 @@ def track(args: argparse.Namespace) -> int:
     print(f"skipped (no fresh measured_js): {rep.skipped_no_joint_state}, errors: {rep.errors}")
     _print_errors("vs ground truth", rep.vs_ground_truth)
     _print_errors("vs recorded tracker", rep.vs_recorded)
+    if ctl is not None:
+        status = ", ".join(f"{k} {v}" for k, v in sorted(rep.command_status.items()))
+        print(f"open-loop commands: {rep.commands} ({status})")
+        vs = rep.vs_recorded_commands
+        if vs is not None:
+            print(f"  vs recorded servo_jv ({vs.matched}): rms {vs.rms:.4g}, max {vs.max:.4g}")
     speed = span / wall if wall > 0 else float("inf")
     print(f"{span:.2f} s of bag time in {wall:.2f} s ({speed:.2f}x real time)")
     print(f"report: {out / REPORT_FILE}")

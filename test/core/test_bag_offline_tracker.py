@@ -78,3 +78,89 @@ def test_offline_tracker_is_deterministic(recording, tmp_path):
         else:
             a, b = ma.transform.rotation, mb.transform.rotation
             assert (a.x, a.y, a.z, a.w) == (b.x, b.y, b.z, b.w)
+
+
+def test_open_loop_controller_on_recorded_goal(tmp_path):
+    from rcm_control.bag.messages import OutputMessages
+    from rcm_control.bag.open_loop import build_open_loop
+    from rcm_control.bag.writer import default_typestore
+    from rcm_control.linalg import make_transform
+
+    kin = PsmKinematics.from_config()
+    p = load_yaml("mock_psm", node="mock_psm")
+    keys = ("initial_q", "initial_jaw", "reading_error", "jaw_reading_error", "command_timeout_s")
+    T_c_b, T_c_bminus = load_hand_eye(p["camera_config"])
+    arm = MockPsm(kin, from_mapping(MockPsmConfig, {k: p[k] for k in keys}, "mock_psm"), T_c_b)
+    cam = StereoCamera.from_config(p["camera_config"])
+    renderer = StereoRenderer(kin, cam, RenderConfig.from_yaml(p["camera_config"]))
+    ctl = build_open_loop(kin)
+    ts = default_typestore()
+    out = OutputMessages(ts)
+    t_goal = SPEC.start_ns + 500_000_000
+    # goal: 5 mm beside the true tip at the start; recorded commands: all zero (10 ms grid)
+    T_goal = make_transform(np.eye(3), np.array([0.005, 0.0, 0.0])) @ arm.T_c_tip_true()
+    zero = ts.types["sensor_msgs/msg/JointState"]
+    extra = [
+        (
+            ctl.s.goal_topic,
+            "geometry_msgs/msg/PoseStamped",
+            t_goal,
+            out.pose_stamped(t_goal, ctl.s.camera_frame_id, T_goal),
+        )
+    ]
+    for i in range(SPEC.steps):
+        t = SPEC.start_ns + i * SPEC.joint_period_ns
+        stamp = ts.types["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9)
+        m = zero(
+            header=ts.types["std_msgs/msg/Header"](stamp=stamp, frame_id=""),
+            name=list(kin.joint_names),
+            position=np.zeros(0),
+            velocity=np.zeros(6),
+            effort=np.zeros(0),
+        )
+        extra.append(
+            (ctl.s.servo_jv_topic, zero.__msgtype__, t, ts.serialize_cdr(m, m.__msgtype__))
+        )
+    q_true = {}  # bag time -> true joints, to check the direction of each command
+    step = arm.step
+
+    def step_and_log(t, dt):
+        step(t, dt)
+        q_true[round(t * 1e9)] = arm.q_true.copy()
+
+    arm.step = step_and_log
+    s = OfflineSettings.from_config()
+    bag = tmp_path / "goal"
+    record_mock_session(
+        bag, arm, renderer, cam, T_c_bminus, s, SPEC, np.random.default_rng(1), extra=extra
+    )
+    kin2, tracker, frame = build_tracker()
+    rep = track_bag(bag, tmp_path / "out", kin2, tracker, s, frame, controller=ctl)
+    span_ns = (SPEC.steps - 1) * SPEC.joint_period_ns
+    assert rep.commands == span_ns // ctl.period_ns + 1  # one tick per period of bag time
+    st = rep.command_status
+    assert st.get("no_goal", 0) > 0 and st.get("ok", 0) + st.get("goal_reached", 0) > 0
+    cmds = np.array([v for _, v in ctl.commands])
+    assert np.isfinite(cmds).all()
+    moving = [i for i, (t, _) in enumerate(ctl.commands) if t >= t_goal]
+    assert np.abs(cmds[moving]).max() > 0.0 and np.abs(cmds[: moving[0]]).max() == 0.0
+    # applied to the true arm, every command after the goal would move the tip towards it
+    stamps = np.array(sorted(q_true))
+    toward = []
+    for t, v in ctl.commands:
+        if t > t_goal:
+            q = q_true[int(stamps[np.searchsorted(stamps, t, side="right") - 1])]
+            d0, d1 = (
+                np.linalg.norm((T_c_b @ kin.tip_pose(q + v * h))[:3, 3] - T_goal[:3, 3])
+                for h in (0.0, 1e-3)
+            )
+            toward.append(d1 < d0)
+    assert len(toward) > 100 and np.mean(toward) >= 0.95
+    # against all-zero recorded commands (every tick within the slop of one) the difference is
+    # the command itself
+    vs = rep.vs_recorded_commands
+    assert vs.matched == rep.commands
+    assert vs.rms == pytest.approx(float(np.sqrt(np.mean(cmds**2))), rel=1e-12)
+    assert vs.max == pytest.approx(float(np.abs(cmds).max()), rel=1e-12)
+    with BagReader(tmp_path / "out") as r:
+        assert r.topics[ctl.s.servo_jv_topic].count == rep.commands

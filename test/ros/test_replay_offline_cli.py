@@ -38,3 +38,8 @@ def test_rcm_replay_offline_tracks_and_reports(tmp_path, capsys):
         assert r.topics[s.tool_pose_topic].count == report["tracked"]
     assert replay_main(["rcm-replay", str(bag)]) == 1  # output exists: refuses to overwrite
     assert "exists" in capsys.readouterr().err
+    out_ctl = tmp_path / "with_controller"
+    assert replay_main(["rcm-replay", str(bag), "--controller", "--output", str(out_ctl)]) == 0
+    assert "open-loop commands:" in capsys.readouterr().out
+    report = yaml.safe_load((out_ctl / REPORT_FILE).read_text())
+    assert report["commands"] > 0 and report["command_status"]["no_goal"] > 0  # no goal recorded
