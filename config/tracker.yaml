@@ -41,15 +41,19 @@ rcm_tracker:
     init_sigma_jaw: 0.02                 # [rad] initial spread of the jaw correction
     sigma_translation_rate: 0.0004       # [m/sqrt(s)] random walk of the lumped transform
     sigma_rotation_rate: 0.002           # [rad/sqrt(s)]
-    sigma_joint_rate: 0.001              # [rad/sqrt(s)] random walk of the wrist corrections
-    sigma_jaw_rate: 0.001                # [rad/sqrt(s)] random walk of the jaw correction
+    sigma_joint_rate: 0.01               # [rad/sqrt(s)] random walk of the wrist corrections
+    sigma_jaw_rate: 0.01                 # [rad/sqrt(s)] random walk of the jaw correction
     joint_noise_factor: 0.01             # [-] Richter: sigma_j = factor * |dq_j| for out-of-view joints
-    # Extra random walk per unit of out-of-view joint motion |dq_j| (yaw, pitch, insertion, roll):
-    # with constant reading errors E still moves because the true and the read chains turn about
-    # different axes/lever arms. For errors of ~27 deg / 9 cm the mismatch is ~2 sin(|e_rot|/2)
-    # ~ 0.5 rad/rad and ~ e_ins ~ 0.1 m/rad; roll motion leaves E unchanged.
-    motion_translation_gain: [0.1, 0.1, 0.3, 0.0]   # [m/rad, m/rad, m/m, m/rad]
-    motion_rotation_gain: [0.5, 0.5, 0.0, 0.0]      # [rad/rad, rad/rad, rad/m, rad/rad]
+    # Extra random walk per unit of out-of-view joint motion |dq_j| (yaw, pitch, insertion, roll).
+    # With constant reading errors E still drifts as the arm moves, because the true and the read
+    # chains turn about differently placed axes: measured on the bench sequence (errors 27 deg /
+    # 9 cm / 45 deg) ~1.6 mrad and ~0.2 mm per frame, i.e. ~0.5 rad per rad of yaw/pitch, a
+    # rotation about the RCM. Rotation noise is applied about the base origin, translation noise
+    # in the link-n_b frame (insertion with a pitch error moves the tool off the read axis);
+    # roll motion leaves E unchanged.
+    motion_translation_gain: [0.03, 0.03, 0.3, 0.0]  # [m/rad, m/rad, m/m, m/rad]
+    motion_rotation_gain: [0.5, 0.5, 0.0, 0.0]       # [rad/rad, rad/rad, rad/m, rad/rad]
+    motion_rotation_about_base: true     # [-] false: the rotation noise is a body perturbation of link n_b
     max_dt: 0.5                          # [s] longer gaps are treated as this for the random walk
     # --- initialisation from the markers (stereo triangulation + RANSAC + Gauss-Newton)
     init_from_markers: true              # [-] false = start from the calibrated hand-eye only
@@ -64,7 +68,7 @@ rcm_tracker:
     init_shift_count: 12                 # [-] ... this many each side of the markers' centroid
     refine_iterations: 15                # [-] Gauss-Newton steps on the reprojection error
     refine_gate: 6.0                     # [px] association gate of the refinement
-    correction_prior_sigma: 0.1          # [rad] refinement prior: in-view corrections ~ N(0, this^2)
+    correction_prior_sigma: 0.05         # [rad] refinement prior: in-view corrections ~ N(0, this^2)
     # --- lost / re-initialisation
     min_features: 4                      # [-] fewer detected markers + lines (both images) = lost
     min_confidence: 0.5                  # [-] matched share of the expected features below this = lost

@@ -26,7 +26,13 @@ from rcm_control.config import from_mapping, load_yaml, param
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import position_orientation_error
 from rcm_control.tracking.config import TrackerConfig
-from rcm_control.tracking.render import RenderConfig, StereoRenderer, draw_overlay, write_png
+from rcm_control.tracking.render import (
+    RenderConfig,
+    StereoRenderer,
+    draw_overlay,
+    limit_cv_threads,
+    write_png,
+)
 from rcm_control.tracking.tracker import LumpedErrorTracker, shaft_lines
 
 FloatArray = npt.NDArray[np.float64]
@@ -96,6 +102,8 @@ COLUMNS = (
     "confidence",
     "occluded",
     "n_features",
+    "nb_position_error",
+    "nb_orientation_error",
 )
 
 
@@ -103,14 +111,20 @@ def run(
     bench: BenchConfig, tcfg: TrackerConfig, overlay: Path | None = None, quiet: bool = False
 ) -> dict[str, object]:
     """Run the sequence; return the figures."""
-    a, t_render, t_track = simulate(bench, tcfg, overlay)
-    return summarise(bench, tcfg, a, t_render, t_track, quiet)
+    a, t_render, t_track, c_track = simulate(bench, tcfg, overlay)
+    return summarise(bench, tcfg, a, t_render, t_track, c_track, quiet)
 
 
 def simulate(
     bench: BenchConfig, tcfg: TrackerConfig, overlay: Path | None = None
 ) -> tuple[FloatArray, float, float]:
-    """Run the sequence: per-frame table (frames, len(COLUMNS)), render and tracker seconds."""
+    """Run the sequence.
+
+    Returns:
+        The per-frame table (frames, len(COLUMNS)), the render and tracker wall-clock seconds and
+        the tracker's CPU seconds (first frame, with the initialisation, excluded).
+    """
+    limit_cv_threads(1)
     kin = PsmKinematics.from_config()
     cam = StereoCamera.from_config()
     T_c_b, T_c_bminus = load_hand_eye()
@@ -123,7 +137,7 @@ def simulate(
     e[kin.n_out :] = bench.in_view_error
     n_frames = round(bench.duration * bench.rate)
     rows = []
-    t_render = t_track = 0.0
+    t_render = t_track = c_track = 0.0
     overlay_img = None
     for k in range(n_frames):
         t = k / bench.rate
@@ -134,12 +148,13 @@ def simulate(
         left, right = renderer.render(
             q_true, jaw_true, T_c_b, rng_render, tool_visible=not occluded
         )
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         out = tracker.step(left, right, q_read, jaw_read, t)
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.process_time()
         if k > 0:  # the first frame includes the initialisation
             t_render += t1 - t0
             t_track += t2 - t1
+            c_track += c2 - c1
         T_true = T_c_b @ kin.tip_pose(q_true)
         dp, dr = position_orientation_error(out.T_c_tip, T_true)
         corr_err = np.abs(out.estimate.in_view_correction - e[kin.n_out :])
@@ -154,6 +169,7 @@ def simulate(
                 out.confidence,
                 occluded,
                 out.n_features,
+                *position_orientation_error(out.T_c_nb, T_c_b @ kin.nb_pose(q_true)),
             )
         )
         if overlay is not None and overlay_img is None and t >= bench.overlay_time:
@@ -175,7 +191,7 @@ def simulate(
             x0 = int(np.clip(c[0] - w / 2, 0, cam.width - w))
             overlay_img = img[y0 : y0 + h, x0 : x0 + w]
             write_png(overlay, overlay_img)
-    return np.array(rows, dtype=np.float64), t_render, t_track
+    return np.array(rows, dtype=np.float64), t_render, t_track, c_track
 
 
 def summarise(
@@ -184,6 +200,7 @@ def summarise(
     a: FloatArray,
     t_render: float,
     t_track: float,
+    c_track: float,
     quiet: bool = False,
 ) -> dict[str, object]:
     """Figures of a :func:`simulate` table."""
@@ -196,9 +213,11 @@ def summarise(
     jaw_err = a[:, 3 + n_in]
     lost = a[:, 4 + n_in] > 0.5
     occl = a[:, 6 + n_in] > 0.5
-    ok = (dp < bench.converged_position) & (dr < bench.converged_orientation)
+    ok_pos = dp < bench.converged_position
+    ok = ok_pos & (dr < bench.converged_orientation)
     t_occ_end = bench.occlusion_start + bench.occlusion_duration
     steady = (t >= 1.0) & ~occl
+    settled = steady & ~((t >= t_occ_end) & (t < t_occ_end + 1.0))
     figures: dict[str, object] = {
         "frames": n_frames,
         "duration_s": bench.duration,
@@ -212,6 +231,10 @@ def summarise(
             "p95": float(np.percentile(dp[steady], 95) * 1e3),
             "max": float(np.max(dp[steady]) * 1e3),
         },
+        "tip_position_error_mm_without_recovery_second": {
+            "median": float(np.median(dp[settled]) * 1e3),
+            "p95": float(np.percentile(dp[settled], 95) * 1e3),
+        },
         "tip_orientation_error_deg": {
             "median": float(np.degrees(np.median(dr[steady]))),
             "p95": float(np.degrees(np.percentile(dr[steady], 95))),
@@ -221,12 +244,25 @@ def summarise(
             "p95": np.degrees(np.percentile(corr[steady], 95, axis=0)).tolist(),
             "jaw_median": float(np.degrees(np.median(jaw_err[steady]))),
         },
-        "converged_after_s": settle_time(t, ok, 0.0, bench.converged_hold),
-        "recovered_after_occlusion_s": settle_time(t, ok, t_occ_end, bench.converged_hold),
+        "converged_after_s": settle_time(t, ok_pos, 0.0, bench.converged_hold),
+        "recovered_after_occlusion_s": settle_time(t, ok_pos, t_occ_end, bench.converged_hold),
+        "converged_position_and_orientation_after_s": settle_time(
+            t, ok, 0.0, bench.converged_hold
+        ),
+        "recovered_position_and_orientation_after_occlusion_s": settle_time(
+            t, ok, t_occ_end, bench.converged_hold
+        ),
+        "convergence_criterion": (
+            f"tip error < {bench.converged_position * 1e3:g} mm (and < "
+            f"{math.degrees(bench.converged_orientation):.3g} deg for the *_and_orientation "
+            f"figures) for {bench.converged_hold:g} s"
+        ),
         "lost_during_occlusion": float(lost[occl].mean()) if occl.any() else None,
         "lost_outside_occlusion": float(lost[steady].mean()),
         "tracker_rate_hz": float((n_frames - 1) / t_track) if t_track > 0 else None,
         "tracker_ms_per_frame": float(t_track / (n_frames - 1) * 1e3),
+        "tracker_cpu_rate_hz": float((n_frames - 1) / c_track) if c_track > 0 else None,
+        "tracker_cpu_ms_per_frame": float(c_track / (n_frames - 1) * 1e3),
         "render_ms_per_stereo_frame": float(t_render / (n_frames - 1) * 1e3),
         "steady_state": "t >= 1 s, occluded frames excluded (recovery second included)",
     }
@@ -241,6 +277,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--png", type=Path, default=Path("tracker_overlay.png"), help="output PNG")
     ap.add_argument("--duration", type=float, default=None, help="override the duration [s]")
     ap.add_argument("--particles", type=int, default=None, help="override num_particles")
+    ap.add_argument(
+        "--static-check",
+        action="store_true",
+        help="also run the sequence with yaw, pitch and insertion held still (roll and wrist "
+        "still move): separates the lumped transform's drift from the measurement noise",
+    )
     args = ap.parse_args(argv)
     bench = BenchConfig.from_yaml()
     if args.duration is not None:
@@ -249,8 +291,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.particles is not None:
         tcfg = dataclasses.replace(tcfg, num_particles=args.particles)
     figures = run(bench, tcfg, args.png)
+    if args.static_check:
+        amp = np.array(bench.q_amplitude)
+        amp[:3] = 0.0  # yaw, pitch, insertion
+        still = dataclasses.replace(bench, q_amplitude=tuple(amp.tolist()))
+        figures["static_out_of_view_joints"] = run(still, tcfg, None, quiet=True)
     args.json.write_text(json.dumps(figures, indent=2) + "\n")
-    print(f"tracker rate: {figures['tracker_rate_hz']:.1f} Hz with {tcfg.num_particles} particles")
+    print(
+        f"tracker rate: {figures['tracker_rate_hz']:.1f} Hz wall clock, "
+        f"{figures['tracker_cpu_rate_hz']:.1f} Hz of CPU time (one thread), "
+        f"{tcfg.num_particles} particles"
+    )
     return 0
 
 

@@ -59,6 +59,7 @@ class TrackerConfig:
     motion_rotation_gain: tuple[float, ...] = param(
         "[rad/rad or rad/m] rotation noise per |dq_j|, out-of-view joints", 0.0, 10.0
     )
+    motion_rotation_about_base: bool = param("[-] motion rotation noise about the RCM, else body")
     max_dt: float = param("[s] longest gap used by the random walk", 1e-4, 100.0)
     init_from_markers: bool = param("[-] initialise from the markers")
     stereo_row_tolerance: float = param("[px] stereo row gap of matched blobs", 0.0, 100.0)

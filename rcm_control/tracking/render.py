@@ -413,3 +413,8 @@ def write_png(path: str | os.PathLike[str], img: Image) -> None:
     """
     if not cv2.imwrite(str(path), img):
         raise ConfigError("png path", str(path), "cannot be written")
+
+
+def limit_cv_threads(n: int) -> None:
+    """Let OpenCV use at most ``n`` threads (1 = measure on one core)."""
+    cv2.setNumThreads(int(n))

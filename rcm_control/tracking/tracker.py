@@ -7,7 +7,10 @@ corrections ``c_i`` (wrist pitch, wrist yaw, jaw). A model point on link k is se
 
 Motion (random walk): ``E <- E A exp(xi) A^{-1}`` with ``A = FK_{n_b}(q_read)``, i.e. a body
 perturbation of the imaginary link n_b, ``xi ~ N(0, diag(sigma_t^2 I, sigma_r^2 I))`` with
-``sigma = rate sqrt(dt) + gain |dq_out|``, plus Richter's out-of-view joint noise
+``sigma_t = rate sqrt(dt) + gain_t |dq_out|``, ``sigma_r = rate sqrt(dt)``; a motion-driven
+rotation about the base origin (the RCM), ``E <- exp([0; w]) E``, ``w ~ N(0, (gain_r |dq_out|)^2 I)``,
+because with erroneous readings E drifts by rotations about the RCM as yaw and pitch move; plus
+Richter's out-of-view joint noise
 ``n_j ~ N(0, (factor |dq_j|)^2)`` folded into E through the factor of
 :func:`rcm_control.lumped_error.propagate_joint_errors`. Corrections random-walk too.
 
@@ -434,8 +437,17 @@ class LumpedErrorTracker:
         dt = min(max(t - self._t_prev, 0.0), cfg.max_dt)
         dq = q[: kin.n_out] - self._q_prev[: kin.n_out]
         sig_t = cfg.sigma_translation_rate * math.sqrt(dt) + float(np.abs(dq) @ self._gain_t)
-        sig_r = cfg.sigma_rotation_rate * math.sqrt(dt) + float(np.abs(dq) @ self._gain_r)
+        sig_r = cfg.sigma_rotation_rate * math.sqrt(dt)
+        sig_rcm = float(np.abs(dq) @ self._gain_r)
+        if not cfg.motion_rotation_about_base:
+            sig_r, sig_rcm = sig_r + sig_rcm, 0.0
         xi = self.rng.normal(size=(N, 6)) * np.array([sig_t] * 3 + [sig_r] * 3)
+        # motion-driven rotation noise about the base (RCM) origin: the lumped transform drifts
+        # by rotations about the RCM when yaw/pitch move with erroneous readings
+        if sig_rcm > 0.0:
+            w = np.zeros((N, 6))
+            w[:, 3:] = self.rng.normal(size=(N, 3)) * sig_rcm
+            self._E = exp6_batch(w) @ self._E
         A = kin.nb_pose(q)
         sig_j = cfg.joint_noise_factor * np.abs(dq)
         if np.any(sig_j > 0.0):
