@@ -24,7 +24,7 @@ rcm_recorder:
       - /ground_truth/PSM1/jaw_tip_pose
     all_topics: false
     discovery_period_s: 0.5       # [s]
-    qos_depth: 200                # [messages]
+    qos_depth: 1000               # [messages] deep: a reliable re-send burst after a lost sample must fit
     qos_reliability: "auto"
     max_file_size_mb: 256.0       # [MiB]
     max_file_duration_s: 0.0      # [s] 0 = never

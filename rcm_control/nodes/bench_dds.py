@@ -1,0 +1,157 @@
+"""DDS part of the node benchmark (see examples/nodes_bench.py): real processes on loopback."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, TransformStamped
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+
+from rcm_control.camera import load_hand_eye
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.nodes import conversions as cv
+from rcm_control.nodes.launch import NodeProcess, fresh_domain_id
+
+#: Seconds per measurement window, seconds between reading flips.
+WINDOW_S, FLIP_S = 6.0, 0.1
+
+
+def _spin(ex: SingleThreadedExecutor, seconds: float, tick=None) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.001)
+        if tick is not None:
+            tick()
+
+
+def controller_latency_and_rate(rate_hz: float, domain_id: int) -> tuple[float, float, float]:
+    """(latency p50 [ms], latency p99 [ms], sustained servo_jv rate [Hz]) of a controller process."""
+    kin = PsmKinematics.from_config()
+    _, T_c_bminus = load_hand_eye()
+    proc = NodeProcess(
+        "rcm_control.nodes.controller_node",
+        domain_id,
+        [
+            "-p",
+            f"rate_hz:={rate_hz}",
+            "-p",
+            "joint_state_timeout_s:=0.5",
+            "-p",
+            "divergence_cycles:=100000",
+        ],
+    ).start()
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    node = rclpy.create_node("bench_arm", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    q_mid = np.array([0.0, 0.0, 0.12, 0.0, 0.0, 0.0])
+    step = np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.0])
+    q_a, q_b = q_mid - step, q_mid + step
+    state = {"q": q_a, "flip_t": None, "sign": 1.0, "lat": [], "n": 0, "t_next": 0.0}
+
+    def on_jv(msg: JointState) -> None:
+        state["n"] += 1
+        v = msg.velocity[0] if len(msg.velocity) else 0.0
+        if state["flip_t"] is not None and v * state["sign"] > 0:
+            state["lat"].append(time.monotonic() - state["flip_t"])
+            state["flip_t"] = None
+
+    node.create_subscription(JointState, "/PSM1/servo_jv", on_jv, 100)
+    pub_js = node.create_publisher(JointState, "/PSM1/measured_js", 10)
+    pub_l = node.create_publisher(TransformStamped, "/rcm_tracker/lumped_error", 10)
+    pub_c = node.create_publisher(JointState, "/rcm_tracker/in_view_correction", 10)
+    pub_g = node.create_publisher(PoseStamped, "/rcm_controller/goal", 10)
+    names = list(kin.joint_names)
+
+    def now() -> float:
+        return node.get_clock().now().nanoseconds * 1e-9
+
+    def publish_state() -> None:
+        t = now()
+        pub_js.publish(cv.joint_state(t, names, state["q"]))
+        pub_c.publish(cv.corrections_to_msg(t, kin, np.zeros(kin.n_in), 0.0))
+        pub_l.publish(cv.transform_stamped(t, "b_minus", "b_plus", np.eye(4)))
+
+    last = {"pub": 0.0, "flip": time.monotonic()}
+
+    def tick() -> None:
+        m = time.monotonic()
+        if m - last["pub"] >= 0.005:
+            last["pub"] = m
+            publish_state()
+        if m - last["flip"] >= FLIP_S and state["flip_t"] is None:
+            last["flip"] = m
+            state["q"], state["sign"] = (q_b, -1.0) if state["sign"] > 0 else (q_a, 1.0)
+            publish_state()
+            state["flip_t"] = time.monotonic()
+
+    try:
+        _spin(ex, 3.0, publish_state)  # discovery
+        pub_g.publish(
+            cv.pose_stamped(now(), "endoscope_left_optical", T_c_bminus @ kin.tip_pose(q_mid))
+        )
+        _spin(ex, 1.0, tick)
+        state["lat"].clear()
+        state["n"] = 0
+        t0 = time.monotonic()
+        _spin(ex, WINDOW_S, tick)
+        rate = state["n"] / (time.monotonic() - t0)
+    finally:
+        proc.stop()
+        rclpy.try_shutdown(context=ctx)
+    lat = np.array(state["lat"]) * 1e3
+    if lat.size == 0:
+        return float("nan"), float("nan"), rate
+    return float(np.percentile(lat, 50)), float(np.percentile(lat, 99)), rate
+
+
+def tracker_rate(domain_id: int) -> dict[str, str]:
+    """The tracker node's own diagnostics after a window of live 30 Hz images from the mock."""
+    procs = [
+        NodeProcess(f"rcm_control.nodes.{m}", domain_id).start()
+        for m in ("mock_psm_node", "tracker_node")
+    ]
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    node = rclpy.create_node("bench_tracker", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    diag: dict[str, str] = {}
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name == "rcm_tracker":
+                diag.clear()
+                diag.update({kv.key: kv.value for kv in st.values})
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+    try:
+        _spin(ex, 5.0 + 2 * WINDOW_S)
+    finally:
+        for p in procs:
+            p.stop()
+        rclpy.try_shutdown(context=ctx)
+    return diag
+
+
+def run_dds_benchmarks() -> None:
+    domain_id = fresh_domain_id()
+    print(f"\nacross processes (DDS on loopback, domain {domain_id}):")
+    print(
+        f"  {'controller rate':16s} {'latency p50':>12s} {'latency p99':>12s} {'servo_jv rate':>14s}"
+    )
+    for rate in (200.0, 1000.0):
+        p50, p99, got = controller_latency_and_rate(rate, domain_id)
+        print(f"  {rate:13.0f} Hz {p50:9.2f} ms {p99:9.2f} ms {got:11.1f} Hz", flush=True)
+    d = tracker_rate(domain_id)
+    print(
+        f"\ntracker node with live 30 Hz stereo images: {d.get('rate_hz', 'n/a')} Hz over "
+        f"{d.get('frames', '0')} frames, features {d.get('features', 'n/a')}, "
+        f"lost {d.get('lost', 'n/a')}"
+    )
