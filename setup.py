@@ -56,6 +56,12 @@ setup(
             "rcm-replay = rcm_control.nodes.bag_player_node:main",
             "rcm-bag = rcm_control.bag.cli:main",
             "rcm-tracker-bench = rcm_control.tracking.bench:main",
+            "mock_psm = rcm_control.nodes.mock_psm_node:main",
+            "rcm_tracker = rcm_control.nodes.tracker_node:main",
+            "rcm_controller = rcm_control.nodes.controller_node:main",
+            "servo_jv_bridge = rcm_control.nodes.servo_jv_bridge_node:main",
+            "rcm-demo = rcm_control.nodes.thread_grasp_demo:main",
+            "rcm-nodes-bench = rcm_control.examples.nodes_bench:main",
         ],
     },
 )
