@@ -154,6 +154,11 @@ def main(argv: list[str] | None = None) -> int:
         f"in {result.wall_time_s:.1f} s "
         f"on {args.jobs} process(es): {result.steps_per_second:,.0f} controller steps/s.",
     ]
+    if args.tool:
+        header += [
+            "",
+            f"The paper's values (in brackets) are for the LND 400006, not for {args.tool}.",
+        ]
     (args.out / "run.json").write_text(json.dumps({"header": header}, indent=1))
     write_report(args.out, proto, rep, header)
     print(
