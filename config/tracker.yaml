@@ -21,6 +21,7 @@ rcm_tracker:
     line_max_count: 4                    # [-] most lines kept per image (strongest first)
     line_merge_rho: 10.0                 # [px] lines closer than this in rho ...
     line_merge_theta: 0.1                # [rad] ... and theta are one line
+    line_theta_window: 0.3               # [rad] while tracking, Hough searches this far around the predicted angles
     # --- likelihood (Richter sum form, Hungarian association with gating, both cameras)
     point_gamma: 0.3                     # [1/px] gamma of exp(-gamma * distance)
     point_gate: 15.0                     # [px] tau: pairs at or beyond this distance are unmatched

@@ -32,6 +32,9 @@ class TrackerConfig:
     line_max_count: int = param("[-] lines kept per image", 0, 64)
     line_merge_rho: float = param("[px] rho distance of merged lines", 0.0, 1000.0)
     line_merge_theta: float = param("[rad] theta distance of merged lines", 0.0, 3.2)
+    line_theta_window: float = param(
+        "[rad] Hough search around predicted lines (>= pi/2 = all)", 0.0, 3.2
+    )
     point_gamma: float = param("[1/px] point likelihood gamma", 1e-6, 100.0)
     point_gate: float = param("[px] point association gate tau", 0.1, 1e4)
     marker_min_cos: float = param("[-] visibility threshold of a model marker", 0.0, 1.0)

@@ -31,8 +31,16 @@ def normalise_lines(lines: FloatArray) -> FloatArray:
     return out
 
 
-def detect_shaft_lines(img: Any, cfg: TrackerConfig) -> FloatArray:
+def detect_shaft_lines(
+    img: Any, cfg: TrackerConfig, theta_window: tuple[float, float] | None = None
+) -> FloatArray:
     """Up to ``line_max_count`` shaft-edge lines (L, 2) ``(rho [px], theta [rad])``, strongest first.
+
+    Args:
+        img: (H, W, 3) BGR image.
+        cfg: thresholds.
+        theta_window: optional ``(lo, hi)`` [rad] of OpenCV's line angle (``theta mod pi``) to
+            search, e.g. around the lines a tracker predicts (may cross 0 or pi); None = all.
 
     Raises:
         ImageError: bad image.
@@ -53,13 +61,33 @@ def detect_shaft_lines(img: Any, cfg: TrackerConfig) -> FloatArray:
     dark = cv2.dilate(dark, np.ones((d, d), np.uint8))
     edges = cv2.Canny(blur, cfg.line_canny_low, cfg.line_canny_high, L2gradient=True)
     edges = cv2.bitwise_and(edges, dark)
-    found = cv2.HoughLines(
-        edges, cfg.line_hough_rho, cfg.line_hough_theta, cfg.line_hough_threshold
-    )  # sorted by votes
-    if found is None:
+    lo, hi = (0.0, math.pi) if theta_window is None else theta_window
+    # OpenCV searches theta in [0, pi]; a window across 0 (= pi) becomes two searches
+    if hi - lo >= math.pi:
+        spans = [(0.0, math.pi)]
+    elif lo < 0.0:
+        spans = [(0.0, hi), (lo + math.pi, math.pi)]
+    elif hi > math.pi:
+        spans = [(lo, math.pi), (0.0, hi - math.pi)]
+    else:
+        spans = [(lo, hi)]
+    found_all = []
+    for a, b in spans:
+        hits = cv2.HoughLinesWithAccumulator(
+            edges,
+            cfg.line_hough_rho,
+            cfg.line_hough_theta,
+            cfg.line_hough_threshold,
+            min_theta=a,
+            max_theta=b,
+        )
+        if hits is not None:
+            found_all.append(np.asarray(hits).reshape(-1, 3))
+    if not found_all:
         return np.zeros((0, 2))
+    votes = np.concatenate(found_all).astype(np.float64)
+    found = votes[np.argsort(-votes[:, 2], kind="stable"), :2]  # strongest first
     kept: list[FloatArray] = []
-    found = found[:, 0, :2].astype(np.float64)
     # pixel centres: full-res u = f * u_small + (f - 1) / 2, so rho shifts along the normal
     found[:, 0] = f * found[:, 0] + 0.5 * (f - 1) * (np.cos(found[:, 1]) + np.sin(found[:, 1]))
     for rho, theta in normalise_lines(found):

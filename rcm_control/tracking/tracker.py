@@ -211,6 +211,7 @@ class LumpedErrorTracker:
         self._last_reinit: float | None = None  # time of the last marker re-initialisation try
         self._was_blind = False  # the previous frame had too few features
         self._estimate = LumpedEstimate.identity(kin)
+        self._last: TrackerOutput | None = None
         self._gain_t = self._per_joint(self.cfg.motion_translation_gain, "motion_translation_gain")
         self._gain_r = self._per_joint(self.cfg.motion_rotation_gain, "motion_rotation_gain")
         M = self.model.n_markers
@@ -230,6 +231,9 @@ class LumpedErrorTracker:
     def observe(self, left: Any, right: Any) -> Observation:
         """Validate a stereo pair and detect its markers and shaft lines.
 
+        While tracking (not lost), the Hough search is limited to ``line_theta_window`` around
+        the angles of the shaft contours the current estimate predicts.
+
         Raises:
             ImageError: empty image or not 8-bit BGR. ShapeError: wrong size.
         """
@@ -238,12 +242,32 @@ class LumpedErrorTracker:
         right = check_image(right, "right", shape)
         cfg = self.cfg
         no_lines = np.zeros((0, 2))
+        windows = self._theta_windows() if cfg.use_lines else (None, None)
         return Observation(
             detect_markers(left, cfg),
             detect_markers(right, cfg),
-            detect_shaft_lines(left, cfg) if cfg.use_lines else no_lines,
-            detect_shaft_lines(right, cfg) if cfg.use_lines else no_lines,
+            detect_shaft_lines(left, cfg, windows[0]) if cfg.use_lines else no_lines,
+            detect_shaft_lines(right, cfg, windows[1]) if cfg.use_lines else no_lines,
         )
+
+    def _theta_windows(self) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+        """Hough angle windows (OpenCV's theta in [0, pi]) around the predicted contours."""
+        if self._last is None or self._last.lost or self.cfg.line_theta_window >= math.pi / 2:
+            return None, None
+        out: list[tuple[float, float] | None] = []
+        for offset in (0.0, self.cam.baseline):
+            pred, valid = shaft_lines(
+                self._last.T_c_nb[None], self.model.shaft_radius, self.cam, offset
+            )
+            if not valid[0]:
+                out.append(None)
+                continue
+            # angles mod pi, unwrapped around the first one so that a pair across 0 stays close
+            th = np.mod(pred[0, :, 1], math.pi)
+            th = th[0] + np.angle(np.exp(2j * (th - th[0]))) / 2.0
+            w = self.cfg.line_theta_window
+            out.append((float(th.min() - w), float(th.max() + w)))
+        return out[0], out[1]
 
     def step(self, left: Any, right: Any, q_read: Any, jaw_read: float, t: float) -> TrackerOutput:
         """Process one stereo frame with the joint readings taken at the same time.
@@ -317,7 +341,7 @@ class LumpedErrorTracker:
         est = LumpedEstimate(E_mean, c_mean[: self.kin.n_in].copy(), float(c_mean[-1]))
         self._estimate = est
         T_c_nb, T_c_tip = imaginary_poses(self.kin, q, est, self.T_c_bminus)
-        return TrackerOutput(
+        self._last = TrackerOutput(
             estimate=est,
             T_c_tip=T_c_tip,
             T_c_nb=T_c_nb,
@@ -329,6 +353,7 @@ class LumpedErrorTracker:
             resampled=resampled,
             initialised=initialised,
         )
+        return self._last
 
     # ------------------------------------------------------------------ model
     def markers_in_camera(self, E: FloatArray, c: FloatArray, q: FloatArray, jaw: float) -> _View:
