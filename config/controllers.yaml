@@ -10,7 +10,7 @@ controller:
 
 # IK controller (paper Section III-B): Levenberg-Marquardt on the erroneous chain in frame b+.
 ik:
-  max_iterations: 30           # [1] LM iterations per control step (cap)
+  max_iterations: 10           # [1] LM evaluations per control step (cap); warm starts carry the solve on next step
   position_tolerance_m: 1.0e-5   # [m] success: position residual below this ...
   rotation_tolerance_rad: 1.0e-4 # [rad] ... and orientation residual below this
   rotation_weight_m_per_rad: 0.05  # [m/rad] weight of the rotation residual against the position residual

@@ -36,7 +36,7 @@ IK_FAILURE_POLICIES = ("best_fit", "hold")
 class IkConfig:
     """Levenberg-Marquardt settings of the IK controller (see ``config/controllers.yaml``)."""
 
-    max_iterations: int = 30
+    max_iterations: int = 10
     position_tolerance_m: float = 1e-5
     rotation_tolerance_rad: float = 1e-4
     rotation_weight_m_per_rad: float = 0.05
