@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from rcm_control.bag.images import decode_compressed
 from rcm_control.bag.reader import image_array
 from rcm_control.exceptions import ImageEncodingError, InputError, JointNameError
 from rcm_control.kinematics import PsmKinematics
@@ -67,11 +68,16 @@ def pose_matrix(msg: Any, what: str = "pose") -> FloatArray:
 
 
 def bgr_image(msg: Any, topic: str = "") -> npt.NDArray[np.uint8]:
-    """``sensor_msgs/Image`` -> (H, W, 3) BGR uint8 (mono8 expanded, rgb8 swapped).
+    """``sensor_msgs/Image`` or ``CompressedImage`` -> (H, W, 3) BGR uint8.
+
+    Raw images: mono8 expanded, rgb8 swapped; compressed ones are decoded
+    (:func:`rcm_control.bag.images.decode_compressed`).
 
     Raises:
-        ImageEncodingError: any other encoding, or an inconsistent size.
+        ImageEncodingError: any other encoding or format, an inconsistent size, bad data.
     """
+    if hasattr(msg, "format") and not hasattr(msg, "encoding"):
+        return decode_compressed(msg, topic)
     img = image_array(msg, topic=topic)
     enc = str(msg.encoding)
     if enc == "bgr8":

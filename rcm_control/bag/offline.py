@@ -24,6 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 import yaml
 
+from rcm_control.bag.images import compressed_topic
 from rcm_control.bag.messages import (
     NS_PER_S,
     FloatArray,
@@ -35,7 +36,8 @@ from rcm_control.bag.messages import (
     stamp_ns,
 )
 from rcm_control.bag.open_loop import OpenLoopController
-from rcm_control.bag.reader import BagMessage, BagReader
+from rcm_control.bag.reader import BagMessage, BagReader, TopicInfo
+from rcm_control.bag.replay import ReplayWindow
 from rcm_control.bag.writer import BagWriter, BagWriterConfig, default_typestore
 from rcm_control.config import from_mapping, load_yaml, param
 from rcm_control.exceptions import BagError, InputError, RcmError
@@ -176,6 +178,7 @@ class OfflineReport:
     last_ns: int = 0
     vs_ground_truth: ErrorStats | None = None
     vs_recorded: ErrorStats | None = None
+    image_topics: list[str] = dataclasses.field(default_factory=list)
     commands: int = 0
     command_status: dict[str, int] = dataclasses.field(default_factory=dict)
     vs_recorded_commands: CommandStats | None = None
@@ -328,6 +331,23 @@ class _Run:
         self.poses.append((t_ns, np.asarray(out.T_c_tip, dtype=np.float64)))
 
 
+def resolve_image_topics(
+    settings: OfflineSettings, available: Mapping[str, TopicInfo]
+) -> OfflineSettings:
+    """Use ``<image topic>/compressed`` (image_transport) for an eye whose raw topic is absent.
+
+    Returns:
+        ``settings`` with the image topics the bag holds (unchanged if it has the raw ones).
+    """
+    s = settings
+    left, right = s.left_image_topic, s.right_image_topic
+    if left not in available and compressed_topic(left) in available:
+        left = compressed_topic(left)
+    if right not in available and compressed_topic(right) in available:
+        right = compressed_topic(right)
+    return dataclasses.replace(s, left_image_topic=left, right_image_topic=right)
+
+
 def track_bag(
     bag: str | os.PathLike[str],
     output: str | os.PathLike[str],
@@ -339,6 +359,7 @@ def track_bag(
     writer_config: BagWriterConfig | None = None,
     strict: bool = True,
     controller: OpenLoopController | None = None,
+    window: ReplayWindow | None = None,
 ) -> OfflineReport:
     """Run ``tracker`` over a recorded bag and write its outputs and a report.
 
@@ -353,6 +374,10 @@ def track_bag(
         strict: see :class:`BagReader`.
         controller: optional open-loop controller fed with the readings, the estimates and the
             recorded goals; its commands go to the output bag (never to an arm).
+        window: part of the bag to track (default: all).
+
+    Images are read from the settings' image topics, or from ``<topic>/compressed``
+    (``sensor_msgs/CompressedImage``, JPEG or PNG) when the bag has only those.
 
     Returns:
         the report (also written as YAML).
@@ -360,11 +385,12 @@ def track_bag(
     Raises:
         BagError: unreadable bag (strict), missing image or joint topics, existing output.
     """
-    s = settings
     report = OfflineReport(bag=str(bag), output=str(output))
-    needed = [s.left_image_topic, s.right_image_topic, s.measured_js_topic]
     with BagReader(bag, strict=strict) as reader:
         available = reader.topics
+        s = resolve_image_topics(settings, available)
+        report.image_topics = [s.left_image_topic, s.right_image_topic]
+        needed = [s.left_image_topic, s.right_image_topic, s.measured_js_topic]
         missing = [t for t in needed if t not in available]
         if missing:
             raise BagError(str(bag), f"offline tracking needs topics {missing}")
@@ -385,7 +411,8 @@ def track_bag(
             if controller is not None:
                 controller.add_topics(w)
             run = _Run(kin, tracker, s, w, report, camera_frame_id, controller)
-            for m in reader.messages(topics):
+            start, stop = (None, None) if window is None else window.bounds_ns(reader.start_ns)
+            for m in reader.messages(topics, start_ns=start, stop_ns=stop):
                 run.on_message(m)
         report.problems += [str(p) for p in reader.problems]
     slop_ns = round(s.match_slop_s * NS_PER_S)
