@@ -50,9 +50,10 @@ rcm_tracker:
     # chains turn about differently placed axes: measured on the bench sequence (errors 27 deg /
     # 9 cm / 45 deg) ~1.6 mrad and ~0.2 mm per frame, i.e. ~0.5 rad per rad of yaw/pitch, a
     # rotation about the RCM. Rotation noise is applied about the base origin, translation noise
-    # in the link-n_b frame (insertion with a pitch error moves the tool off the read axis);
-    # roll motion leaves E unchanged.
-    motion_translation_gain: [0.03, 0.03, 0.3, 0.0]  # [m/rad, m/rad, m/m, m/rad]
+    # in the link-n_b frame (insertion with a pitch error moves the tool off the read axis by
+    # ~2 sin(13 deg) ~ 0.45 m/m; 0.7 tracked the depth better on the bench); roll motion leaves
+    # E unchanged. These gains are tuned for errors of this size: scale them with the errors.
+    motion_translation_gain: [0.03, 0.03, 0.7, 0.0]  # [m/rad, m/rad, m/m, m/rad]
     motion_rotation_gain: [0.5, 0.5, 0.0, 0.0]       # [rad/rad, rad/rad, rad/m, rad/rad]
     motion_rotation_about_base: true     # [-] false: the rotation noise is a body perturbation of link n_b
     max_dt: 0.5                          # [s] longer gaps are treated as this for the random walk

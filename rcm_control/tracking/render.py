@@ -40,6 +40,17 @@ _SHIFT = 4
 _SCALE = float(1 << _SHIFT)
 #: Coarse grids of the tissue texture: cells per image side (low and mid frequency).
 _TEXTURE_GRIDS = ((5, 1.0), (22, 0.35))
+#: Share of the luminance in the texture (the rest is per-channel): keeps the hue pink.
+_TEXTURE_LUMA = 0.7
+#: Vessels: turning-rate std [rad/step], steps, step length [px] and darkening per channel (BGR).
+_VESSEL_TURN, _VESSEL_STEPS, _VESSEL_STEP_PX = 0.35, 24, 8.0
+_VESSEL_DARKEN = (0.45, 0.5, 0.2)
+#: Squared normalised radius at which the vignetting reaches its full strength.
+_VIGNETTE_R2 = 0.5
+#: Occluder blobs get a radius scale uniform in this range.
+_OCCLUDER_SCALE = (0.5, 1.0)
+#: Marker brightness = gain * (base + slope * cos(normal, view)).
+_MARKER_SHADE = (0.6, 0.4)
 #: Margin [px] of the noise bank so that each frame takes a random crop of it.
 _NOISE_MARGIN = 16
 
@@ -124,20 +135,21 @@ class StereoRenderer:
             tex += amp * cv2.resize(coarse, (W, H), interpolation=cv2.INTER_CUBIC)
         # luminance-dominated texture keeps the hue pink
         lum = tex.mean(axis=2, keepdims=True)
-        tex = 0.7 * lum + 0.3 * tex
+        tex = _TEXTURE_LUMA * lum + (1.0 - _TEXTURE_LUMA) * tex
         img = np.asarray(cfg.tissue_bgr, np.float32) + cfg.tissue_contrast * tex
         vessels = np.zeros((H, W), np.uint8)
         for _ in range(cfg.vessel_count):
-            steps = rng.normal(0.0, 0.35, size=24).cumsum()  # a smoothly turning random walk
+            steps = rng.normal(0.0, _VESSEL_TURN, size=_VESSEL_STEPS).cumsum()  # smooth turns
             heading = rng.uniform(0.0, 2.0 * math.pi) + steps
-            pts = np.cumsum(8.0 * np.column_stack((np.cos(heading), np.sin(heading))), axis=0)
+            direction = np.column_stack((np.cos(heading), np.sin(heading)))
+            pts = np.cumsum(_VESSEL_STEP_PX * direction, axis=0)
             pts += rng.uniform((0, 0), (W, H))
             cv2.polylines(vessels, [pts.astype(np.int32)], False, 255, int(rng.integers(1, 4)))
         v = cv2.GaussianBlur(vessels, (5, 5), 0).astype(np.float32)[..., None] / 255.0
-        img = img * (1.0 - v * np.array([0.45, 0.5, 0.2], np.float32))  # dark red vessels
+        img = img * (1.0 - v * np.array(_VESSEL_DARKEN, np.float32))  # dark red vessels
         yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
         r2 = ((xx - cam.cx) / cam.width) ** 2 + ((yy - cam.cy) / cam.height) ** 2
-        img *= (1.0 - cfg.vignetting * np.minimum(r2 / 0.5, 1.0))[..., None]
+        img *= (1.0 - cfg.vignetting * np.minimum(r2 / _VIGNETTE_R2, 1.0))[..., None]
         tex_u8 = np.clip(img, 0, 255).astype(np.uint8)
         left = np.ascontiguousarray(tex_u8[:, : cam.width])
         right = np.ascontiguousarray(tex_u8[:, disparity : disparity + cam.width])
@@ -192,7 +204,7 @@ class StereoRenderer:
             parts, P_m, n_m, hidden = self._scene(q, jaw, T_c_b)
         jitter = rng.normal(0.0, cfg.marker_jitter_px, size=(2, len(P_m), 2))
         occluders = [
-            (rng.uniform((0, 0), (self.cam.width, self.cam.height)), rng.uniform(0.5, 1.0))
+            (rng.uniform((0, 0), (self.cam.width, self.cam.height)), rng.uniform(*_OCCLUDER_SCALE))
             for _ in range(cfg.occluder_count)
         ]
         out = []
@@ -365,7 +377,8 @@ class StereoRenderer:
         # the disc's normal projected into the image gives the direction of its short axis
         n_img = normal[:2] - normal[2] * P[:2] / Z
         angle = math.degrees(math.atan2(n_img[1], n_img[0])) if np.linalg.norm(n_img) > 0 else 0.0
-        colour = tuple(float(x) * gain * (0.6 + 0.4 * cosv) for x in cfg.marker_bgr)
+        shade = _MARKER_SHADE[0] + _MARKER_SHADE[1] * cosv
+        colour = tuple(float(x) * gain * shade for x in cfg.marker_bgr)
         centre = tuple(round(float(x) * _SCALE) for x in uv)
         axes = (max(1, round(r_px * cosv * _SCALE)), max(1, round(r_px * _SCALE)))
         cv2.ellipse(img, centre, axes, angle, 0, 360, colour, -1, cv2.LINE_AA, _SHIFT)

@@ -600,7 +600,7 @@ class LumpedErrorTracker:
                 a_, b_, c_ = dd @ dd, dd @ ray, ray @ ray
                 d_, e_ = dd @ w0, ray @ w0
                 den = a_ * c_ - b_ * b_
-                s0 = (b_ * e_ - c_ * d_) / den if abs(den) > 1e-12 else 0.0
+                s0 = (b_ * e_ - c_ * d_) / den if abs(den) > _MIN_PLANE_ANGLE**2 else 0.0
                 shifts = s0 + cfg.init_shift_step * np.arange(
                     -cfg.init_shift_count, cfg.init_shift_count + 1
                 )
