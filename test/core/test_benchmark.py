@@ -16,7 +16,8 @@ from rcm_control.sim.benchmark import (
 )
 from rcm_control.sim.protocol import ProtocolConfig
 
-LEVELS = (0.0, 33.3, 66.7, 100.0)
+LEVELS = (0.0, 33.3, 50.0, 66.7, 100.0)  # five levels, four below the 83.3 % threshold
+BELOW = LEVELS[:4]
 
 
 @pytest.fixture(scope="module")
@@ -34,22 +35,22 @@ def small_run(rep):
     items = plan(
         ["out_of_view", "full"], ["baseline", "rr"], LEVELS, 8, 7, 1, rep.min_chunk_episodes
     )
-    items += plan(["full"], ["ik"], LEVELS[:3], 8, 7, 1, rep.min_chunk_episodes)
+    items += plan(["full"], ["ik"], BELOW, 8, 7, 1, rep.min_chunk_episodes)
     return run_benchmark(items, jobs=1)
 
 
 def test_seeded_small_run_shows_the_first_three_claims(small_run, proto, rep):
     rows = small_run.rows
     for study in ("out_of_view", "full"):
-        for lv in (0.0, 33.3, 66.7):  # below the 83.3 % threshold: RR converges (median)
+        for lv in BELOW:  # below the 83.3 % threshold: RR converges (median)
             assert converged_median(rows, study, "rr", lv, proto), (study, lv)
         assert (
             stats(rows, study, "rr", 100.0, "final_pos_mm")[0] > rep.baseline_fail_mm
         )  # degrades past it
         assert converged_median(rows, study, "baseline", 0.0, proto)
-        for lv in (33.3, 66.7, 100.0):  # the frozen calibration fails from 33 % on
+        for lv in LEVELS[1:]:  # the frozen calibration fails from 33 % on
             assert stats(rows, study, "baseline", lv, "final_pos_mm")[0] > rep.baseline_fail_mm
-    for lv in (0.0, 33.3, 66.7):  # IK matches RR on the full chain
+    for lv in BELOW:  # IK matches RR on the full chain
         assert converged_median(rows, "full", "ik", lv, proto)
         ik, rr = (
             stats(rows, "full", "ik", lv, "final_pos_mm"),
