@@ -55,6 +55,8 @@ setup(
             "rcm-recorder = rcm_control.nodes.recorder_node:main",
             "rcm-replay = rcm_control.nodes.bag_player_node:main",
             "rcm-bag = rcm_control.bag.cli:main",
+            "rcm-make-sample-bag = rcm_control.bag.make_sample:main",
+            "rcm-bag-source = rcm_control.nodes.bag_source_node:main",
             "rcm-tracker-bench = rcm_control.tracking.bench:main",
             "mock_psm = rcm_control.nodes.mock_psm_node:main",
             "rcm_tracker = rcm_control.nodes.tracker_node:main",
