@@ -18,6 +18,7 @@ from rcm_control.bag.messages import bgr_image, joint_positions, pose_matrix, st
 from rcm_control.bag.offline import build_tracker, track_bag
 from rcm_control.bag.reader import BagReader
 from rcm_control.bag.replay import ReplayWindow
+from rcm_control.bag.writer import BagWriter, BagWriterConfig, default_typestore
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.config import load_yaml
 from rcm_control.exceptions import BagError, ConfigError, ImageEncodingError
@@ -183,3 +184,27 @@ def test_compressed_image_round_trip_and_errors():
         encode_jpeg(img, 0)
     with pytest.raises(ImageEncodingError):
         encode_jpeg(img[:, :, 0], 90)
+
+
+def test_corrupt_jpeg_is_reported_and_the_rest_tracked(tmp_path):
+    """A frame whose JPEG does not decode counts as an error; every other frame is tracked."""
+    small = make_sample_bag(dataclasses.replace(CFG, duration_s=0.5), tmp_path / "small")
+    ts = default_typestore()
+    bad = tmp_path / "bad"
+    with BagReader(small.path) as r, BagWriter(bad, BagWriterConfig.from_yaml()) as w:
+        for t in r.topics.values():
+            w.add_topic(t.topic, t.msgtype)
+        corrupted = False
+        for m in r.raw_messages():
+            data = m.msg
+            if m.topic == IMAGES[0] and m.t_ns > r.start_ns and not corrupted:
+                msg = r.decode(m.topic, m.msgtype, m.msg)
+                msg.data = msg.data[:100]  # truncated JPEG
+                data, corrupted = ts.serialize_cdr(msg, m.msgtype), True
+            w.write(m.topic, m.t_ns, data)
+    kin, tracker, frame = build_tracker()
+    _, settings = mock_psm_settings(CFG.mock_psm_config)
+    rep = track_bag(bad, tmp_path / "out", kin, tracker, settings, frame)
+    assert corrupted and rep.frames == small.frames
+    assert rep.errors == 1 and rep.tracked + rep.lost == small.frames - 1
+    assert any("do not decode" in p for p in rep.problems)
