@@ -238,7 +238,7 @@ class BagSourceNode(Node):
                 frame = msg.header.frame_id
                 msg = cv.array_to_image(0.0, frame, img)
             msg.header.stamp = stamp
-        except (RcmError, ValueError, TypeError) as err:
+        except (RcmError, ValueError, TypeError, RuntimeError) as err:  # RMWError: bad CDR
             report_dropped(self, m.topic, err)
             return
         self.pubs[route.out_topic].publish(msg)

@@ -15,6 +15,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from rcm_control.bag.images import encode_jpeg, jpeg_format
+from rcm_control.bag.reader import BagReader
 from rcm_control.bag.writer import BagWriter, BagWriterConfig, default_typestore
 from rcm_control.camera import StereoCamera
 from rcm_control.config import load_yaml
@@ -219,3 +220,21 @@ def test_bad_bags_are_refused(ros_context, tmp_path, small_bag):
         w.add_topic("/PSM1/measured_js", "sensor_msgs/msg/JointState")
     with pytest.raises(BagError, match="image_raw"):
         source(ros_context, path)
+
+
+def test_undecodable_messages_are_dropped_and_the_rest_served(
+    ros_context, executor, spin_until, small_bag, tmp_path
+):
+    path, _ = small_bag
+    bad = tmp_path / "bad"
+    with BagReader(path) as r, BagWriter(bad, BagWriterConfig.from_yaml()) as w:
+        for t in r.topics.values():
+            w.add_topic(t.topic, t.msgtype)
+        for i, m in enumerate(r.raw_messages()):
+            garbage = m.topic == "/PSM1/measured_js" and i == 3
+            w.write(m.topic, m.t_ns, b"\x00\x01\x00\x00\xff\xff\xff\x7f" if garbage else m.msg)
+    src = source(ros_context, bad, rate=10.0, wait_for_subscribers_s=0.0)
+    executor.add_node(src)
+    assert spin_until(executor, lambda: src.done, 20)
+    assert src.counts["/PSM1/measured_js"] == 24
+    assert src.counts["/endoscope/right/image_raw"] == 5
