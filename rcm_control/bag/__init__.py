@@ -6,8 +6,10 @@
 >>> for topic, msgtype, t_ns, msg in read_messages("bags/run1"):
 ...     ...
 
-Offline tracking (:mod:`rcm_control.bag.offline`) and synthetic sessions
-(:mod:`rcm_control.bag.synthetic`) are not imported here: they pull in the tracker.
+Offline tracking (:mod:`rcm_control.bag.offline`), synthetic sessions
+(:mod:`rcm_control.bag.synthetic`) and the sample bag generator (:mod:`rcm_control.bag.make_sample`)
+are not imported here: they pull in the tracker. Nor is :mod:`rcm_control.bag.images`
+(CompressedImage <-> BGR), the package's only ``cv2`` user.
 """
 
 from rcm_control.bag.reader import (
