@@ -36,18 +36,18 @@ IK_FAILURE_POLICIES = ("best_fit", "hold")
 class IkConfig:
     """Levenberg-Marquardt settings of the IK controller (see ``config/controllers.yaml``)."""
 
-    max_iterations: int = 10
-    position_tolerance_m: float = 1e-5
-    rotation_tolerance_rad: float = 1e-4
-    rotation_weight_m_per_rad: float = 0.05
-    damping_initial: float = 1e-3
-    damping_min: float = 1e-7
-    damping_max: float = 10.0
-    damping_factor: float = 10.0
-    step_tolerance: float = 1e-10
-    stationarity_tolerance: float = 1e-4
-    on_failure: str = "best_fit"
-    warm_start: bool = True
+    max_iterations: int
+    position_tolerance_m: float
+    rotation_tolerance_rad: float
+    rotation_weight_m_per_rad: float
+    damping_initial: float
+    damping_min: float
+    damping_max: float
+    damping_factor: float
+    step_tolerance: float
+    stationarity_tolerance: float
+    on_failure: str
+    warm_start: bool
 
     def __post_init__(self) -> None:
         it = self.max_iterations
@@ -91,11 +91,11 @@ class ControllerConfig:
         ik: the IK controller's solver settings.
     """
 
-    alpha: float = 1.0 / 6.0
-    chain: str = "full"
-    min_lever_m: float = 1e-4
-    pinv_rcond: float = 1e-10
-    ik: IkConfig = dataclasses.field(default_factory=IkConfig)
+    alpha: float
+    chain: str
+    min_lever_m: float
+    pinv_rcond: float
+    ik: IkConfig
 
     def __post_init__(self) -> None:
         require_range("controller.alpha", self.alpha, 0.0, 1.0, lo_open=True)
@@ -137,6 +137,8 @@ def _reject_unknown(
     for key in data:
         if key not in known:
             raise ConfigError(f"{where}.{key}", data[key], f"unknown key (known: {sorted(known)})")
+    for key in sorted(known - set(data)):  # the YAML is the one home of every value
+        raise ConfigError(f"{where}.{key}", None, "missing")
 
 
 @dataclass(frozen=True)

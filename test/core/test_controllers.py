@@ -344,9 +344,11 @@ def test_goal_frames_and_factory_errors(kin, cfg):
     with pytest.raises(ShapeError):
         make_controller("rr", kin, cfg, np.eye(3))
     with pytest.raises(ConfigError):
-        ControllerConfig(alpha=1.5)
+        dataclasses.replace(cfg, alpha=1.5)
     with pytest.raises(ConfigError):
-        ControllerConfig(chain="wrist")
+        dataclasses.replace(cfg, chain="wrist")
+    with pytest.raises(ConfigError, match="missing"):
+        ControllerConfig.from_dict({"controller": {"alpha": 0.1}, "ik": {}})
     with pytest.raises(ConfigError):
         ControllerConfig.from_dict({"controller": {"alpha": 0.1, "gain": 2}, "ik": {}})
     with pytest.raises(ConfigError):
