@@ -18,3 +18,5 @@ demo:
   success_tolerance_m: 0.00177        # [m] true jaw tip within this of the thread point: the half gap
                                       #     a 20 deg opening leaves at the tip (10.2 mm * sin 10 deg)
   target_rr_ik: 17                    # [-] paper target: RR and IK at least 17/20
+  camera_rate_hz: 15.0                # [Hz] mock endoscope rate in the demo: mock + tracker +
+                                      #      controller + recorder must share 2 cores

@@ -44,6 +44,7 @@ class ThreadTrialConfig:
     startup_timeout_s: float = param("node start-up timeout [s]", 1.0, 300.0)
     success_tolerance_m: float = param("grasp tolerance on the true jaw tip [m]", 0.0, 0.02)
     target_rr_ik: int = param("paper target successes for RR and IK [-]", 0, 1000)
+    camera_rate_hz: float = param("mock endoscope rate in the demo [Hz]", 1.0, 120.0)
 
     @staticmethod
     def from_yaml(name: str = "demo") -> ThreadTrialConfig:

@@ -9,7 +9,11 @@ from typing import Any
 
 import rclpy
 from rclpy.exceptions import InvalidParameterValueException, ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import (
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
 from rclpy.node import Node
 
 from rcm_control.config import param
@@ -43,8 +47,14 @@ def now_s(node: Node) -> float:
     return node.get_clock().now().nanoseconds * 1e-9
 
 
-def run(factory: Callable[..., Node], args: list[str] | None = None, **kwargs: Any) -> int:
-    """Create the node and spin it until SIGINT/SIGTERM; invalid parameters exit with code 2."""
+def run(
+    factory: Callable[..., Node], args: list[str] | None = None, threads: int = 1, **kwargs: Any
+) -> int:
+    """Create the node and spin it until SIGINT/SIGTERM; invalid parameters exit with code 2.
+
+    ``threads > 1`` spins a MultiThreadedExecutor, for nodes whose callback groups must not block
+    each other (the mock PSM's physics and camera).
+    """
     rclpy.init(args=args)
     node: Node | None = None
     try:
@@ -56,7 +66,11 @@ def run(factory: Callable[..., Node], args: list[str] | None = None, **kwargs: A
                 file=sys.stderr,
             )
             return EXIT_BAD_CONFIG
-        executor = SingleThreadedExecutor()
+        executor = (
+            SingleThreadedExecutor()
+            if threads <= 1
+            else MultiThreadedExecutor(num_threads=threads)
+        )
         executor.add_node(node)
         try:
             executor.spin()

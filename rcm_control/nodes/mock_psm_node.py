@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
@@ -75,12 +76,24 @@ class MockPsmNode(Node):
         self.pub_gt_js = pub(JointState, p.ground_truth_js_topic, 10)
         self.pub_gt_tip = pub(PoseStamped, p.ground_truth_tool_pose_topic, 10)
         self.pub_gt_jaw = pub(PoseStamped, p.ground_truth_jaw_tip_topic, 10)
-        self.create_subscription(JointState, p.servo_jv_topic, self._on_servo_jv, 10)
-        self.create_subscription(JointState, p.servo_jp_topic, self._on_servo_jp, 10)
-        self.create_subscription(JointState, p.jaw_servo_jp_topic, self._on_jaw, 10)
+        # physics and commands in one group, the camera in another: with the two-thread executor
+        # of main() a slow render never delays measured_js
+        arm_group, camera_group = (
+            MutuallyExclusiveCallbackGroup(),
+            MutuallyExclusiveCallbackGroup(),
+        )
+        self.create_subscription(
+            JointState, p.servo_jv_topic, self._on_servo_jv, 10, callback_group=arm_group
+        )
+        self.create_subscription(
+            JointState, p.servo_jp_topic, self._on_servo_jp, 10, callback_group=arm_group
+        )
+        self.create_subscription(
+            JointState, p.jaw_servo_jp_topic, self._on_jaw, 10, callback_group=arm_group
+        )
         self.cam = StereoCamera.from_config(p.camera_config)
         self.t_last = now_s(self)
-        self.create_timer(1.0 / p.joint_rate_hz, self._physics)
+        self.create_timer(1.0 / p.joint_rate_hz, self._physics, callback_group=arm_group)
         if p.camera_rate_hz > 0.0:
             self.renderer = StereoRenderer(kin, self.cam, RenderConfig.from_yaml(p.camera_config))
             rig = p.stereo_rig.rstrip("/")
@@ -88,7 +101,7 @@ class MockPsmNode(Node):
             self.pub_info = {
                 e: pub(CameraInfo, f"{rig}/{e}/camera_info", 2) for e in ("left", "right")
             }
-            self.create_timer(1.0 / p.camera_rate_hz, self._camera)
+            self.create_timer(1.0 / p.camera_rate_hz, self._camera, callback_group=camera_group)
 
     # commands -----------------------------------------------------------------
     def _on_servo_jv(self, msg: JointState) -> None:
@@ -155,7 +168,7 @@ class MockPsmNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(MockPsmNode, args)
+    return run(MockPsmNode, args, threads=2)
 
 
 if __name__ == "__main__":

@@ -105,7 +105,10 @@ def run_trial(
         NodeProcess(
             mod,
             domain_id,
-            ["-p", f"controller:={name}"] if key == "rcm_controller" else [],
+            {
+                "rcm_controller": ["-p", f"controller:={name}"],
+                "mock_psm": ["-p", f"camera_rate_hz:={cfg.camera_rate_hz}"],
+            }.get(key, []),
             log_dir / f"{name}_{key}.log",
             key,
         )
