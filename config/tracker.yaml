@@ -56,6 +56,13 @@ rcm_tracker:
     motion_translation_gain: [0.03, 0.03, 0.7, 0.0]  # [m/rad, m/rad, m/m, m/rad]
     motion_rotation_gain: [0.5, 0.5, 0.0, 0.0]       # [rad/rad, rad/rad, rad/m, rad/rad]
     motion_rotation_about_base: true     # [-] false: the rotation noise is a body perturbation of link n_b
+    # Sensor resetting (an addition to Richter's filter): each frame the lightest share of the
+    # particles is redrawn around a Gauss-Newton fit of the features started at the mean.
+    reset_fraction: 0.1                  # [-] share of particles redrawn (0 = off)
+    reset_iterations: 1                  # [-] Gauss-Newton steps of that fit
+    reset_sigma_translation: 0.0003      # [m] spread of the redrawn particles (link n_b frame)
+    reset_sigma_rotation: 0.003          # [rad]
+    reset_sigma_joint: 0.003             # [rad] spread of their corrections
     max_dt: 0.5                          # [s] longer gaps are treated as this for the random walk
     # --- initialisation from the markers (stereo triangulation + RANSAC + Gauss-Newton)
     init_from_markers: true              # [-] false = start from the calibrated hand-eye only
@@ -70,6 +77,7 @@ rcm_tracker:
     init_shift_count: 12                 # [-] ... this many each side of the markers' centroid
     refine_iterations: 15                # [-] Gauss-Newton steps on the reprojection error
     refine_gate: 6.0                     # [px] association gate of the refinement
+    refine_huber: 1.0                    # [px] Huber threshold of its residuals (robust to outliers)
     correction_prior_sigma: 0.05         # [rad] refinement prior: in-view corrections ~ N(0, this^2)
     # --- lost / re-initialisation
     min_features: 4                      # [-] fewer detected markers + lines (both images) = lost

@@ -64,6 +64,11 @@ class TrackerConfig:
     )
     motion_rotation_about_base: bool = param("[-] motion rotation noise about the RCM, else body")
     max_dt: float = param("[s] longest gap used by the random walk", 1e-4, 100.0)
+    reset_fraction: float = param("[-] share of particles redrawn at the fit (0 = off)", 0.0, 1.0)
+    reset_iterations: int = param("[-] Gauss-Newton steps of the sensor reset", 1, 100)
+    reset_sigma_translation: float = param("[m] spread of the redrawn particles", 0.0, 1.0)
+    reset_sigma_rotation: float = param("[rad] spread of the redrawn particles", 0.0, 3.2)
+    reset_sigma_joint: float = param("[rad] spread of their corrections", 0.0, 3.2)
     init_from_markers: bool = param("[-] initialise from the markers")
     stereo_row_tolerance: float = param("[px] stereo row gap of matched blobs", 0.0, 100.0)
     min_depth: float = param("[m] nearest triangulated marker", 0.0, 10.0)
@@ -76,6 +81,7 @@ class TrackerConfig:
     init_shift_count: int = param("[-] axial steps each side of the markers", 0, 1000)
     refine_iterations: int = param("[-] Gauss-Newton steps", 0, 100)
     refine_gate: float = param("[px] refinement association gate", 0.1, 1e3)
+    refine_huber: float = param("[px] Huber threshold of the refinement residuals", 0.01, 1e3)
     correction_prior_sigma: float = param(
         "[rad] prior std of the corrections (refinement)", 1e-4, 3.2
     )

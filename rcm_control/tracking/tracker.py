@@ -122,7 +122,8 @@ class TrackerOutput:
         estimate: lumped transform and in-view corrections.
         T_c_tip: (4, 4) corrected tool-tip pose in the left camera frame.
         T_c_nb: (4, 4) corrected pose of link n_b in the left camera frame.
-        confidence: matched share of the features the estimate predicts, in [0, 1].
+        confidence: posterior mean of the matched share of the features each particle expects
+            (markers in both images and shaft lines), in [0, 1]; 0 when too few are detected.
         lost: True when the features vanished or the estimate explains too few of them.
         n_features: detected markers + lines in both images.
         t: time of the frame [s].
@@ -304,9 +305,16 @@ class LumpedErrorTracker:
         enough = obs.n_markers >= cfg.min_features
         resampled = False
         n_eff = effective_sample_size(normalized_weights(self._log_w))
+        confidence = 0.0
         if enough:
-            log_l, _, _ = self.log_likelihood(self._E, self._c, obs, q, jaw)
+            prior_level = _log_mean_exp(self._log_w)
+            log_l, matched, expected = self.log_likelihood(self._E, self._c, obs, q, jaw)
             self._log_w = self._log_w + cfg.log_likelihood_scale * log_l
+            w = normalized_weights(self._log_w)
+            # posterior expectation of the matched share of the expected features
+            confidence = float(w @ (matched / np.maximum(expected, 1)))
+            if not initialised and cfg.reset_fraction > 0.0:
+                self._sensor_reset(obs, q, jaw, prior_level)
             self._log_w -= self._log_w.max()
             w = normalized_weights(self._log_w)
             n_eff = effective_sample_size(w)
@@ -317,7 +325,6 @@ class LumpedErrorTracker:
                 resampled = True
         w = normalized_weights(self._log_w)
         E_mean, c_mean = self._mean(w, q)
-        confidence = self._confidence(E_mean, c_mean, obs, q, jaw) if enough else 0.0
         lost = (not enough) or confidence < cfg.min_confidence
         weak = (not enough) or confidence < cfg.reinit_confidence
         self._weak_since = (t if self._weak_since is None else self._weak_since) if weak else None
@@ -488,13 +495,42 @@ class LumpedErrorTracker:
         sig_c = math.sqrt(dt) * np.array([cfg.sigma_joint_rate] * kin.n_in + [cfg.sigma_jaw_rate])
         self._c = self._c + self.rng.normal(size=(N, self.n_corr)) * sig_c
 
+    def _sensor_reset(
+        self, obs: Observation, q: FloatArray, jaw: float, prior_level: float
+    ) -> None:
+        """Sensor resetting (Lenser and Veloso 2000) of the lightest particles.
+
+        After the weight update, the lightest ``reset_fraction`` of the particles are redrawn
+        around a Gauss-Newton fit of the current features (started at the previous estimate)
+        and weighted by their own likelihood on top of the average prior weight
+        ``prior_level`` (log, before this frame's update). It lets the filter follow the
+        lumped transform's drift faster than the random walk alone.
+        """
+        cfg, N = self.cfg, self.cfg.num_particles
+        k = round(cfg.reset_fraction * N)
+        if k == 0:
+            return
+        E_m = self._estimate.T_bminus_bplus  # the previous estimate (E does not depend on q)
+        c_m = np.concatenate((self._estimate.in_view_correction, [self._estimate.jaw_correction]))
+        gates = np.full(cfg.reset_iterations, cfg.refine_gate)
+        E_r, c_r = self._refine(E_m, c_m, obs, q, jaw, gates, c_prior=c_m)
+        xi = self.rng.normal(size=(k, 6)) * np.array(
+            [cfg.reset_sigma_translation] * 3 + [cfg.reset_sigma_rotation] * 3
+        )
+        E_new = self._perturb(np.broadcast_to(E_r, (k, 4, 4)), self.kin.nb_pose(q), xi)
+        c_new = c_r[None] + self.rng.normal(size=(k, self.n_corr)) * cfg.reset_sigma_joint
+        log_l, _, _ = self.log_likelihood(E_new, c_new, obs, q, jaw)
+        idx = np.argsort(self._log_w)[:k]
+        self._E[idx], self._c[idx] = E_new, c_new
+        self._log_w[idx] = prior_level + cfg.log_likelihood_scale * log_l
+
     def _mean(self, w: FloatArray, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Weighted mean state: link-n_b poses averaged (Karcher on SO(3)), mapped back to E."""
         A = self.kin.nb_pose(q)
         T = self._E @ A  # T_bminus_nb of every particle
         T_mean = np.eye(4)
         T_mean[:3, 3] = w @ T[:, :3, 3]
-        T_mean[:3, :3] = mean_rotation(T[:, :3, :3], w)
+        T_mean[:3, :3] = mean_rotation(T[:, :3, :3], w, _KARCHER_ITERATIONS)
         return T_mean @ inverse(A), w @ self._c
 
     # ------------------------------------------------------------------ initialisation
@@ -647,26 +683,39 @@ class LumpedErrorTracker:
         return True
 
     def _refine(
-        self, E: FloatArray, c: FloatArray, obs: Observation, q: FloatArray, jaw: float
+        self,
+        E: FloatArray,
+        c: FloatArray,
+        obs: Observation,
+        q: FloatArray,
+        jaw: float,
+        gates: FloatArray | None = None,
+        c_prior: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """Gauss-Newton on the stereo reprojection error of the associated markers and lines.
 
         Nine parameters (a body twist of link n_b and the corrections); marker residuals in px,
-        line residuals ``d rho`` [px] and ``d theta * gamma_theta / gamma_rho`` [px-equivalent],
-        and a zero-mean prior of std ``correction_prior_sigma`` on the corrections.
-        The association gate shrinks from ``point_gate`` to ``refine_gate`` over the iterations.
+        line residuals ``(d rho, d theta gamma_theta / gamma_rho) gamma_rho / gamma`` (their
+        weight relative to the markers is the likelihood's), Huber weights on both,
+        and a prior of std ``correction_prior_sigma`` on the corrections, centred on ``c_prior``
+        (zero, i.e. the readings, by default).
+        The association gate shrinks from ``point_gate`` to ``refine_gate`` over the iterations
+        (or follows ``gates`` [px], one per iteration).
         """
         cfg = self.cfg
         A = self.kin.nb_pose(q)
         n_par = 6 + self.n_corr
+        c0 = np.zeros(self.n_corr) if c_prior is None else c_prior
         steps = np.vstack((np.zeros(n_par), _FD_STEP * np.eye(n_par)))
         theta_w = cfg.line_gamma_theta / cfg.line_gamma_rho if cfg.line_gamma_rho > 0 else 0.0
+        line_w = cfg.line_gamma_rho / cfg.point_gamma  # lines weigh as in the likelihood
         line_gate = (
             cfg.line_gamma_rho * cfg.line_gate_rho + cfg.line_gamma_theta * cfg.line_gate_theta
         )
-        gates = np.geomspace(
-            cfg.point_gate, min(cfg.refine_gate, cfg.point_gate), cfg.refine_iterations
-        )
+        if gates is None:
+            gates = np.geomspace(
+                cfg.point_gate, min(cfg.refine_gate, cfg.point_gate), cfg.refine_iterations
+            )
         for gate in gates:
             E_b = self._perturb(np.broadcast_to(E, (n_par + 1, 4, 4)), A, steps[:, :6])
             c_b = c[None, :] + steps[:, 6:]
@@ -678,7 +727,7 @@ class LumpedErrorTracker:
                 (0.0, obs.markers_left, obs.lines_left),
                 (self.cam.baseline, obs.markers_right, obs.lines_right),
             ):
-                uv, vis = self.expected(view, offset, 0.0)  # any front-facing marker
+                uv, vis = self.expected(view, offset)
                 if len(dets):
                     s = np.linalg.norm(uv[:1, :, None, :] - dets[None, None], axis=3)
                     s[~vis[:1]] = np.inf
@@ -698,9 +747,9 @@ class LumpedErrorTracker:
                     rows = np.flatnonzero(col[0] >= 0)
                     for i in rows:
                         j = col[0, i]
-                        r_i = np.array([d_rho[0, i, j], theta_w * d_th[0, i, j]])
+                        r_i = line_w * np.array([d_rho[0, i, j], theta_w * d_th[0, i, j]])
                         J_i = (
-                            np.stack((d_rho[1:, i, j], theta_w * d_th[1:, i, j]), axis=1)
+                            line_w * np.stack((d_rho[1:, i, j], theta_w * d_th[1:, i, j]), axis=1)
                             - r_i[None]
                         ) / _FD_STEP
                         res.append(r_i)
@@ -708,10 +757,15 @@ class LumpedErrorTracker:
             if n_points < _GN_MIN_POINTS:
                 break
             r, J = np.concatenate(res), np.vstack(jac)
+            # Huber weights per 2-D residual (a marker, or a line's rho/theta pair): a partly
+            # hidden marker or a wrong line must not drag the fit (IRLS)
+            norms = np.repeat(np.linalg.norm(r.reshape(-1, 2), axis=1), 2)
+            sw = np.sqrt(np.minimum(1.0, cfg.refine_huber / np.maximum(norms, 1e-12)))
+            r, J = r * sw, J * sw[:, None]
             # prior on the corrections (reading = truth, std correction_prior_sigma) in units of
             # the 1-px residuals: it fixes the directions the markers cannot see (wrist yaw vs
             # jaw when only one jaw's marker is visible)
-            r = np.concatenate((r, c / cfg.correction_prior_sigma))
+            r = np.concatenate((r, (c - c0) / cfg.correction_prior_sigma))
             J_prior = np.zeros((self.n_corr, n_par))
             J_prior[:, 6:] = np.eye(self.n_corr) / cfg.correction_prior_sigma
             J = np.vstack((J, J_prior))
@@ -741,10 +795,19 @@ class LumpedErrorTracker:
         return x
 
 
+#: Gauss-Newton steps of the Karcher mean (the particles are concentrated: the error after k
+#: steps falls like spread^(2^k)).
+_KARCHER_ITERATIONS = 3
 #: Tangent planes closer than this (|n1 x n2|) give no shaft axis.
 _MIN_PLANE_ANGLE = 1e-3
 #: Best-scoring marker hypotheses that get the Gauss-Newton refinement.
 _N_REFINED = 5
+
+
+def _log_mean_exp(x: FloatArray) -> float:
+    """``log(mean(exp(x)))`` without overflow."""
+    top = float(np.max(x))
+    return top + math.log(float(np.mean(np.exp(x - top))))
 
 
 def _kabsch_batch(src: FloatArray, dst: FloatArray) -> FloatArray:

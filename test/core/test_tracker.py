@@ -197,6 +197,7 @@ def test_resampling_branch_runs_on_low_neff(world):
         joint_noise_factor=0.0,
         motion_translation_gain=(0.0,) * 4,
         motion_rotation_gain=(0.0,) * 4,
+        reset_fraction=0.0,
     )
     again = trk.update(obs, q_read, jaw_read, 2 / 30)
     assert again.n_eff == pytest.approx(50.0) and not again.resampled
@@ -284,3 +285,29 @@ def test_bad_input_raises_typed_errors(world):
         trk.step(left, right, q_read, jaw_read, 0.5)
     with pytest.raises(ConfigError, match="marker_open_kernel"):
         dataclasses.replace(TrackerConfig.from_yaml(), marker_open_kernel=4)
+
+
+def test_sensor_reset_pulls_a_lagging_filter_back(world):
+    """All particles 3 mm off sideways: with resetting the filter is back within 10 frames;
+    the random walk alone (same seed) is still off."""
+    kin, _cam, T_c_b, T_c_bminus, ren, _bench, _e = world
+    q_true, jaw_true, q_read, jaw_read, E, c = truth(world, 0.0)
+    shift = np.eye(4)
+    shift[0, 3] = 0.003  # across the optical axis
+    E_off = inverse(T_c_bminus) @ shift @ T_c_bminus @ E
+    final = {}
+    for frac in (0.0, 0.1):
+        trk = make_tracker(world, seed=7, reset_fraction=frac, init_from_markers=False)
+        rng = np.random.default_rng(7)
+        trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, 0.0)
+        N = trk.cfg.num_particles
+        trk._E, trk._c, trk._log_w = (
+            np.repeat(E_off[None], N, 0),
+            np.repeat(c[None], N, 0),
+            np.zeros(N),
+        )
+        trk._estimate = dataclasses.replace(trk._estimate, T_bminus_bplus=E_off)
+        for k in range(1, 11):
+            out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, k / 30)
+        final[frac] = position_orientation_error(out.T_c_nb, T_c_b @ kin.nb_pose(q_true))[0]
+    assert final[0.1] < 0.001 < final[0.0]
