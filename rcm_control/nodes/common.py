@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -47,6 +48,10 @@ def now_s(node: Node) -> float:
     return node.get_clock().now().nanoseconds * 1e-9
 
 
+def _ignore_signal(signum: int, frame: object) -> None:
+    """Python-level SIGINT/SIGTERM handler: nothing to do, rclpy's handler stops the executor."""
+
+
 def run(
     factory: Callable[..., Node], args: list[str] | None = None, threads: int = 1, **kwargs: Any
 ) -> int:
@@ -55,6 +60,11 @@ def run(
     ``threads > 1`` spins a MultiThreadedExecutor, for nodes whose callback groups must not block
     each other (the mock PSM's physics and camera).
     """
+    # rclpy's own handler shuts the context down and the executor stops *between* callbacks. The
+    # Python handler it chains to must not raise KeyboardInterrupt, which could land in the middle
+    # of a callback (e.g. between writing a message to a bag and counting it).
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _ignore_signal)
     rclpy.init(args=args)
     node: Node | None = None
     try:
