@@ -7,7 +7,8 @@ rcm_tracker:
     tracker_config: tracker           # config/<tracker_config>.yaml: particle filter settings
     seed: 1                           # [-] seed of the filter's random generator
     sync_slop_s: 0.005                # [s] left/right images closer than this form a stereo pair
-    joint_state_timeout_s: 0.1        # [s] images are not processed with older measured_js
+    joint_state_timeout_s: 0.1        # [s] an image needs a measured_js stamped this close to it
+    joint_state_buffer: 100           # [messages] measured_js kept to match image stamps (1 s at 100 Hz)
     # topics
     left_image_topic: /endoscope/left/image_raw
     right_image_topic: /endoscope/right/image_raw

@@ -44,6 +44,7 @@ class TrackerNodeParams:
     tracker_config: str = param("config file of the particle filter")
     seed: int = param("seed of the filter's random generator [-]", 0, 2**31 - 1)
     sync_slop_s: float = param("max left/right stamp difference of a stereo pair [s]", 0.0, 0.1)
+    joint_state_buffer: int = param("joint states kept to match image stamps [messages]", 1, 10000)
     joint_state_timeout_s: float = param(
         "max age of measured_js used with an image [s]", 1e-3, 5.0
     )
@@ -76,9 +77,12 @@ class TrackerNode(Node):
             T_c_bminus,
             np.random.default_rng(p.seed),
         )
-        self.q_read: np.ndarray | None = None
         self.jaw_read = 0.0
         self.js_clock = InputClock("measured_js", p.joint_state_timeout_s)
+        self.js_history: collections.deque[tuple[float, np.ndarray]] = collections.deque(
+            maxlen=p.joint_state_buffer
+        )
+        self.pending: tuple[float, Image, Image] | None = None
         self.left: collections.deque[tuple[float, Image]] = collections.deque(maxlen=PAIR_BUFFER)
         self.right: collections.deque[tuple[float, Image]] = collections.deque(maxlen=PAIR_BUFFER)
         self.frames = 0
@@ -103,10 +107,22 @@ class TrackerNode(Node):
     def _on_js(self, msg: JointState) -> None:
         try:
             q = cv.joint_positions(msg, self.kin)
-            self.js_clock.accept(cv.stamp_to_s(msg.header.stamp))
-            self.q_read = q
+            t = cv.stamp_to_s(msg.header.stamp)
+            self.js_clock.accept(t)
         except InputError as err:
             report_dropped(self, "measured_js", err)
+            return
+        self.js_history.append((t, q))
+        if self.pending is not None and t >= self.pending[0]:
+            pending, self.pending = self.pending, None
+            self._process(*pending)
+
+    def _readings_at(self, t: float) -> np.ndarray | None:
+        """The buffered reading closest to ``t``, if within the joint-state timeout."""
+        if not self.js_history:
+            return None
+        t_js, q = min(self.js_history, key=lambda item: abs(item[0] - t))
+        return q if abs(t_js - t) <= self.p.joint_state_timeout_s else None
 
     def _on_jaw(self, msg: JointState) -> None:
         try:
@@ -124,10 +140,14 @@ class TrackerNode(Node):
         pair = (msg, match) if left else (match, msg)
         self.left.clear()
         self.right.clear()
-        self._process(t, *pair)
+        if self.js_clock.stamp_s is not None and self.js_clock.stamp_s >= t:
+            self._process(t, *pair)
+        else:  # wait for the reading taken at the image time (it may still be in the queue)
+            self.pending = (t, *pair)
 
     def _process(self, t: float, left: Image, right: Image) -> None:
-        if self.q_read is None or self.js_clock.age(t) > self.p.joint_state_timeout_s:
+        q_read = self._readings_at(t)
+        if q_read is None:
             report_dropped(
                 self,
                 "stereo pair",
@@ -140,7 +160,7 @@ class TrackerNode(Node):
             out = self.tracker.step(
                 cv.image_to_array(left, "left"),
                 cv.image_to_array(right, "right"),
-                self.q_read,
+                q_read,
                 self.jaw_read,
                 t,
             )
