@@ -307,14 +307,22 @@ class LumpedErrorTracker:
         n_eff = effective_sample_size(normalized_weights(self._log_w))
         confidence = 0.0
         if enough:
+            N = cfg.num_particles
             prior_level = _log_mean_exp(self._log_w)
-            log_l, matched, expected = self.log_likelihood(self._E, self._c, obs, q, jaw)
-            self._log_w = self._log_w + cfg.log_likelihood_scale * log_l
+            k = round(cfg.reset_fraction * N) if not initialised else 0
+            E_new, c_new = self._reset_candidates(obs, q, jaw, k)
+            # one batched likelihood for the particles and the reset candidates
+            log_l, matched, expected = self.log_likelihood(
+                np.concatenate((self._E, E_new)), np.concatenate((self._c, c_new)), obs, q, jaw
+            )
+            self._log_w = self._log_w + cfg.log_likelihood_scale * log_l[:N]
             w = normalized_weights(self._log_w)
             # posterior expectation of the matched share of the expected features
-            confidence = float(w @ (matched / np.maximum(expected, 1)))
-            if not initialised and cfg.reset_fraction > 0.0:
-                self._sensor_reset(obs, q, jaw, prior_level)
+            confidence = float(w @ (matched[:N] / np.maximum(expected[:N], 1)))
+            if k > 0:  # sensor resetting: the candidates replace the lightest particles
+                idx = np.argsort(self._log_w)[:k]
+                self._E[idx], self._c[idx] = E_new, c_new
+                self._log_w[idx] = prior_level + cfg.log_likelihood_scale * log_l[N:]
             self._log_w -= self._log_w.max()
             w = normalized_weights(self._log_w)
             n_eff = effective_sample_size(w)
@@ -495,21 +503,19 @@ class LumpedErrorTracker:
         sig_c = math.sqrt(dt) * np.array([cfg.sigma_joint_rate] * kin.n_in + [cfg.sigma_jaw_rate])
         self._c = self._c + self.rng.normal(size=(N, self.n_corr)) * sig_c
 
-    def _sensor_reset(
-        self, obs: Observation, q: FloatArray, jaw: float, prior_level: float
-    ) -> None:
-        """Sensor resetting (Lenser and Veloso 2000) of the lightest particles.
+    def _reset_candidates(
+        self, obs: Observation, q: FloatArray, jaw: float, k: int
+    ) -> tuple[FloatArray, FloatArray]:
+        """``k`` sensor-resetting candidates (Lenser and Veloso 2000): ``(E (k, 4, 4), c (k, .))``.
 
-        After the weight update, the lightest ``reset_fraction`` of the particles are redrawn
-        around a Gauss-Newton fit of the current features (started at the previous estimate)
-        and weighted by their own likelihood on top of the average prior weight
-        ``prior_level`` (log, before this frame's update). It lets the filter follow the
+        They are drawn around a Gauss-Newton fit of the current features started at the
+        previous estimate. :meth:`update` gives them the average prior weight times their own
+        likelihood and lets them replace the k lightest particles: the filter then follows the
         lumped transform's drift faster than the random walk alone.
         """
-        cfg, N = self.cfg, self.cfg.num_particles
-        k = round(cfg.reset_fraction * N)
         if k == 0:
-            return
+            return np.zeros((0, 4, 4)), np.zeros((0, self.n_corr))
+        cfg = self.cfg
         E_m = self._estimate.T_bminus_bplus  # the previous estimate (E does not depend on q)
         c_m = np.concatenate((self._estimate.in_view_correction, [self._estimate.jaw_correction]))
         gates = np.full(cfg.reset_iterations, cfg.refine_gate)
@@ -519,10 +525,7 @@ class LumpedErrorTracker:
         )
         E_new = self._perturb(np.broadcast_to(E_r, (k, 4, 4)), self.kin.nb_pose(q), xi)
         c_new = c_r[None] + self.rng.normal(size=(k, self.n_corr)) * cfg.reset_sigma_joint
-        log_l, _, _ = self.log_likelihood(E_new, c_new, obs, q, jaw)
-        idx = np.argsort(self._log_w)[:k]
-        self._E[idx], self._c[idx] = E_new, c_new
-        self._log_w[idx] = prior_level + cfg.log_likelihood_scale * log_l
+        return E_new, c_new
 
     def _mean(self, w: FloatArray, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Weighted mean state: link-n_b poses averaged (Karcher on SO(3)), mapped back to E."""
