@@ -91,6 +91,19 @@ class WorkspaceError(InputError):
         super().__init__(f"{what} {value!r} outside the workspace: {reason}")
 
 
+class ImageError(InputError):
+    """An image is empty, of the wrong size, or not 8-bit BGR.
+
+    Attributes:
+        name: which image.
+        reason: what is wrong with it.
+    """
+
+    def __init__(self, name: str, reason: str) -> None:
+        self.name, self.reason = name, reason
+        super().__init__(f"{name}: {reason}")
+
+
 class TrackingError(RcmError):
     """The tracker cannot produce an estimate."""
 

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from rcm_control.exceptions import InputError, ShapeError
+from rcm_control.exceptions import ImageError, ShapeError
 from rcm_control.tracking.config import TrackerConfig
 
 FloatArray = npt.NDArray[np.float64]
@@ -20,14 +20,6 @@ Image = npt.NDArray[np.uint8]
 
 #: Growth [px] of a blob for its weighted centroid (covers the anti-aliased rim).
 _CENTROID_PAD = 1
-
-
-class ImageError(InputError):
-    """An image is empty, of the wrong size, or not 8-bit BGR."""
-
-    def __init__(self, name: str, reason: str) -> None:
-        self.name, self.reason = name, reason
-        super().__init__(f"{name}: {reason}")
 
 
 def check_image(img: Any, name: str, shape: tuple[int, int] | None = None) -> Image:

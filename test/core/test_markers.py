@@ -7,12 +7,12 @@ import pytest
 from scipy.optimize import linear_sum_assignment
 
 from rcm_control.camera import StereoCamera, load_hand_eye
-from rcm_control.exceptions import InputError, ShapeError
+from rcm_control.exceptions import ImageError, InputError, ShapeError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.tracking.bench import BenchConfig, true_joints
 from rcm_control.tracking.config import TrackerConfig
 from rcm_control.tracking.lines import detect_shaft_lines, normalise_lines
-from rcm_control.tracking.markers import ImageError, check_image, detect_marker_blobs
+from rcm_control.tracking.markers import check_image, detect_marker_blobs
 from rcm_control.tracking.model import ToolModel
 from rcm_control.tracking.render import StereoRenderer
 from rcm_control.tracking.tracker import shaft_lines

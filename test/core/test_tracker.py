@@ -9,6 +9,7 @@ from scipy.optimize import linear_sum_assignment
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.exceptions import (
     ConfigError,
+    ImageError,
     InputError,
     NonFiniteError,
     OutOfOrderError,
@@ -19,7 +20,6 @@ from rcm_control.linalg import adjoint, exp6, exp6_batch, inverse, log6, positio
 from rcm_control.lumped_error import lumped_transform, propagate_joint_errors
 from rcm_control.tracking.association import gated_assignment, sum_likelihood
 from rcm_control.tracking.bench import BenchConfig, true_joints
-from rcm_control.tracking.markers import ImageError
 from rcm_control.tracking.particle_filter import (
     effective_sample_size,
     needs_resampling,
