@@ -13,7 +13,7 @@ export ROS_DOMAIN_ID
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export PYTHONUNBUFFERED := 1
 
-.PHONY: venv test lint demo bench clean
+.PHONY: venv test lint demo kinematics-demo benchmark bench clean
 
 $(VENV)/.installed: setup.py constraints.txt
 	$(PYTHON3) -m venv $(VENV)
@@ -31,11 +31,21 @@ test: lint
 	@echo "ROS_AUTOMATIC_DISCOVERY_RANGE=$$ROS_AUTOMATIC_DISCOVERY_RANGE ROS_DOMAIN_ID=$$ROS_DOMAIN_ID"
 	$(PY) -m pytest
 
+# The main job: mock PSM, tracker, controller and recorder as separate processes on loopback, a
+# simulated thread-grasp trial per controller; report in out/demo/.
 demo: venv
+	$(PY) -m rcm_control.nodes.thread_grasp_demo --out out/demo
+
+kinematics-demo: venv
 	$(PY) -m rcm_control.examples.lumped_error_demo
+
+# The paper's simulation study (Tables I, II and the figure) into out/benchmark/.
+benchmark: venv
+	$(VENV)/bin/rcm-benchmark --study both --jobs 2 --out out/benchmark
 
 bench: venv
 	$(PY) -m rcm_control.examples.kinematics_bench
+	$(PY) -m rcm_control.examples.nodes_bench
 
 clean:
 	rm -rf build install log .pytest_cache .ruff_cache out

@@ -8,7 +8,7 @@ demo:
   thread_span: [0.04, 0.016, 0.008]   # [m] curve extent along x, y, z (x: linear, y: arc, z: wave)
   roll_range: 0.6                     # [rad] tool roll at the grasp is drawn from +-roll_range
   wrist_range: 0.3                    # [rad] wrist pitch/yaw at the grasp are drawn from +-wrist_range
-  approach_offset: 0.015              # [m] approach pose this far back along the tool axis
+  approach_offset: 0.01               # [m] approach pose this far back along the tool axis
   jaw_opening: 0.349066               # [rad] jaw opening while approaching (20 deg, paper)
   jaw_closed: -0.1                    # [rad] jaw goal when grasping
   approach_timeout_s: 4.0             # [s] max time to reach the approach pose
@@ -18,5 +18,9 @@ demo:
   success_tolerance_m: 0.00177        # [m] true jaw tip within this of the thread point: the half gap
                                       #     a 20 deg opening leaves at the tip (10.2 mm * sin 10 deg)
   target_rr_ik: 17                    # [-] paper target: RR and IK at least 17/20
+  image_margin_px: 60.0               # [px] tool tip and wrist at grasp and approach stay this far inside
+                                      #      both images (the tracker needs the markers in view)
+  max_draws: 2000                     # [-] thread-point draws allowed to find n_goals such goals
+  controller_rate_hz: 100.0           # [Hz] controller rate in the demo (node default 200 Hz), same budget
   camera_rate_hz: 15.0                # [Hz] mock endoscope rate in the demo: mock + tracker +
                                       #      controller + recorder must share 2 cores

@@ -1,25 +1,19 @@
 # The recorder of `make demo`: every joint, command, tracker and ground-truth topic, without the raw
-# images (2 x 640 x 512 x 3 bytes at 30 Hz would be ~60 MB/s). Other keys as config/recorder.yaml.
+# images (2 x 640 x 512 x 3 bytes at 30 Hz would be ~60 MB/s) and the poses derived from
+# measured_js (setpoint_js, measured_cp): the recorder shares 2 cores with the loop. Other keys as
+# config/recorder.yaml.
 rcm_recorder:
   ros__parameters:
     output_dir: "out/demo/bags"   # overridden by the demo with its --out directory
     bag_name: "auto"              # overridden by the demo with the controller's name
     topics:
       - /PSM1/measured_js
-      - /PSM1/jaw/measured_js
-      - /PSM1/setpoint_js
-      - /PSM1/measured_cp
-      - /PSM1/local/measured_cp
       - /PSM1/servo_jv
-      - /PSM1/jaw/servo_jp
-      - /endoscope/left/camera_info
       - /rcm_tracker/lumped_error
       - /rcm_tracker/in_view_correction
       - /rcm_tracker/tool_pose
       - /rcm_controller/goal
       - /rcm_controller/status
-      - /rcm_controller/error
-      - /ground_truth/PSM1/measured_js
       - /ground_truth/PSM1/tool_pose
       - /ground_truth/PSM1/jaw_tip_pose
     all_topics: false

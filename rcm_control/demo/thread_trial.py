@@ -17,7 +17,9 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from rcm_control.camera import StereoCamera
 from rcm_control.config import from_mapping, load_yaml, param
+from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import make_transform
 
@@ -45,6 +47,13 @@ class ThreadTrialConfig:
     success_tolerance_m: float = param("grasp tolerance on the true jaw tip [m]", 0.0, 0.02)
     target_rr_ik: int = param("paper target successes for RR and IK [-]", 0, 1000)
     camera_rate_hz: float = param("mock endoscope rate in the demo [Hz]", 1.0, 120.0)
+    controller_rate_hz: float = param("controller rate in the demo [Hz]", 1.0, 2000.0)
+    image_margin_px: float = param(
+        "goal tool points at least this far inside the images [px]", 0.0, 200.0
+    )
+    max_draws: int = param(
+        "thread-point draws allowed to find n_goals visible goals [-]", 1, 100000
+    )
 
     @staticmethod
     def from_yaml(name: str = "demo") -> ThreadTrialConfig:
@@ -62,9 +71,11 @@ class GraspGoal:
     q_true_grasp: FloatArray  # (n,) the true joints that reach it
 
 
-def thread_points(cfg: ThreadTrialConfig, rng: np.random.Generator) -> FloatArray:
-    """``n_goals`` random points (N, 3) on the thread curve, in the base frame, in random order."""
-    s = rng.uniform(0.0, 1.0, cfg.n_goals)
+def thread_points(
+    cfg: ThreadTrialConfig, rng: np.random.Generator, n: int | None = None
+) -> FloatArray:
+    """``n`` (default ``n_goals``) random points (N, 3) on the thread curve, in the base frame."""
+    s = rng.uniform(0.0, 1.0, cfg.n_goals if n is None else n)
     c, span = np.asarray(cfg.thread_center), np.asarray(cfg.thread_span)
     return c + np.stack(
         [span[0] * (s - 0.5), span[1] * np.sin(math.pi * s), span[2] * np.cos(2 * math.pi * s)],
@@ -101,19 +112,50 @@ def grasp_joints(
 
 
 def make_goals(
-    kin: PsmKinematics, T_c_b_true: FloatArray, cfg: ThreadTrialConfig, rng: np.random.Generator
+    kin: PsmKinematics,
+    T_c_b_true: FloatArray,
+    cfg: ThreadTrialConfig,
+    rng: np.random.Generator,
+    cam: StereoCamera | None = None,
 ) -> list[GraspGoal]:
-    """The trial's goals (see the module docstring)."""
-    goals = []
-    for i, p in enumerate(thread_points(cfg, rng)):
+    """The trial's goals (see the module docstring).
+
+    With ``cam``, a thread point is redrawn (up to ``max_draws`` times) until the tool tip at the
+    grasp and approach poses and the wrist (link n_b, backed off by the approach) project into
+    both images ``image_margin_px`` from the border, so the tracker keeps seeing the markers.
+
+    Raises:
+        ConfigError: no visible point after ``max_draws`` draws.
+    """
+    goals: list[GraspGoal] = []
+    back = make_transform(np.eye(3), np.array([0.0, 0.0, -cfg.approach_offset]))
+    for _ in range(cfg.max_draws):
+        if len(goals) == cfg.n_goals:
+            break
+        p = thread_points(cfg, rng, 1)[0]
         roll = float(rng.uniform(-cfg.roll_range, cfg.roll_range))
         wrist = rng.uniform(-cfg.wrist_range, cfg.wrist_range, kin.n_in)
         q = kin.clip(grasp_joints(kin, p, roll, wrist))
-        T_b_tip = kin.tip_pose(q)
-        back = make_transform(np.eye(3), np.array([0.0, 0.0, -cfg.approach_offset]))
-        T_c_tip = T_c_b_true @ T_b_tip
+        T_c_tip = T_c_b_true @ kin.tip_pose(q)
+        T_c_approach = T_c_tip @ back
+        T_c_nb = T_c_b_true @ kin.nb_pose(q)
+        wrist_back = T_c_nb[:3, 3] - T_c_nb[:3, 2] * cfg.approach_offset
+        if cam is not None:
+            pts = np.stack([T_c_tip[:3, 3], T_c_approach[:3, 3], T_c_nb[:3, 3], wrist_back])
+            uv_l, uv_r = cam.project(pts)
+            if not (
+                cam.in_image(uv_l, cfg.image_margin_px).all()
+                and cam.in_image(uv_r, cfg.image_margin_px).all()
+            ):
+                continue
         point_c = (T_c_b_true @ np.append(kin.frame_pose(q, "jaw_tip")[:3, 3], 1.0))[:3]
-        goals.append(GraspGoal(i, point_c, T_c_tip @ back, T_c_tip, q))
+        goals.append(GraspGoal(len(goals), point_c, T_c_approach, T_c_tip, q))
+    if len(goals) < cfg.n_goals:
+        raise ConfigError(
+            "demo.thread_center",
+            cfg.thread_center,
+            f"only {len(goals)} of {cfg.n_goals} visible goals in {cfg.max_draws} draws",
+        )
     return goals
 
 

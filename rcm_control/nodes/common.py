@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import InvalidParameterValueException, ParameterException
 from rclpy.executors import (
     ExternalShutdownException,
@@ -86,6 +87,9 @@ def run(
             executor.spin()
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        except RCLError:
+            if rclpy.ok():  # a real failure, not the context shut down by SIGINT mid-wait
+                raise
         return 0
     finally:
         if node is not None:

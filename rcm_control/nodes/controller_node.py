@@ -31,7 +31,12 @@ from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import KinematicsParams, now_s, report_dropped, run
 from rcm_control.nodes.params import declare_config, shipped_defaults
 from rcm_control.safety import SafetyLimits
-from rcm_control.supervisor import ControlSupervisor, Status, SupervisorConfig
+from rcm_control.supervisor import (
+    ControlSupervisor,
+    Status,
+    SupervisedCommand,
+    SupervisorConfig,
+)
 
 NODE_NAME = "rcm_controller"
 
@@ -59,6 +64,9 @@ class ControllerNodeParams:
     error_topic: str = param("out: estimated goal error [m, rad]")
     diagnostics_topic: str = param("out: diagnostics")
     diagnostics_period_s: float = param("diagnostics period [s]", 0.01, 60.0)
+    status_period_s: float = param(
+        "status/goal_reached/error/jaw period, and on change [s]", 0.0, 10.0
+    )
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLER_NAMES:
@@ -113,6 +121,8 @@ class ControllerNode(Node):
         self.create_timer(self.dt, self._tick)
         self.create_timer(p.diagnostics_period_s, self._diagnostics)
         self.ticks = 0
+        self.last_status: Status | None = None
+        self.status_every = max(1, round(p.status_period_s * p.rate_hz))
 
     # inputs -------------------------------------------------------------------
     def _on_js(self, msg: JointState) -> None:
@@ -164,6 +174,12 @@ class ControllerNode(Node):
         self.last = cmd
         self.ticks += 1
         self.pub_jv.publish(cv.joint_state(t, self.kin.joint_names, velocity=cmd.qdot))
+        if cmd.status is not self.last_status or self.ticks % self.status_every == 0:
+            self._publish_status(t, cmd)
+
+    def _publish_status(self, t: float, cmd: SupervisedCommand) -> None:
+        """Status, goal-reached flag, error and jaw set point: on change and every status period."""
+        self.last_status = cmd.status
         if self.jaw_goal is not None and cmd.status.moving:
             # the arm servos its reading: command the reading that puts the true jaw at the goal
             self.pub_jaw.publish(cv.joint_state(t, ["jaw"], [self.jaw_goal - self.jaw_correction]))

@@ -22,7 +22,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 
-from rcm_control.camera import load_hand_eye
+from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.config import load_yaml, resolve
 from rcm_control.demo.thread_trial import (
     GoalResult,
@@ -106,7 +106,12 @@ def run_trial(
             mod,
             domain_id,
             {
-                "rcm_controller": ["-p", f"controller:={name}"],
+                "rcm_controller": [
+                    "-p",
+                    f"controller:={name}",
+                    "-p",
+                    f"rate_hz:={cfg.controller_rate_hz}",
+                ],
                 "mock_psm": ["-p", f"camera_rate_hz:={cfg.camera_rate_hz}"],
             }.get(key, []),
             log_dir / f"{name}_{key}.log",
@@ -200,7 +205,7 @@ def bag_summary(bag_dir: Path, controllers: tuple[str, ...]) -> list[str]:
     """One line per recorded bag, read back with the bag reader: messages per topic."""
     from collections import Counter
 
-    from rcm_control.bag.reader import read_messages
+    from rcm_control.bag.reader import BagReader
 
     lines = []
     for name in controllers:
@@ -208,7 +213,11 @@ def bag_summary(bag_dir: Path, controllers: tuple[str, ...]) -> list[str]:
         if not path.exists():
             lines.append(f"bag {path}: missing")
             continue
-        counts = Counter(topic for topic, *_ in read_messages(path))
+        reader = BagReader(path, strict=False)  # a damaged bag is reported, never fatal
+        with reader:
+            counts = Counter(topic for topic, *_ in reader.messages())
+        if reader.problems:
+            lines.append(f"bag {path}: problems {[str(p) for p in reader.problems]}")
         lines.append(
             f"bag {path}: {sum(counts.values())} messages, "
             f"{counts.get('/PSM1/servo_jv', 0)} servo_jv, "
@@ -235,7 +244,9 @@ def main(argv: list[str] | None = None) -> int:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     kin = PsmKinematics.from_config()
     T_c_b_true, _ = load_hand_eye()
-    goals = make_goals(kin, T_c_b_true, cfg, np.random.default_rng(cfg.seed))
+    goals = make_goals(
+        kin, T_c_b_true, cfg, np.random.default_rng(cfg.seed), StereoCamera.from_config()
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     report = TrialReport()
     t_start = time.monotonic()

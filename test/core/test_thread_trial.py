@@ -23,7 +23,8 @@ CFG = ThreadTrialConfig.from_yaml()
 @pytest.fixture(scope="module")
 def goals():
     T_c_b, _ = load_hand_eye()
-    return T_c_b, make_goals(KIN, T_c_b, CFG, np.random.default_rng(CFG.seed))
+    cam = StereoCamera.from_config()
+    return T_c_b, make_goals(KIN, T_c_b, CFG, np.random.default_rng(CFG.seed), cam)
 
 
 def test_goals_are_reachable_inside_limits_and_in_view(goals):
@@ -39,8 +40,21 @@ def test_goals_are_reachable_inside_limits_and_in_view(goals):
         # the approach pose backs off along the tool axis by approach_offset
         d = inverse(g.T_c_grasp) @ g.T_c_approach
         np.testing.assert_allclose(d[:3, 3], [0, 0, -CFG.approach_offset], atol=1e-12)
-        uv_l, uv_r = cam.project(g.point_c[None])
-        assert cam.in_image(uv_l).all() and cam.in_image(uv_r).all()
+        pts = np.stack([g.T_c_grasp[:3, 3], g.T_c_approach[:3, 3]])
+        uv_l, uv_r = cam.project(pts)
+        assert cam.in_image(uv_l, CFG.image_margin_px).all()
+        assert cam.in_image(uv_r, CFG.image_margin_px).all()
+
+
+def test_unreachable_visibility_raises():
+    import dataclasses
+
+    from rcm_control.exceptions import ConfigError
+
+    T_c_b, _ = load_hand_eye()
+    far = dataclasses.replace(CFG, thread_center=(0.2, 0.2, -0.05), max_draws=50)
+    with pytest.raises(ConfigError, match="visible goals"):
+        make_goals(KIN, T_c_b, far, np.random.default_rng(0), StereoCamera.from_config())
 
 
 def test_goals_are_deterministic_per_seed():
