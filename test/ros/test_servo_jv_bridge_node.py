@@ -81,3 +81,44 @@ def test_malformed_parameter_fails_startup_with_config_error(ros_context):
             context=ros_context,
             parameter_overrides=[Parameter("rate_hz", Parameter.Type.STRING, "fast")],
         )
+
+
+def test_bridge_drives_the_mock_psm_servo_jp_path(ros_context, executor, spin_until):
+    """servo_jv -> bridge -> servo_jp -> mock PSM (its own servo_jv input moved out of the way)."""
+    import rclpy
+
+    from rcm_control.nodes.mock_psm_node import MockPsmNode
+
+    mock = MockPsmNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("camera_rate_hz", Parameter.Type.DOUBLE, 0.0),
+            Parameter("servo_jv_topic", Parameter.Type.STRING, "/unused/servo_jv"),
+        ],
+    )
+    bridge = ServoJvBridgeNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("servo_jv_topic", Parameter.Type.STRING, "/bridge/servo_jv"),
+        ],
+    )
+    probe = rclpy.create_node("probe_bridge_mock", context=ros_context)
+    for n in (mock, bridge, probe):
+        executor.add_node(n)
+    pub = probe.create_publisher(JointState, "/bridge/servo_jv", 10)
+    assert spin_until(executor, lambda: pub.get_subscription_count() > 0, 10)
+    q0 = mock.arm.q_read.copy()
+    qdot = np.array([0.05, -0.05, 0.01, 0.2, 0.1, -0.1])
+    t0 = probe.get_clock().now().nanoseconds * 1e-9
+
+    def publish_and_check():
+        t = probe.get_clock().now().nanoseconds * 1e-9
+        pub.publish(cv.joint_state(t, NAMES, velocity=qdot))
+        return t - t0 > 1.0
+
+    assert spin_until(executor, publish_and_check, 10)
+    moved = mock.arm.q_read - q0
+    # about one second of qdot went through servo_jp (allow for start-up and executor jitter)
+    assert np.all(np.sign(moved) == np.sign(qdot))
+    np.testing.assert_allclose(moved, qdot * 1.0, rtol=0.35)
+    assert mock.arm.mode == "servo_jp"
