@@ -20,10 +20,12 @@ import numpy as np
 import numpy.typing as npt
 
 from rcm_control.config import from_mapping, load_yaml, param
+from rcm_control.controllers import Controller
 from rcm_control.exceptions import OutOfOrderError, WorkspaceError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import inverse
 from rcm_control.lumped_error import LumpedEstimate, imaginary_poses
+from rcm_control.safety import SafetyLimits, make_safe
 from rcm_control.validation import as_transform
 
 FloatArray = npt.NDArray[np.float64]
@@ -184,8 +186,8 @@ class ControlSupervisor:
     def __init__(
         self,
         kin: PsmKinematics,
-        controller: object,
-        limits: object,
+        controller: Controller,
+        limits: SafetyLimits,
         cfg: SupervisorConfig,
         T_c_bminus: FloatArray,
     ) -> None:
@@ -239,8 +241,6 @@ class ControlSupervisor:
     # the step ----------------------------------------------------------------
     def step(self, now_s: float, dt_s: float) -> SupervisedCommand:
         """One control cycle at time ``now_s`` [s] with period ``dt_s`` [s]."""
-        from rcm_control.safety import make_safe
-
         zero = np.zeros(self.kin.n)
         if self.q_read is None:
             return SupervisedCommand(zero, Status.WAITING_JOINTS, "no measured_js yet")
