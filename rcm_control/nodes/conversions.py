@@ -1,4 +1,8 @@
-"""The only message <-> ndarray code. Decoders validate and raise typed errors naming the bad value."""
+"""Message <-> ndarray code of the nodes. Decoders validate and raise typed errors naming the bad value.
+
+JointState positions, the jaw and poses are decoded by :mod:`rcm_control.bag.messages` (ROS-free,
+shared with bag replay); re-exported here as ``joint_positions``, ``scalar_joint``, ``pose_to_matrix``.
+"""
 
 from __future__ import annotations
 
@@ -9,9 +13,14 @@ from geometry_msgs.msg import Pose, PoseStamped, TransformStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header
 
+# The field decoders are ROS-free (they read any object with the message's fields), so the core's
+# copy for bag messages serves the nodes too: one implementation of each check.
+from rcm_control.bag.messages import joint_positions as joint_positions
+from rcm_control.bag.messages import pose_matrix as pose_to_matrix
+from rcm_control.bag.messages import scalar_joint as scalar_joint
 from rcm_control.exceptions import InputError, JointNameError, ShapeError
 from rcm_control.kinematics import PsmKinematics
-from rcm_control.linalg import make_transform, matrix_to_quat, quat_to_matrix
+from rcm_control.linalg import matrix_to_quat
 from rcm_control.validation import as_transform, as_vector
 
 FloatArray = npt.NDArray[np.float64]
@@ -38,21 +47,6 @@ def header(t: float, frame_id: str = "") -> Header:
 
 
 # ---------------------------------------------------------------------- joint states
-def joint_positions(msg: JointState, kin: PsmKinematics, what: str = "measured_js") -> FloatArray:
-    """Positions of a 6-joint JointState in model order (dVRK >= 2.3 or <= 2.2 names, or no names).
-
-    Raises:
-        JointNameError: wrong or unknown names. ShapeError: wrong count. NonFiniteError: NaN.
-    """
-    pos = np.asarray(msg.position, dtype=np.float64)
-    if msg.name:
-        idx = kin.order_from_names(list(msg.name))
-        if pos.shape != (kin.n,):
-            raise ShapeError(f"{what}.position", (kin.n,), pos.shape)
-        pos = pos[idx]
-    return as_vector(pos, kin.n, f"{what}.position")
-
-
 def joint_velocities(msg: JointState, kin: PsmKinematics, what: str = "servo_jv") -> FloatArray:
     """Velocities of a JointState command in model order (names optional, as for positions)."""
     vel = np.asarray(msg.velocity, dtype=np.float64)
@@ -62,14 +56,6 @@ def joint_velocities(msg: JointState, kin: PsmKinematics, what: str = "servo_jv"
             raise ShapeError(f"{what}.velocity", (kin.n,), vel.shape)
         vel = vel[idx]
     return as_vector(vel, kin.n, f"{what}.velocity")
-
-
-def scalar_joint(msg: JointState, name: str, field: str = "position", what: str = "jaw") -> float:
-    """The single value of a 1-joint JointState (the dVRK jaw)."""
-    values = np.asarray(getattr(msg, field), dtype=np.float64)
-    if msg.name and list(msg.name) != [name]:
-        raise JointNameError(list(msg.name), [name], f"{what} expects exactly one joint")
-    return float(as_vector(values, 1, f"{what}.{field}")[0])
 
 
 def joint_state(
@@ -112,20 +98,6 @@ def corrections_from_msg(msg: JointState, kin: PsmKinematics) -> tuple[FloatArra
 
 
 # ---------------------------------------------------------------------- poses
-def pose_to_matrix(pose: Pose, what: str = "pose") -> FloatArray:
-    """geometry_msgs/Pose -> (4, 4). A non-unit quaternion is an error, not silently normalised.
-
-    Raises:
-        NonFiniteError, InputError.
-    """
-    p, o = pose.position, pose.orientation
-    v = as_vector([p.x, p.y, p.z, o.x, o.y, o.z, o.w], 7, what)
-    qn = float(np.linalg.norm(v[3:]))
-    if abs(qn - 1.0) > QUATERNION_TOL:
-        raise InputError(f"{what}: quaternion norm {qn:.6g} is not 1 ({v[3:].tolist()})")
-    return make_transform(quat_to_matrix(v[3:] / qn), v[:3])
-
-
 def matrix_to_pose(T: FloatArray) -> Pose:
     T = as_transform(T, "T")
     x, y, z, w = matrix_to_quat(T[:3, :3])
@@ -162,10 +134,6 @@ def transform_to_matrix(msg: TransformStamped, what: str = "transform") -> Float
     )
     pose.orientation = tr.rotation
     return pose_to_matrix(pose, what)
-
-
-#: Allowed deviation of a received quaternion's norm from 1.
-QUATERNION_TOL = 1e-3
 
 
 # ---------------------------------------------------------------------- images
