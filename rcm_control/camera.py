@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rcm_control.config import from_mapping, load_yaml, param
-from rcm_control.exceptions import ConfigError
+from rcm_control.exceptions import ConfigError, InputError
 from rcm_control.linalg import exp3, inverse, make_transform
 from rcm_control.validation import as_array, as_transform
 
@@ -229,3 +229,33 @@ def load_hand_eye(path: str | os.PathLike[str] = "camera") -> tuple[FloatArray, 
     return T_c_b, calibrated_hand_eye(
         T_c_b, cfg.hand_eye_error_translation, cfg.hand_eye_error_rotation
     )
+
+
+def check_camera_info(
+    cam: StereoCamera, eye: str, width: int, height: int, K: Any, P: Any, tol_px: float
+) -> None:
+    """Check a received camera_info against the configured calibration of ``eye``.
+
+    Args:
+        cam: the configured stereo pair.
+        eye: "left" or "right".
+        width: image width [px].
+        height: image height [px].
+        K: (9,) or (3, 3) intrinsics [px].
+        P: (12,) or (3, 4) projection matrix [px].
+        tol_px: allowed difference of every K and P entry [px].
+
+    Raises:
+        InputError: naming the first field that differs and both values.
+    """
+    if (int(width), int(height)) != (cam.width, cam.height):
+        msg = f"{eye} camera_info size {width}x{height} != configured {cam.width}x{cam.height}"
+        raise InputError(msg)
+    for name, got, want in (("K", K, cam.K), ("P", P, cam.P(eye))):
+        got_a = np.asarray(got, dtype=np.float64).reshape(np.shape(want))
+        if not np.all(np.abs(got_a - want) <= tol_px):
+            raise InputError(
+                f"{eye} camera_info {name} {got_a.round(3).tolist()} differs from the "
+                f"configured {np.asarray(want).round(3).tolist()} by more than "
+                f"{tol_px} px"
+            )

@@ -20,9 +20,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Image, JointState
+from sensor_msgs.msg import CameraInfo, Image, JointState
 
-from rcm_control.camera import StereoCamera, load_hand_eye
+from rcm_control.camera import StereoCamera, check_camera_info, load_hand_eye
 from rcm_control.config import param
 from rcm_control.exceptions import InputError, RcmError
 from rcm_control.nodes import conversions as cv
@@ -47,6 +47,9 @@ class TrackerNodeParams:
     joint_state_buffer: int = param("joint states kept to match image stamps [messages]", 1, 10000)
     joint_state_timeout_s: float = param(
         "max age of measured_js used with an image [s]", 1e-3, 5.0
+    )
+    camera_info_tolerance_px: float = param(
+        "received camera_info K/P may differ from camera_config by this much [px]", 0.0, 100.0
     )
     left_image_topic: str = param("in: left image")
     right_image_topic: str = param("in: right image")
@@ -96,6 +99,14 @@ class TrackerNode(Node):
         self.create_subscription(
             Image, p.right_image_topic, lambda m: self._on_image(m, False), img_qos
         )
+        # camera_info beside each image topic (.../image_raw -> .../camera_info) must match the
+        # calibration the filter projects with; until a mismatch clears, stereo pairs are dropped
+        self.camera_mismatch: dict[str, str] = {}
+        for eye, topic in (("left", p.left_image_topic), ("right", p.right_image_topic)):
+            info_topic = topic.rsplit("/", 1)[0] + "/camera_info"
+            self.create_subscription(
+                CameraInfo, info_topic, lambda m, e=eye: self._on_camera_info(m, e), 2
+            )
         self.create_subscription(JointState, p.measured_js_topic, self._on_js, 10)
         self.create_subscription(JointState, p.jaw_measured_js_topic, self._on_jaw, 10)
         self.pub_lumped = self.create_publisher(TransformStamped, p.lumped_error_topic, 10)
@@ -130,6 +141,16 @@ class TrackerNode(Node):
         except InputError as err:
             report_dropped(self, "jaw/measured_js", err)
 
+    def _on_camera_info(self, msg: CameraInfo, eye: str) -> None:
+        try:
+            check_camera_info(
+                self.cam, eye, msg.width, msg.height, msg.k, msg.p, self.p.camera_info_tolerance_px
+            )
+            self.camera_mismatch.pop(eye, None)
+        except InputError as err:
+            self.camera_mismatch[eye] = str(err)
+            report_dropped(self, f"{eye} camera_info", err)
+
     def _on_image(self, msg: Image, left: bool) -> None:
         t = cv.stamp_to_s(msg.header.stamp)
         (self.left if left else self.right).append((t, msg))
@@ -146,6 +167,11 @@ class TrackerNode(Node):
             self.pending = (t, *pair)
 
     def _process(self, t: float, left: Image, right: Image) -> None:
+        if self.camera_mismatch:
+            report_dropped(
+                self, "stereo pair", InputError("; ".join(self.camera_mismatch.values()))
+            )
+            return
         q_read = self._readings_at(t)
         if q_read is None:
             report_dropped(

@@ -140,3 +140,32 @@ def test_bad_messages_and_goals_are_rejected(loop, executor, spin_until):
     )
     assert got["status"][-1].startswith(("no_goal", "goal_rejected"))
     assert all(np.isfinite(m.velocity).all() and not np.any(m.velocity) for m in got["jv"])
+
+
+def test_tracker_drops_images_while_camera_info_disagrees(
+    ros_context, executor, spin_until, tmp_path
+):
+    """A camera whose camera_info differs from camera_config stops the tracker (no wrong poses)."""
+    import yaml
+
+    from rcm_control.config import resolve
+    from rcm_control.nodes.tracker_node import TrackerNode
+
+    data = yaml.safe_load(resolve("camera").read_text())
+    data["rcm_endoscope"]["ros__parameters"]["fx"] += 20.0  # a focal length 20 px off
+    other = tmp_path / "other_camera.yaml"
+    other.write_text(yaml.safe_dump(data))
+    mock = MockPsmNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("camera_rate_hz", Parameter.Type.DOUBLE, 15.0),
+            Parameter("camera_config", Parameter.Type.STRING, str(other)),
+        ],
+    )
+    tracker = TrackerNode(context=ros_context)
+    for n in (mock, tracker):
+        executor.add_node(n)
+    assert spin_until(executor, lambda: "left" in tracker.camera_mismatch, 10)
+    assert "K" in tracker.camera_mismatch["left"]
+    spin_until(executor, lambda: False, 2.0)  # 2 s of images at 15 Hz
+    assert tracker.frames == 0  # every pair dropped while the calibration disagrees
