@@ -23,9 +23,8 @@ from rcm_control.controllers.base import (
     goal_in_camera,
 )
 from rcm_control.controllers.baseline import CalibrationBaseline
-from rcm_control.controllers.bilevel import ResolvedRateController
+from rcm_control.controllers.bilevel import OutOfViewController, ResolvedRateController
 from rcm_control.controllers.ik import IkController
-from rcm_control.controllers.resolved_rate import OutOfViewController
 from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
 

@@ -24,13 +24,14 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from rcm_control.controllers.base import BatchOutput, Controller, ImaginaryChain
+from rcm_control.controllers.base import BatchOutput, Controller, ControllerConfig, ImaginaryChain
 from rcm_control.controllers.resolved_rate import (
     body_error,
     d_matrix,
     out_of_view_rates,
     out_of_view_step,
 )
+from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import adjoint_batch, inverse_batch, pinv_batch
 
 FloatArray = npt.NDArray[np.float64]
@@ -109,3 +110,18 @@ def rr_step(
     return BatchOutput(
         qdot, np.linalg.norm(e_c[:, :3], axis=1), np.linalg.norm(e_c[:, 3:], axis=1)
     )
+
+
+class OutOfViewController(ResolvedRateController):
+    """Eq. 13 on link n_b (joints 1..n_b; in-view joints get zero velocity).
+
+    ``make_controller("rr_out_of_view", ...)`` builds it whatever ``config.chain`` says: it is the
+    resolved-rate controller with the chain forced to ``out_of_view``.
+    """
+
+    name = "rr_out_of_view"
+
+    def __init__(
+        self, kin: PsmKinematics, config: ControllerConfig, T_c_bminus: FloatArray
+    ) -> None:
+        super().__init__(kin, config.with_chain("out_of_view"), T_c_bminus)

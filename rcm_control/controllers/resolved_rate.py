@@ -16,10 +16,9 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from rcm_control.controllers.base import BatchOutput, Controller, ControllerConfig, ImaginaryChain
+from rcm_control.controllers.base import BatchOutput, Controller, ImaginaryChain
 from rcm_control.controllers.chain import INSERTION, PITCH, ROLL
 from rcm_control.decomposition import LINEAR_ROLL_ROWS
-from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import pose_error_batch
 
 FloatArray = npt.NDArray[np.float64]
@@ -72,32 +71,6 @@ def out_of_view_rates(
 ) -> FloatArray:
     """Eq. 13: ``qdot_{1:n_b} = -gain (Q~ W~)^+ v_nb`` (B, 4); gain = alpha / dt [1/s]."""
     return -gain * np.einsum("bij,bj->bi", qw_pinv(q_paper, min_lever_m), v_nb)
-
-
-class OutOfViewController(Controller):
-    """Eq. 13 on link n_b (joints 1..n_b; in-view joints get zero velocity).
-
-    ``make_controller("rr_out_of_view", ...)`` builds it whatever ``config.chain`` says.
-    """
-
-    name = "rr_out_of_view"
-
-    def __init__(
-        self, kin: PsmKinematics, config: ControllerConfig, T_c_bminus: FloatArray
-    ) -> None:
-        super().__init__(kin, config.with_chain("out_of_view"), T_c_bminus)
-
-    def step_batch(
-        self,
-        q_read: FloatArray,
-        T_bminus_bplus: FloatArray,
-        in_view_correction: FloatArray,
-        T_c_goal: FloatArray,
-        dt: float,
-    ) -> BatchOutput:
-        """One eq.-13 command per episode (see :meth:`Controller.step_batch`)."""
-        chain = self.imaginary_chain(q_read, T_bminus_bplus, in_view_correction)
-        return out_of_view_step(self, chain, T_c_goal, dt)
 
 
 def out_of_view_step(
