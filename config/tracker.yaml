@@ -32,7 +32,7 @@ rcm_tracker:
     line_gamma_theta: 7.5                # [1/rad] gamma_theta
     line_gate_rho: 30.0                  # [px] rho_th of the gate gamma_rho*rho_th + gamma_theta*theta_th
     line_gate_theta: 0.3                 # [rad] theta_th
-    log_likelihood_scale: 3.0            # [-] exponent on the likelihood (1 = Richter's form)
+    log_likelihood_scale: 2.0            # [-] exponent on the likelihood (1 = Richter's form)
     # --- particle filter
     num_particles: 300                   # [-]
     resample_threshold: 0.5              # [-] resample when N_eff < this * N
@@ -63,6 +63,22 @@ rcm_tracker:
     reset_sigma_translation: 0.0003      # [m] spread of the redrawn particles (link n_b frame)
     reset_sigma_rotation: 0.003          # [rad]
     reset_sigma_joint: 0.003             # [rad] spread of their corrections
+    # Drift model (an addition to Richter's filter, rcm_control/tracking/drift.py): E(q) =
+    # H A(q + e) A(q)^-1 with constant hand-eye error H and out-of-view joint errors e. H and e are
+    # fitted (robust Gauss-Newton, prior on e) to a sliding window of the tracker's confident
+    # link-n_b estimates; every particle then moves by the predicted increment of E, and the
+    # motion noise gains above are scaled by posterior/prior std of e (down to the floor).
+    drift_model: true                    # [-] false = Richter's random walk only
+    drift_prior_sigma: [0.0, 0.5, 0.1, 0.8]  # [rad, rad, m, rad] yaw, pitch, insertion, roll; 0 = not estimated (a yaw error is a constant factor of H)
+    drift_sample_period: 0.1             # [s] shortest time between two samples
+    drift_window: 30.0                   # [s] samples older than this are dropped
+    drift_refit_period: 0.5              # [s] time between two fits
+    drift_iterations: 3                  # [-] Gauss-Newton steps per fit
+    drift_min_samples: 10                # [-] fewer samples = no prediction
+    drift_sigma_translation: 0.0005      # [m] std of a sample's link-n_b position
+    drift_sigma_rotation: 0.01           # [rad] std of a sample's link-n_b orientation
+    drift_huber: 3.0                     # [-] Huber threshold of the whitened residuals (per sample)
+    drift_noise_floor: 0.0               # [-] smallest scale of the motion noise gains
     max_dt: 0.5                          # [s] longer gaps are treated as this for the random walk
     # --- initialisation from the markers (stereo triangulation + RANSAC + Gauss-Newton)
     init_from_markers: true              # [-] false = start from the calibrated hand-eye only

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 from rcm_control.config import from_mapping, load_yaml, param
 from rcm_control.exceptions import ConfigError
+from rcm_control.tracking.drift import DriftSettings
 
 #: Node section of ``config/tracker.yaml``.
 TRACKER_NODE = "rcm_tracker"
@@ -63,6 +64,19 @@ class TrackerConfig:
         "[rad/rad or rad/m] rotation noise per |dq_j|, out-of-view joints", 0.0, 10.0
     )
     motion_rotation_about_base: bool = param("[-] motion rotation noise about the RCM, else body")
+    drift_model: bool = param("[-] predict E's drift from estimated out-of-view joint errors")
+    drift_prior_sigma: tuple[float, ...] = param(
+        "[rad or m] prior std of each out-of-view joint error (0 = not estimated)", 0.0, 10.0
+    )
+    drift_sample_period: float = param("[s] time between two drift-fit samples", 0.0, 100.0)
+    drift_window: float = param("[s] drift-fit window", 0.1, 1e5)
+    drift_refit_period: float = param("[s] time between two drift fits", 0.0, 1e3)
+    drift_iterations: int = param("[-] Gauss-Newton steps per drift fit", 1, 100)
+    drift_min_samples: int = param("[-] fewest samples of a drift fit", 2, 100000)
+    drift_sigma_translation: float = param("[m] std of a drift sample, position", 1e-7, 1.0)
+    drift_sigma_rotation: float = param("[rad] std of a drift sample, orientation", 1e-7, 3.2)
+    drift_huber: float = param("[-] Huber threshold of the whitened drift residuals", 0.01, 1e3)
+    drift_noise_floor: float = param("[-] smallest scale of the motion noise gains", 0.0, 1.0)
     max_dt: float = param("[s] longest gap used by the random walk", 1e-4, 100.0)
     reset_fraction: float = param("[-] share of particles redrawn at the fit (0 = off)", 0.0, 1.0)
     reset_iterations: int = param("[-] Gauss-Newton steps of the sensor reset", 1, 100)
@@ -109,6 +123,21 @@ class TrackerConfig:
             raise ConfigError(f"{w}.line_canny_low", self.line_canny_low, "must be <= high")
         if self.min_depth >= self.max_depth:
             raise ConfigError(f"{w}.min_depth", self.min_depth, "must be < max_depth")
+
+    def drift_settings(self) -> DriftSettings:
+        """The ``drift_*`` values as :class:`~rcm_control.tracking.drift.DriftSettings`."""
+        return DriftSettings(
+            prior_sigma=self.drift_prior_sigma,
+            sample_period=self.drift_sample_period,
+            window=self.drift_window,
+            refit_period=self.drift_refit_period,
+            iterations=self.drift_iterations,
+            min_samples=self.drift_min_samples,
+            sigma_translation=self.drift_sigma_translation,
+            sigma_rotation=self.drift_sigma_rotation,
+            huber=self.drift_huber,
+            noise_floor=self.drift_noise_floor,
+        )
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike[str] = "tracker") -> TrackerConfig:

@@ -14,6 +14,10 @@ Richter's out-of-view joint noise
 ``n_j ~ N(0, (factor |dq_j|)^2)`` folded into E through the factor of
 :func:`rcm_control.lumped_error.propagate_joint_errors`. Corrections random-walk too.
 
+With the drift model on (:mod:`rcm_control.tracking.drift`), every particle first moves by the
+increment of E predicted from the fitted out-of-view joint errors, and the motion-driven noise is
+scaled by how well those errors are known.
+
 Observation: painted markers (Hungarian association + gate, sum likelihood, both cameras) and the
 two shaft contour lines per camera; weights multiply, systematic resampling when
 ``N_eff < threshold N``. The estimate is the weighted mean of the particles' link-n_b poses in the
@@ -52,6 +56,7 @@ from rcm_control.linalg import (
 from rcm_control.lumped_error import LumpedEstimate, imaginary_poses, propagate_joint_errors
 from rcm_control.tracking.association import gated_assignment, sum_likelihood
 from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.drift import DriftModel
 from rcm_control.tracking.lines import detect_shaft_lines
 from rcm_control.tracking.markers import check_image, detect_markers
 from rcm_control.tracking.model import ToolModel
@@ -215,6 +220,7 @@ class LumpedErrorTracker:
         self._last: TrackerOutput | None = None
         self._gain_t = self._per_joint(self.cfg.motion_translation_gain, "motion_translation_gain")
         self._gain_r = self._per_joint(self.cfg.motion_rotation_gain, "motion_rotation_gain")
+        self.drift = DriftModel(kin, self.cfg.drift_settings()) if self.cfg.drift_model else None
         M = self.model.n_markers
         self._model_triples = np.array(list(itertools.permutations(range(M), 3)), dtype=np.intp)
 
@@ -353,6 +359,8 @@ class LumpedErrorTracker:
                 lost = confidence < cfg.min_confidence
         self._was_blind = not enough
         self._q_prev, self._t_prev = q.copy(), t
+        if self.drift is not None and not initialised and not weak:
+            self.drift.add(t, q, E_mean)
         est = LumpedEstimate(E_mean, c_mean[: self.kin.n_in].copy(), float(c_mean[-1]))
         self._estimate = est
         T_c_nb, T_c_tip = imaginary_poses(self.kin, q, est, self.T_c_bminus)
@@ -476,9 +484,15 @@ class LumpedErrorTracker:
             return
         dt = min(max(t - self._t_prev, 0.0), cfg.max_dt)
         dq = q[: kin.n_out] - self._q_prev[: kin.n_out]
-        sig_t = cfg.sigma_translation_rate * math.sqrt(dt) + float(np.abs(dq) @ self._gain_t)
+        scale = 1.0
+        if self.drift is not None:  # predicted drift first; the noise covers what it misses
+            self._E = self._E @ self.drift.increment(self._q_prev, q)
+            scale = self.drift.noise_scale()
+        sig_t = cfg.sigma_translation_rate * math.sqrt(dt) + scale * float(
+            np.abs(dq) @ self._gain_t
+        )
         sig_r = cfg.sigma_rotation_rate * math.sqrt(dt)
-        sig_rcm = float(np.abs(dq) @ self._gain_r)
+        sig_rcm = scale * float(np.abs(dq) @ self._gain_r)
         if not cfg.motion_rotation_about_base:
             sig_r, sig_rcm = sig_r + sig_rcm, 0.0
         xi = self.rng.normal(size=(N, 6)) * np.array([sig_t] * 3 + [sig_r] * 3)

@@ -311,3 +311,33 @@ def test_sensor_reset_pulls_a_lagging_filter_back(world):
             out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, k / 30)
         final[frac] = position_orientation_error(out.T_c_nb, T_c_b @ kin.nb_pose(q_true))[0]
     assert final[0.1] < 0.001 < final[0.0]
+
+
+def test_drift_model_learns_the_joint_errors_and_tracks_the_moving_lumped_transform(world):
+    """On the bench sequence E moves ~1.6 mrad per frame; predicting it beats the random walk.
+
+    Measured (150 particles, 4-8 s): tip orientation median 1.35 deg with, 2.23 deg without.
+    """
+    kin, _cam, T_c_b, _T_c_bminus, ren, _bench, e = world
+    orientation = {}
+    for drift in (True, False):
+        trk = make_tracker(world, seed=5, drift_model=drift, num_particles=150)
+        rng = np.random.default_rng(5)
+        errs = []
+        for k in range(240):  # 8 s at 30 Hz
+            t = k / 30
+            q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+            out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+            errs.append(position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))[1])
+        orientation[drift] = float(np.median(errs[120:]))
+        if drift:
+            assert trk.drift.active
+            e_hat = trk.drift.e_hat
+            # pitch is the weakest: +-0.1 rad of yaw turn its 0.46 rad error by ~2.6 deg only
+            assert abs(e_hat[1] - e[1]) < 0.3  # pitch error 0.46 rad
+            assert abs(e_hat[2] - e[2]) < 0.005  # insertion error 92 mm
+            assert abs(e_hat[3] - e[3]) < 0.05  # roll error 0.79 rad
+            assert trk.drift.noise_scale() < 0.3
+        else:
+            assert trk.drift is None
+    assert orientation[True] < 0.8 * orientation[False]
