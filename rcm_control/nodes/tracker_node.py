@@ -6,7 +6,8 @@ Publishes, per processed stereo pair (stamped with the images' time):
 - the in-view corrections as JointState (names wrist_pitch, wrist_yaw, jaw; position = error
   estimates to add to the readings) [rad];
 - the corrected tool pose as PoseStamped in the left camera frame;
-- diagnostics (rate, features used, lost flag).
+- diagnostics (rate, features used, lost flag, the drift model's fitted out-of-view reading
+  errors [rad, rad, m, rad]).
 """
 
 from __future__ import annotations
@@ -227,6 +228,15 @@ class TrackerNode(Node):
             KeyValue(key="confidence", value=f"{0.0 if out is None else out.confidence:.3f}"),
             KeyValue(key="lost", value=str(lost)),
         ]
+        drift = self.tracker.drift
+        if drift is not None:  # fitted out-of-view reading errors [rad, rad, m, rad]
+            st.values.append(KeyValue(key="drift_active", value=str(drift.active)))
+            st.values.append(
+                KeyValue(
+                    key="out_of_view_error_estimate",
+                    value=" ".join(f"{x:.4f}" for x in drift.e_hat),
+                )
+            )
         self.pub_diag.publish(DiagnosticArray(header=cv.header(now_s(self)), status=[st]))
 
 
