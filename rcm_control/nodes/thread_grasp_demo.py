@@ -96,9 +96,12 @@ def run_trial(
     cfg: ThreadTrialConfig,
     domain_id: int,
     log_dir: Path,
-    record: bool = True,
+    bag_dir: Path | None = None,
 ) -> tuple[list[GoalResult], str]:
-    """One controller's trial; returns the results and a note if start-up failed."""
+    """One controller's trial (recorded into ``bag_dir/<name>`` unless None).
+
+    Returns the results and a note if start-up failed or a process exited with an error.
+    """
     ctrl_params = load_yaml("controller_node", node="rcm_controller")
     mock_params = load_yaml("mock_psm", node="mock_psm")
     procs = [
@@ -119,12 +122,12 @@ def run_trial(
         )
         for key, mod in NODES.items()
     ]
-    if record:
+    if bag_dir is not None:
         rec_args = [
             "--params-file",
             str(resolve("demo_recorder")),
             "-p",
-            f"output_dir:={log_dir / 'bags'}",
+            f"output_dir:={bag_dir}",
             "-p",
             f"bag_name:={name}",
         ]
@@ -201,6 +204,16 @@ def run_trial(
     return results, note
 
 
+def fresh_run_dir(parent: Path) -> Path:
+    """A new directory ``parent/<UTC time>[-k]`` for this run's bags (the recorder never overwrites)."""
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    path, k = parent / stamp, 1
+    while path.exists():
+        path, k = parent / f"{stamp}-{k}", k + 1
+    path.mkdir(parents=True)
+    return path
+
+
 def bag_summary(bag_dir: Path, controllers: tuple[str, ...]) -> list[str]:
     """One line per recorded bag, read back with the bag reader: messages per topic."""
     from collections import Counter
@@ -255,19 +268,24 @@ def main(argv: list[str] | None = None) -> int:
         ", discovery LOCALHOST",
         flush=True,
     )
+    bag_dir = None if args.no_record else fresh_run_dir(args.out / "bags")
+    failed = False
     for name in controllers:
-        results, note = run_trial(name, goals, cfg, domain_id, args.out, not args.no_record)
+        results, note = run_trial(name, goals, cfg, domain_id, args.out, bag_dir)
         report.results += results
         if note:
             report.notes.append(note)
             print("  " + note, flush=True)
-    if not args.no_record:
-        report.notes += bag_summary(args.out / "bags", controllers)
+            failed = failed or "non-zero exit codes" in note
+    if bag_dir is not None:
+        report.notes += bag_summary(bag_dir, controllers)
     report.notes.append(f"wall time {time.monotonic() - t_start:.1f} s")
     report.write(args.out, controllers, cfg.success_tolerance_m)
     print("\n" + report.table_markdown(controllers))
     print(f"report: {args.out / 'report.md'}  ({report.notes[-1]})")
-    return 0
+    if failed:
+        print("a node process exited with an error (see the notes above and the logs)", flush=True)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
