@@ -39,6 +39,11 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Finite-difference step of the joint-error columns [rad or m].
 _FD_STEP = 1e-5
+#: Ridge of the normal equations (relative to their trace) for a step and for the covariance.
+_STEP_RIDGE = 1e-9
+_COV_RIDGE = 1e-12
+#: Smallest residual norm dividing the Huber threshold (avoids 0 / 0).
+_TINY = 1e-12
 
 
 @dataclass(frozen=True)
@@ -193,17 +198,17 @@ class DriftModel:
                 J[:, 6 + i] = (self._residual(H, A_all[1 + i], T_meas) - r0) / _FD_STEP
             # Huber weights on the whitened residual norm of each sample
             norms = np.linalg.norm(r0.reshape(-1, 6), axis=1)
-            wk = np.where(norms <= self.s.huber, 1.0, self.s.huber / np.maximum(norms, 1e-12))
+            wk = np.where(norms <= self.s.huber, 1.0, self.s.huber / np.maximum(norms, _TINY))
             W = np.repeat(wk, 6)
             JtW = J.T * W
             A = JtW @ J
             A[6:, 6:] += np.diag(prior_info)
             g = JtW @ r0
             g[6:] += prior_info * e[free]
-            step = np.linalg.solve(A + 1e-9 * np.trace(A) * np.eye(6 + m), -g)
+            step = np.linalg.solve(A + _STEP_RIDGE * np.trace(A) * np.eye(6 + m), -g)
             H = exp6(step[:6]) @ H
             e[free] += step[6:]
             info = A
-        cov = np.linalg.inv(info + 1e-12 * np.trace(info) * np.eye(6 + m))
+        cov = np.linalg.inv(info + _COV_RIDGE * np.trace(info) * np.eye(6 + m))
         self.H, self.e_hat = H, e
         self.e_std = np.sqrt(np.diag(cov)[6:])
