@@ -9,6 +9,7 @@ rcm_tracker:
     marker_open_kernel: 3                # [px] side of the morphological opening kernel (odd)
     marker_min_area: 6.0                 # [px^2] smallest accepted blob
     marker_max_area: 1500.0              # [px^2] largest accepted blob
+    marker_window_margin: 60.0           # [px] while tracking, markers are searched only this far around the predicted model markers (the whole image when lost)
     # --- shaft edges: blur + Otsu mask + Canny + Hough
     line_downscale: 2                    # [-] lines are detected on an image downscaled by this
     line_blur_kernel: 5                  # [px] Gaussian blur kernel (odd), downscaled pixels
@@ -21,7 +22,20 @@ rcm_tracker:
     line_max_count: 4                    # [-] most lines kept per image (strongest first)
     line_merge_rho: 10.0                 # [px] lines closer than this in rho ...
     line_merge_theta: 0.1                # [rad] ... and theta are one line
+    line_window_margin: 40.0             # [px] while tracking, lines are searched only this far around the predicted shaft (beyond its radius; the whole image when lost)
     line_theta_window: 0.3               # [rad] while tracking, Hough searches this far around the predicted angles
+    # --- jaw silhouettes (an addition to Richter's features, rcm_control/tracking/silhouette.py):
+    # the metal mask's boundary in a window around the predicted jaws; separates the wrist yaw
+    # from the jaw opening, which the one visible jaw marker cannot
+    use_silhouette: true                 # [-] add the jaw-silhouette likelihood
+    metal_hsv_lower: [0, 0, 48]          # [H, S, V] lower bound of the metal (steel) parts
+    metal_hsv_upper: [180, 60, 255]      # [H, S, V] upper bound (low saturation, not dark)
+    silhouette_open_kernel: 3            # [px] side of the opening kernel of the metal mask (odd)
+    silhouette_fractions: [0.4, 0.6, 0.8, 1.0]  # [-] contour samples along each jaw (fractions of its length; 1 = the corners of its tip)
+    silhouette_gamma: 2.0                # [1/px] likelihood -gamma * mean truncated boundary distance, per eye
+    silhouette_max_distance: 6.0         # [px] boundary distances are truncated here
+    silhouette_covered_distance: 0.5     # [px] score of an outline point inside the image of another part (the other jaw, the wrist)
+    silhouette_window_margin: 30.0       # [px] the mask is computed this far around the predicted jaws
     # --- likelihood (Richter sum form, Hungarian association with gating, both cameras)
     point_gamma: 0.3                     # [1/px] gamma of exp(-gamma * distance)
     point_gate: 15.0                     # [px] tau: pairs at or beyond this distance are unmatched

@@ -22,6 +22,9 @@ class TrackerConfig:
     marker_open_kernel: int = param("[px] opening kernel side (odd)", 1, 31)
     marker_min_area: float = param("[px^2] smallest blob", 0.0, 1e6)
     marker_max_area: float = param("[px^2] largest blob", 1.0, 1e7)
+    marker_window_margin: float = param(
+        "[px] while tracking, markers are searched this far around the predicted ones", 0.0, 1e4
+    )
     line_downscale: int = param("[-] integer downscale of the line-detection image", 1, 8)
     line_blur_kernel: int = param("[px] Gaussian blur kernel (odd)", 1, 63)
     line_canny_low: float = param("[-] Canny low threshold", 0.0, 1000.0)
@@ -33,9 +36,25 @@ class TrackerConfig:
     line_max_count: int = param("[-] lines kept per image", 0, 64)
     line_merge_rho: float = param("[px] rho distance of merged lines", 0.0, 1000.0)
     line_merge_theta: float = param("[rad] theta distance of merged lines", 0.0, 3.2)
+    line_window_margin: float = param(
+        "[px] while tracking, lines are searched this far around the predicted shaft", 0.0, 1e4
+    )
     line_theta_window: float = param(
         "[rad] Hough search around predicted lines (>= pi/2 = all)", 0.0, 3.2
     )
+    use_silhouette: bool = param("[-] add the jaw-silhouette likelihood")
+    metal_hsv_lower: tuple[int, ...] = param("[H,S,V] lower HSV bound of the metal parts", 0, 255)
+    metal_hsv_upper: tuple[int, ...] = param("[H,S,V] upper HSV bound of the metal parts", 0, 255)
+    silhouette_open_kernel: int = param("[px] opening kernel side of the metal mask (odd)", 1, 31)
+    silhouette_fractions: tuple[float, ...] = param(
+        "[-] outline samples along each jaw, fractions of its length", 0.0, 1.0
+    )
+    silhouette_gamma: float = param("[1/px] jaw-silhouette likelihood gamma", 0.0, 100.0)
+    silhouette_max_distance: float = param("[px] truncation of the boundary distance", 0.1, 1e3)
+    silhouette_covered_distance: float = param(
+        "[px] score of an outline point inside another part's image", 0.0, 1e3
+    )
+    silhouette_window_margin: float = param("[px] window around the predicted jaws", 0.0, 1e3)
     point_gamma: float = param("[1/px] point likelihood gamma", 1e-6, 100.0)
     point_gate: float = param("[px] point association gate tau", 0.1, 1e4)
     marker_min_cos: float = param("[-] visibility threshold of a model marker", 0.0, 1.0)
@@ -107,14 +126,16 @@ class TrackerConfig:
 
     def __post_init__(self) -> None:
         w = TRACKER_NODE
-        for name in ("marker_hsv_lower", "marker_hsv_upper"):
-            if len(getattr(self, name)) != 3:
-                raise ConfigError(f"{w}.{name}", getattr(self, name), "must have 3 values")
-        if any(
-            lo > hi for lo, hi in zip(self.marker_hsv_lower, self.marker_hsv_upper, strict=True)
-        ):
-            raise ConfigError(f"{w}.marker_hsv_lower", self.marker_hsv_lower, "must be <= upper")
-        for name in ("marker_open_kernel", "line_blur_kernel"):
+        for kind in ("marker", "metal"):
+            lower, upper = getattr(self, f"{kind}_hsv_lower"), getattr(self, f"{kind}_hsv_upper")
+            for name, value in ((f"{kind}_hsv_lower", lower), (f"{kind}_hsv_upper", upper)):
+                if len(value) != 3:
+                    raise ConfigError(f"{w}.{name}", value, "must have 3 values")
+            if any(lo > hi for lo, hi in zip(lower, upper, strict=True)):
+                raise ConfigError(f"{w}.{kind}_hsv_lower", lower, "must be <= upper")
+        if self.use_silhouette and not self.silhouette_fractions:
+            raise ConfigError(f"{w}.silhouette_fractions", (), "needs at least one value")
+        for name in ("marker_open_kernel", "line_blur_kernel", "silhouette_open_kernel"):
             if getattr(self, name) % 2 == 0:
                 raise ConfigError(f"{w}.{name}", getattr(self, name), "must be odd")
         if self.marker_min_area >= self.marker_max_area:

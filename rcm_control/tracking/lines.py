@@ -32,7 +32,10 @@ def normalise_lines(lines: FloatArray) -> FloatArray:
 
 
 def detect_shaft_lines(
-    img: Any, cfg: TrackerConfig, theta_window: tuple[float, float] | None = None
+    img: Any,
+    cfg: TrackerConfig,
+    theta_window: tuple[float, float] | None = None,
+    window: tuple[int, int, int, int] | None = None,
 ) -> FloatArray:
     """Up to ``line_max_count`` shaft-edge lines (L, 2) ``(rho [px], theta [rad])``, strongest first.
 
@@ -41,6 +44,8 @@ def detect_shaft_lines(
         cfg: thresholds.
         theta_window: optional ``(lo, hi)`` [rad] of OpenCV's line angle (``theta mod pi``) to
             search, e.g. around the lines a tracker predicts (may cross 0 or pi); None = all.
+        window: optional ``(x0, y0, x1, y1)`` [px]: search only there (its corner is rounded
+            down to the downscale factor); the lines stay in full-image pixels. None = all.
 
     Raises:
         ImageError: bad image.
@@ -48,8 +53,14 @@ def detect_shaft_lines(
     img = check_image(img, "image")
     if cfg.line_max_count == 0:
         return np.zeros((0, 2))
-    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     f = cfg.line_downscale
+    x0 = y0 = 0
+    if window is not None:
+        x0, y0 = (window[0] // f) * f, (window[1] // f) * f
+        img = img[y0 : window[3], x0 : window[2]]
+        if min(img.shape[:2]) < 2 * f:
+            return np.zeros((0, 2))
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     if f > 1:  # Hough on a downscaled image, as the UCSD tracker does; rho is scaled back
         gray = cv2.resize(
             gray, (gray.shape[1] // f, gray.shape[0] // f), interpolation=cv2.INTER_AREA
@@ -88,8 +99,9 @@ def detect_shaft_lines(
     votes = np.concatenate(found_all).astype(np.float64)
     found = votes[np.argsort(-votes[:, 2], kind="stable"), :2]  # strongest first
     kept: list[FloatArray] = []
-    # pixel centres: full-res u = f * u_small + (f - 1) / 2, so rho shifts along the normal
-    found[:, 0] = f * found[:, 0] + 0.5 * (f - 1) * (np.cos(found[:, 1]) + np.sin(found[:, 1]))
+    # pixel centres: full-res u = f * u_small + (f - 1) / 2 + x0, so rho shifts along the normal
+    c, s = np.cos(found[:, 1]), np.sin(found[:, 1])
+    found[:, 0] = f * found[:, 0] + (0.5 * (f - 1) + x0) * c + (0.5 * (f - 1) + y0) * s
     for rho, theta in normalise_lines(found):
         duplicate = any(
             abs(rho - r) < cfg.line_merge_rho

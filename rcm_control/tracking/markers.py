@@ -92,10 +92,22 @@ def detect_marker_blobs(img: Any, cfg: TrackerConfig) -> tuple[FloatArray, Float
     return np.array(out, dtype=np.float64).reshape(-1, 2), np.array(areas, dtype=np.float64)
 
 
-def detect_markers(img: Any, cfg: TrackerConfig) -> FloatArray:
+def detect_markers(
+    img: Any, cfg: TrackerConfig, window: tuple[int, int, int, int] | None = None
+) -> FloatArray:
     """Centroids (K, 2) [px] of the painted markers (see :func:`detect_marker_blobs`).
+
+    Args:
+        img: (H, W, 3) BGR image.
+        cfg: thresholds.
+        window: ``(x0, y0, x1, y1)`` [px]: search only there (centroids stay in full-image
+            pixels); None: the whole image.
 
     Raises:
         ImageError: bad image.
     """
-    return detect_marker_blobs(img, cfg)[0]
+    if window is None:
+        return detect_marker_blobs(img, cfg)[0]
+    img = check_image(img, "image")
+    x0, y0, x1, y1 = window
+    return detect_marker_blobs(img[y0:y1, x0:x1], cfg)[0] + np.array([x0, y0], dtype=np.float64)

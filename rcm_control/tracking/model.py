@@ -166,7 +166,12 @@ class ToolModel:
         return parts
 
     def hidden(
-        self, P_c: FloatArray, T_c_nb: FloatArray, frames: dict[int, FloatArray], eyes: FloatArray
+        self,
+        P_c: FloatArray,
+        T_c_nb: FloatArray,
+        frames: dict[int, FloatArray],
+        eyes: FloatArray,
+        parts: list[tuple[FloatArray, FloatArray, float]] | None = None,
     ) -> npt.NDArray[np.bool_]:
         """Which marker points (N, M, 3) (camera frame) the tool's parts hide from each eye.
 
@@ -175,11 +180,13 @@ class ToolModel:
             T_c_nb: (N, 4, 4) link-n_b poses.
             frames: :meth:`in_view_frames` of the N joint vectors.
             eyes: (E, 3) optical centres in the left camera frame.
+            parts: :meth:`cylinders` of these states in the left camera, if already computed.
 
         Returns:
             (E, N, M) boolean.
         """
-        parts = self.cylinders(T_c_nb, frames)
+        if parts is None:
+            parts = self.cylinders(T_c_nb, frames)
         p0 = np.stack([p[0] for p in parts], axis=1)  # (N, C, 3)
         p1 = np.stack([p[1] for p in parts], axis=1)
         radii = np.array([p[2] for p in parts])

@@ -40,6 +40,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
@@ -47,13 +48,11 @@ from rcm_control.camera import StereoCamera
 from rcm_control.exceptions import ConfigError, InputError, NonFiniteError, OutOfOrderError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import (
-    adjoint,
     exp6_batch,
     inverse,
-    log6,
     mean_rotation,
 )
-from rcm_control.lumped_error import LumpedEstimate, imaginary_poses, propagate_joint_errors
+from rcm_control.lumped_error import LumpedEstimate, imaginary_poses
 from rcm_control.tracking.association import gated_assignment, sum_likelihood
 from rcm_control.tracking.config import TrackerConfig
 from rcm_control.tracking.drift import DriftModel
@@ -65,16 +64,23 @@ from rcm_control.tracking.particle_filter import (
     normalized_weights,
     systematic_resample,
 )
+from rcm_control.tracking.silhouette import (
+    EdgeMap,
+    covered_outline,
+    edge_map,
+    jaw_outline,
+    outline_window,
+    silhouette_distance,
+)
 from rcm_control.validation import as_transform
 
 __all__ = ["LumpedErrorTracker", "Observation", "TrackerConfig", "TrackerOutput", "shaft_lines"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
+#: An image window ``(x0, y0, x1, y1)`` [px], x1 and y1 exclusive.
+Window = tuple[int, int, int, int]
 
-#: Step [rad or m] of the joint-error generators taken from propagate_joint_errors (exact for any
-#: step: one joint's factor is a one-parameter subgroup).
-_GENERATOR_STEP = 1e-3
 #: Finite-difference step of the Gauss-Newton refinement [m, rad].
 _FD_STEP = 1e-6
 #: Marquardt damping of the Gauss-Newton refinement (relative to the diagonal of J^T J).
@@ -87,12 +93,18 @@ _GN_MIN_POINTS = 4
 
 @dataclass(frozen=True)
 class Observation:
-    """Features of one stereo frame: marker centroids (K, 2) and lines (L, 2) ``(rho, theta)``."""
+    """Features of one stereo frame.
+
+    Marker centroids (K, 2), lines (L, 2) ``(rho, theta)`` and, while tracking, the metal-boundary
+    distances around the predicted jaws (:class:`~rcm_control.tracking.silhouette.EdgeMap`).
+    """
 
     markers_left: FloatArray
     markers_right: FloatArray
     lines_left: FloatArray
     lines_right: FloatArray
+    edges_left: EdgeMap | None = None
+    edges_right: EdgeMap | None = None
 
     @property
     def n_markers(self) -> int:
@@ -213,6 +225,7 @@ class LumpedErrorTracker:
         self._log_w = np.zeros(N)
         self._q_prev: FloatArray | None = None
         self._t_prev: float | None = None
+        self._jaw_prev = 0.0
         self._weak_since: float | None = None  # start of the current low-confidence spell
         self._last_reinit: float | None = None  # time of the last marker re-initialisation try
         self._was_blind = False  # the previous frame had too few features
@@ -250,12 +263,84 @@ class LumpedErrorTracker:
         cfg = self.cfg
         no_lines = np.zeros((0, 2))
         windows = self._theta_windows() if cfg.use_lines else (None, None)
+        marker_windows, jaw_windows, line_windows = self._search_windows()
+        edges = [None, None]
+        for e, (img, win) in enumerate(zip((left, right), jaw_windows, strict=True)):
+            if win is not None and cfg.use_silhouette:
+                edges[e] = edge_map(img, win, cfg)
         return Observation(
-            detect_markers(left, cfg),
-            detect_markers(right, cfg),
-            detect_shaft_lines(left, cfg, windows[0]) if cfg.use_lines else no_lines,
-            detect_shaft_lines(right, cfg, windows[1]) if cfg.use_lines else no_lines,
+            detect_markers(left, cfg, marker_windows[0]),
+            detect_markers(right, cfg, marker_windows[1]),
+            detect_shaft_lines(left, cfg, windows[0], line_windows[0])
+            if cfg.use_lines
+            else no_lines,
+            detect_shaft_lines(right, cfg, windows[1], line_windows[1])
+            if cfg.use_lines
+            else no_lines,
+            edges[0],
+            edges[1],
         )
+
+    def _search_windows(
+        self,
+    ) -> tuple[list[Window | None], list[Window | None], list[Window | None]]:
+        """Per eye: the marker, jaw and shaft-line search windows around the last estimate.
+
+        Markers: every model marker of the last estimate (seen or not), grown by
+        ``marker_window_margin``; jaws: the jaw outline grown by ``silhouette_window_margin``;
+        lines: the shaft's visible part (its contour segments clipped to the image) grown by
+        ``line_window_margin``. None (the whole image; no silhouette) when not tracking.
+        """
+        last = self._last
+        if last is None or last.lost or self._q_prev is None:
+            return [None, None], [None, None], [None, None]
+        cfg, est = self.cfg, last.estimate
+        c = np.concatenate((est.in_view_correction, [est.jaw_correction]))[None]
+        view = self.markers_in_camera(est.T_bminus_bplus[None], c, self._q_prev, self._jaw_prev)
+        outline = None
+        if self.kin.jaw is not None:
+            outline, _ = jaw_outline(
+                self.model, view.T_c_nb, view.frames, cfg.silhouette_fractions
+            )
+        shaft = self._shaft_segment(view.T_c_nb[0])
+        markers: list[Window | None] = []
+        jaws: list[Window | None] = []
+        lines: list[Window | None] = []
+        for offset in (0.0, self.cam.baseline):
+            uv = self.cam.project_eye(view.points[0], offset)
+            markers.append(outline_window(uv, cfg.marker_window_margin, self.cam))
+            if outline is None:
+                jaws.append(None)
+            else:
+                uv = self.cam.project_eye(outline[0].reshape(-1, 3), offset)
+                jaws.append(outline_window(uv, cfg.silhouette_window_margin, self.cam))
+            lines.append(self._shaft_window(shaft, offset))
+        return markers, jaws, lines
+
+    def _shaft_segment(self, T_c_nb: FloatArray) -> FloatArray:
+        """The shaft's axis (2, 3) in the left camera, from the clevis back, cut at the near plane."""
+        p1 = T_c_nb[:3, :3] @ np.array([0.0, 0.0, self.model.clevis_stop]) + T_c_nb[:3, 3]
+        p0 = T_c_nb[:3, :3] @ np.array([0.0, 0.0, self.model.shaft_start]) + T_c_nb[:3, 3]
+        near = self.cfg.min_depth
+        if p0[2] < near < p1[2]:  # keep the part in front of the camera
+            p0 = p1 + (p0 - p1) * (p1[2] - near) / (p1[2] - p0[2])
+        return np.stack((p0, p1))
+
+    def _shaft_window(self, axis: FloatArray, offset: float) -> Window | None:
+        """Window around the shaft's visible part in one eye (None: not in front of the camera)."""
+        if axis[1, 2] <= self.cfg.min_depth:
+            return None
+        uv = self.cam.project_eye(axis, offset)
+        ok, a, b = cv2.clipLine(
+            (0, 0, self.cam.width, self.cam.height),
+            tuple(int(x) for x in np.rint(np.clip(uv[0], -1e6, 1e6))),
+            tuple(int(x) for x in np.rint(np.clip(uv[1], -1e6, 1e6))),
+        )
+        if not ok:
+            return None
+        radius_px = self.model.shaft_radius * self.cam.fx / float(axis[1, 2])  # at the clevis
+        margin = self.cfg.line_window_margin + min(radius_px, float(self.cam.width))
+        return outline_window(np.array([a, b], dtype=np.float64), margin, self.cam)
 
     def _theta_windows(self) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
         """Hough angle windows (OpenCV's theta in [0, pi]) around the predicted contours."""
@@ -358,7 +443,7 @@ class LumpedErrorTracker:
                 confidence = self._confidence(E_mean, c_mean, obs, q, jaw)
                 lost = confidence < cfg.min_confidence
         self._was_blind = not enough
-        self._q_prev, self._t_prev = q.copy(), t
+        self._q_prev, self._t_prev, self._jaw_prev = q.copy(), t, jaw
         if self.drift is not None and not initialised and not weak:
             self.drift.add(t, q, E_mean)
         est = LumpedEstimate(E_mean, c_mean[: self.kin.n_in].copy(), float(c_mean[-1]))
@@ -428,7 +513,12 @@ class LumpedErrorTracker:
             cfg.line_gamma_rho * cfg.line_gate_rho + cfg.line_gamma_theta * cfg.line_gate_theta
         )
         eyes = np.array([[0.0, 0.0, 0.0], [self.cam.baseline, 0.0, 0.0]])
-        hidden = self.model.hidden(view.points, T_c_nb, view.frames, eyes)
+        parts = self.model.cylinders(T_c_nb, view.frames)
+        hidden = self.model.hidden(view.points, T_c_nb, view.frames, eyes, parts)
+        outline = None
+        has_edges = obs.edges_left is not None or obs.edges_right is not None
+        if cfg.silhouette_gamma > 0.0 and has_edges:
+            outline, _ = jaw_outline(self.model, T_c_nb, view.frames, cfg.silhouette_fractions)
         for e, (offset, dets, lines) in enumerate(
             (
                 (0.0, obs.markers_left, obs.lines_left),
@@ -436,7 +526,9 @@ class LumpedErrorTracker:
             )
         ):
             uv, vis = self.expected(view, offset, hidden=hidden[e])
-            s = cfg.point_gamma * np.linalg.norm(uv[:, :, None, :] - dets[None, None], axis=3)
+            du = uv[:, :, None, 0] - dets[None, None, :, 0]
+            dv = uv[:, :, None, 1] - dets[None, None, :, 1]
+            s = cfg.point_gamma * np.sqrt(du * du + dv * dv)
             s[~vis] = np.inf
             p_sum, kept = sum_likelihood(s, point_gate)
             log_l += np.log(p_sum)
@@ -456,6 +548,13 @@ class LumpedErrorTracker:
                 log_l += np.log(l_sum)
                 matched += l_kept
                 expected += 2 * valid
+            edges = obs.edges_left if e == 0 else obs.edges_right
+            if edges is not None and outline is not None:
+                uv_outline = self.cam.project_eye(outline, offset)
+                covered = covered_outline(parts, self.cam, uv_outline, offset)
+                log_l -= cfg.silhouette_gamma * silhouette_distance(
+                    edges.lookup(uv_outline), covered, cfg.silhouette_covered_distance
+                )
         return log_l, matched, expected
 
     def _confidence(
@@ -505,13 +604,10 @@ class LumpedErrorTracker:
         A = kin.nb_pose(q)
         sig_j = cfg.joint_noise_factor * np.abs(dq)
         if np.any(sig_j > 0.0):
-            # generators of the out-of-view joint errors, as body twists of link n_b
-            Ad = adjoint(inverse(A))
-            gens = np.empty((kin.n_out, 6))
-            for j in range(kin.n_out):
-                e = np.zeros(kin.n_out)
-                e[j] = _GENERATOR_STEP
-                gens[j] = Ad @ log6(propagate_joint_errors(kin, q, e)) / _GENERATOR_STEP
+            # generators of the out-of-view joint errors as body twists of link n_b: the factor
+            # of propagate_joint_errors for e_j alone is exp(e_j S_j), S_j joint j's spatial
+            # screw, whose body form Ad(A^-1) S_j is column j of the body Jacobian of link n_b
+            gens = kin.out_of_view_jacobian(q).T
             xi += (self.rng.normal(size=(N, kin.n_out)) * sig_j) @ gens
         self._E = self._perturb(self._E, A, xi)
         sig_c = math.sqrt(dt) * np.array([cfg.sigma_joint_rate] * kin.n_in + [cfg.sigma_jaw_rate])
@@ -733,6 +829,7 @@ class LumpedErrorTracker:
             gates = np.geomspace(
                 cfg.point_gate, min(cfg.refine_gate, cfg.point_gate), cfg.refine_iterations
             )
+        eyes = np.array([[0.0, 0.0, 0.0], [self.cam.baseline, 0.0, 0.0]])
         for gate in gates:
             E_b = self._perturb(np.broadcast_to(E, (n_par + 1, 4, 4)), A, steps[:, :6])
             c_b = c[None, :] + steps[:, 6:]
@@ -740,11 +837,14 @@ class LumpedErrorTracker:
             T_c_nb = view.T_c_nb
             res, jac = [], []
             n_points = 0
-            for offset, dets, lines in (
-                (0.0, obs.markers_left, obs.lines_left),
-                (self.cam.baseline, obs.markers_right, obs.lines_right),
+            hidden = self.model.hidden(view.points, view.T_c_nb, view.frames, eyes)
+            for e, (offset, dets, lines) in enumerate(
+                (
+                    (0.0, obs.markers_left, obs.lines_left),
+                    (self.cam.baseline, obs.markers_right, obs.lines_right),
+                )
             ):
-                uv, vis = self.expected(view, offset)
+                uv, vis = self.expected(view, offset, hidden=hidden[e])
                 if len(dets):
                     s = np.linalg.norm(uv[:1, :, None, :] - dets[None, None], axis=3)
                     s[~vis[:1]] = np.inf

@@ -118,6 +118,10 @@ def test_joint_error_generators_reproduce_propagate_joint_errors(world):
         X = propagate_joint_errors(kin, q, e)
         body = adjoint(inverse(A)) @ (n[j] * zeta)
         np.testing.assert_allclose(A @ exp6(body) @ inverse(A), X, atol=1e-12)
+        # the tracker takes these generators from the body Jacobian of link n_b
+        np.testing.assert_allclose(
+            adjoint(inverse(A)) @ zeta, kin.out_of_view_jacobian(q)[:, j], atol=1e-9
+        )
 
 
 def test_exp6_batch_matches_pinocchio():
@@ -341,3 +345,25 @@ def test_drift_model_learns_the_joint_errors_and_tracks_the_moving_lumped_transf
         else:
             assert trk.drift is None
     assert orientation[True] < 0.8 * orientation[False]
+
+
+def test_jaw_silhouettes_separate_the_wrist_yaw_from_the_jaw(world):
+    """One jaw marker is seen at a time, so the markers mostly see yaw -+ jaw / 2; the jaw
+    outlines fix both. Measured (150 particles, 4-8 s): jaw correction error median 0.15 deg
+    with the silhouettes, 5.65 deg without; wrist yaw 0.15 vs 1.70 deg."""
+    _kin, _cam, T_c_b, _T_c_bminus, ren, _bench, _e = world
+    jaw_err, yaw_err = {}, {}
+    for sil in (True, False):
+        trk = make_tracker(world, seed=5, use_silhouette=sil, num_particles=150)
+        rng = np.random.default_rng(5)
+        jaws, yaws = [], []
+        for k in range(240):  # 8 s at 30 Hz
+            t = k / 30
+            q_true, jaw_true, q_read, jaw_read, _E, c = truth(world, t)
+            out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+            jaws.append(abs(out.estimate.jaw_correction - c[2]))
+            yaws.append(abs(out.estimate.in_view_correction[1] - c[1]))
+        jaw_err[sil], yaw_err[sil] = np.median(jaws[120:]), np.median(yaws[120:])
+    assert jaw_err[True] < np.radians(1.0) and yaw_err[True] < np.radians(1.0)
+    assert jaw_err[True] < 0.5 * jaw_err[False]
+    assert yaw_err[True] < yaw_err[False]

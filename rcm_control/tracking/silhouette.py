@@ -1,0 +1,212 @@
+r"""Jaw silhouettes: a feature that separates the wrist yaw from the jaw opening.
+
+Each jaw carries one painted marker on its outer side face, so a camera sees at most one of them
+and the markers mostly observe ``yaw -+ jaw / 2`` of that jaw only. The outlines of both jaws
+fix both angles. Detection: the metal parts (low saturation, not dark; the paint counts as
+metal) are segmented in a window around the predicted jaws, and the distance [px] of every
+pixel of the window to the mask's boundary is computed (``cv2.distanceTransform``). Model: each
+jaw is a cylinder of radius R along y of its frame; at the axis points ``P_k = o + f_k L y``
+(fractions ``f_k`` of the jaw length L) its occluding contour seen from an eye at ``c`` lies at
+``P_k -+ R s_k`` with ``s_k = y x (P_k - c) / |y x (P_k - c)|`` (f_k = 1: the corners of its
+tip). The likelihood of a state is ``-gamma * mean_k min(d_k, d_max)`` per eye, with ``d_k`` the
+boundary distance at the projected outline points. Points that a state puts inside the image of
+another part (the other jaw, the wrist) lie on no boundary: they count a fixed
+distance instead, the same for every state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.camera import StereoCamera
+from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.model import JAW_RADIUS, ToolModel
+
+FloatArray = npt.NDArray[np.float64]
+Image = npt.NDArray[np.uint8]
+
+#: A contour direction shorter than this (looking down the jaw's axis) is replaced by x.
+_AXIS_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class EdgeMap:
+    """Distance [px] to the nearest metal-boundary pixel in the window ``[x0, x0 + w) x [y0, y0 + h)``.
+
+    Attributes:
+        distance: (h, w) float32 distances, clipped to ``max_distance``.
+        x0, y0: top-left pixel of the window in the full image.
+        max_distance: value of every pixel outside the window [px].
+    """
+
+    distance: npt.NDArray[np.float32]
+    x0: int
+    y0: int
+    max_distance: float
+
+    def lookup(self, uv: FloatArray) -> FloatArray:
+        """Distances (...) at pixels (..., 2) (nearest pixel; outside or NaN: ``max_distance``)."""
+        h, w = self.distance.shape
+        u = np.nan_to_num(uv[..., 0], nan=-1.0) - self.x0
+        v = np.nan_to_num(uv[..., 1], nan=-1.0) - self.y0
+        iu, iv = np.rint(u).astype(np.intp), np.rint(v).astype(np.intp)
+        inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+        out = np.full(u.shape, self.max_distance)
+        out[inside] = self.distance[iv[inside], iu[inside]]
+        return out
+
+
+def metal_mask(img: Image, cfg: TrackerConfig) -> Image:
+    """Binary mask (H, W) of the metal parts and the paint, after a morphological opening."""
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    mask = cv2.inRange(hsv, np.array(cfg.metal_hsv_lower), np.array(cfg.metal_hsv_upper))
+    paint = cv2.inRange(hsv, np.array(cfg.marker_hsv_lower), np.array(cfg.marker_hsv_upper))
+    mask = cv2.bitwise_or(mask, paint)
+    k = cfg.silhouette_open_kernel
+    if k > 1:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
+    return mask
+
+
+def edge_map(img: Image, window: tuple[int, int, int, int], cfg: TrackerConfig) -> EdgeMap:
+    """:class:`EdgeMap` of a validated BGR image in ``window = (x0, y0, x1, y1)`` (clipped to it).
+
+    The boundary is the morphological gradient (3 x 3) of :func:`metal_mask`: the pixels on
+    either side of the mask's edge.
+    """
+    H, W = img.shape[:2]
+    x0, y0 = max(0, window[0]), max(0, window[1])
+    x1, y1 = min(W, window[2]), min(H, window[3])
+    d_max = cfg.silhouette_max_distance
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return EdgeMap(np.full((0, 0), d_max, np.float32), 0, 0, d_max)
+    mask = metal_mask(img[y0:y1, x0:x1], cfg)
+    edge = cv2.morphologyEx(mask, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8))
+    if not edge.any():
+        return EdgeMap(np.full(edge.shape, d_max, np.float32), x0, y0, d_max)
+    dist = cv2.distanceTransform(cv2.bitwise_not(edge), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return EdgeMap(np.minimum(dist, np.float32(d_max)), x0, y0, d_max)
+
+
+def jaw_outline(
+    model: ToolModel,
+    T_c_nb: FloatArray,
+    frames: dict[int, FloatArray],
+    fractions: tuple[float, ...],
+) -> tuple[FloatArray, FloatArray]:
+    """Outline points of both jaws in the left camera frame, and the jaw axes.
+
+    Per jaw: the two contour points at each of the K axis fractions (1 = the tip's corners). The
+    contour direction is taken for the left eye and used for both: the baseline turns it by
+    about baseline / depth (~3 deg), which moves a point by ~R/600.
+
+    Args:
+        model: the tool model (jaw length from its kinematics).
+        T_c_nb: (N, 4, 4) link-n_b poses in the left camera.
+        frames: :meth:`ToolModel.in_view_frames` of the N states.
+        fractions: K positions along the jaw, as fractions of its length.
+
+    Returns:
+        ``(points (N, 2, 2 K, 3), axes (N, 2, 2, 3))``: per jaw its outline points, and its
+        axis from the pivot to the tip.
+    """
+    kin = model.kin
+    length = kin.jaw.length if kin.jaw is not None else 0.0
+    f = length * np.asarray(fractions, dtype=np.float64)
+    T = T_c_nb[:, None] @ np.stack((frames[kin.n + 1], frames[kin.n + 2]), axis=1)  # (N, 2, 4, 4)
+    o, y = T[..., :3, 3], T[..., :3, 1]  # (N, 2, 3)
+    P = o[:, :, None, :] + f[None, None, :, None] * y[:, :, None, :]  # (N, 2, K, 3)
+    yk = y[:, :, None, :]
+    # s = y x P (the left eye's contour direction), written out: np.cross is slow on small axes
+    s = np.stack(
+        (
+            yk[..., 1] * P[..., 2] - yk[..., 2] * P[..., 1],
+            yk[..., 2] * P[..., 0] - yk[..., 0] * P[..., 2],
+            yk[..., 0] * P[..., 1] - yk[..., 1] * P[..., 0],
+        ),
+        axis=-1,
+    )
+    norm = np.sqrt((s * s).sum(axis=-1, keepdims=True))
+    s = np.where(norm > _AXIS_EPS, s / np.maximum(norm, _AXIS_EPS), T[:, :, None, :3, 0])
+    points = np.concatenate((P + JAW_RADIUS * s, P - JAW_RADIUS * s), axis=2)
+    axes = np.stack((o, o + length * y), axis=2)
+    return points, axes
+
+
+def covered_outline(
+    parts: list[tuple[FloatArray, FloatArray, float]],
+    cam: StereoCamera,
+    uv: FloatArray,
+    eye_offset: float,
+) -> npt.NDArray[np.bool_]:
+    """Which outline pixels (N, 2, Q, 2) lie inside the image of another part of the tool.
+
+    Inside: within the part's projected radius of its projected axis (the other jaw, the wrist
+    link and pin). Such a point lies on no boundary of the metal mask. The shaft is not a
+    cover: a jaw in front of it still has a boundary (metal on the dark shaft), and one behind
+    it is rare (the wrist bent back). NaN pixels count as covered.
+
+    Args:
+        parts: :meth:`ToolModel.cylinders` of the N states in the left camera (shaft with
+            clevis first, the two jaws last).
+        cam: the stereo pair.
+        uv: (N, 2, Q, 2) the outline's pixels in this eye.
+        eye_offset: x of the eye in the left camera frame [m].
+
+    Returns:
+        (N, 2, Q) boolean.
+    """
+    covers = parts[1:]  # wrist pin, wrist link (if any), jaw, jaw
+    n_cov = len(covers)
+    N, _, Q, _ = uv.shape
+    p0 = np.stack([p[0] for p in covers], axis=1)  # (N, C, 3)
+    p1 = np.stack([p[1] for p in covers], axis=1)
+    radii = np.array([p[2] for p in covers])
+    a, b = cam.project_eye(p0, eye_offset), cam.project_eye(p1, eye_offset)  # (N, C, 2)
+    radius_px = radii * cam.fx / np.maximum(np.minimum(p0[..., 2], p1[..., 2]), _AXIS_EPS)
+    ba = b - a
+    inv_len2 = 1.0 / np.maximum(ba[..., 0] ** 2 + ba[..., 1] ** 2, _AXIS_EPS)
+    pts = uv.reshape(N, 1, 2 * Q, 2)
+    du = pts[..., 0] - a[:, :, None, 0]  # (N, C, 2 Q)
+    dv = pts[..., 1] - a[:, :, None, 1]
+    bu, bv = ba[:, :, None, 0], ba[:, :, None, 1]
+    t = np.clip((du * bu + dv * bv) * inv_len2[:, :, None], 0.0, 1.0)
+    ru, rv = du - t * bu, dv - t * bv
+    inside = (ru * ru + rv * rv) < (radius_px * radius_px)[:, :, None]
+    # a jaw does not cover itself: cover n_cov - 2 + j against the points of jaw j
+    inside[:, n_cov - 2, :Q] = False
+    inside[:, n_cov - 1, Q:] = False
+    covered = inside.any(axis=1) | ~np.isfinite(pts[:, 0]).all(axis=-1)
+    return covered.reshape(N, 2, Q)
+
+
+def silhouette_distance(
+    d: FloatArray, covered: npt.NDArray[np.bool_], covered_distance: float
+) -> FloatArray:
+    """Mean boundary distance [px] (N,) of outline points (N, ...) with the covered ones replaced.
+
+    A covered point counts ``covered_distance``, the same for every state, so a state gains
+    little by hiding its outline behind another part.
+    """
+    n = len(d)
+    return np.where(covered, covered_distance, d).reshape(n, -1).mean(axis=1)
+
+
+def outline_window(
+    uv: FloatArray, margin: float, cam: StereoCamera
+) -> tuple[int, int, int, int] | None:
+    """Window ``(x0, y0, x1, y1)`` around pixels (P, 2) grown by ``margin`` [px]; None if none is finite."""
+    ok = np.isfinite(uv).all(axis=1)
+    if not ok.any():
+        return None
+    lo = np.floor(uv[ok].min(axis=0) - margin).astype(int)
+    hi = np.ceil(uv[ok].max(axis=0) + margin).astype(int) + 1
+    x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
+    x1, y1 = min(cam.width, int(hi[0])), min(cam.height, int(hi[1]))
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return x0, y0, x1, y1

@@ -1,0 +1,215 @@
+"""Jaw silhouettes (rcm_control.tracking.silhouette) and the search windows of the tracker."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from rcm_control.camera import StereoCamera, load_hand_eye
+from rcm_control.exceptions import ConfigError
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.linalg import inverse
+from rcm_control.lumped_error import lumped_transform
+from rcm_control.tracking.bench import BenchConfig, true_joints
+from rcm_control.tracking.lines import detect_shaft_lines
+from rcm_control.tracking.markers import detect_markers
+from rcm_control.tracking.model import ToolModel
+from rcm_control.tracking.render import StereoRenderer
+from rcm_control.tracking.silhouette import (
+    EdgeMap,
+    covered_outline,
+    edge_map,
+    jaw_outline,
+    outline_window,
+    silhouette_distance,
+)
+from rcm_control.tracking.tracker import LumpedErrorTracker, TrackerConfig
+
+#: Frames of the bench sequence [s] with the jaws seen from different sides.
+TIMES = (3.0, 6.0, 12.0, 15.0)
+
+
+@pytest.fixture(scope="module")
+def world():
+    kin = PsmKinematics.from_config()
+    cam = StereoCamera.from_config()
+    T_c_b, T_c_bminus = load_hand_eye()
+    return kin, cam, T_c_b, T_c_bminus, StereoRenderer(kin, cam), BenchConfig.from_yaml()
+
+
+def outline_distance(world, image, q, jaw, c, eye=0):
+    """Silhouette score (mean truncated boundary distance [px]) of true-pose states with
+    in-view corrections ``c`` (S, 3) added to the true joints, in eye 0 (left) or 1."""
+    kin, cam, T_c_b, *_ = world
+    cfg = TrackerConfig.from_yaml()
+    model = ToolModel(kin)
+    offset = (0.0, cam.baseline)[eye]
+    S = len(c)
+    T_c_nb = np.repeat((T_c_b @ kin.nb_pose(q))[None], S, axis=0)
+    frames = model.in_view_frames(q[None, kin.n_out :] + c[:, :2], jaw + c[:, 2])
+    P, _ = jaw_outline(model, T_c_nb, frames, cfg.silhouette_fractions)
+    uv = cam.project_eye(P, offset)
+    covered = covered_outline(model.cylinders(T_c_nb, frames), cam, uv, offset)
+    edges = edge_map(image, (0, 0, cam.width, cam.height), cfg)
+    return silhouette_distance(edges.lookup(uv), covered, cfg.silhouette_covered_distance)
+
+
+def test_true_jaw_outline_lies_on_the_rendered_silhouette(world):
+    """Uncovered outline points of the true state are within a pixel of the metal boundary."""
+    kin, cam, T_c_b, _T, ren, bench = world
+    cfg = TrackerConfig.from_yaml()
+    model = ToolModel(kin)
+    d_true = []
+    for t in TIMES:
+        q, jaw = true_joints(bench, t)
+        left, right = ren.render(q, jaw, T_c_b, np.random.default_rng(3))
+        T_c_nb = (T_c_b @ kin.nb_pose(q))[None]
+        frames = model.in_view_frames(q[None, kin.n_out :], np.array([jaw]))
+        P, _ = jaw_outline(model, T_c_nb, frames, cfg.silhouette_fractions)
+        for img, offset in ((left, 0.0), (right, cam.baseline)):
+            uv = cam.project_eye(P, offset)
+            covered = covered_outline(model.cylinders(T_c_nb, frames), cam, uv, offset)
+            d = edge_map(img, (0, 0, cam.width, cam.height), cfg).lookup(uv)
+            assert (~covered).sum() >= 4
+            d_true.extend(d[~covered].tolist())
+    assert np.median(d_true) <= 0.5
+    assert np.percentile(d_true, 90) <= 1.5
+
+
+def test_silhouette_separates_wrist_yaw_from_the_jaw(world):
+    """The direction one jaw marker cannot see (yaw + d, jaw - 2 d keeps one jaw still) costs
+    outline distance in both senses, at every test frame."""
+    *_, T_c_b, _T, ren, bench = world
+    d = np.radians(2.0)
+    for t in TIMES:
+        q, jaw = true_joints(bench, t)
+        left, _right = ren.render(q, jaw, T_c_b, np.random.default_rng(4))
+        c = np.array([[0.0, 0.0, 0.0], [0.0, d, -2 * d], [0.0, -d, 2 * d], [0.0, 0.0, 2 * d]])
+        score = outline_distance(world, left, q, jaw, c)
+        assert (score[1:] > score[0] + 0.1).all(), (t, score)
+
+
+def test_covered_outline_points(world):
+    """A point on the other jaw's axis is covered, one far away is not, a jaw never covers
+    itself, and NaN pixels count as covered."""
+    kin, cam, T_c_b, _T, _ren, bench = world
+    model = ToolModel(kin)
+    q, jaw = true_joints(bench, 6.0)
+    T_c_nb = (T_c_b @ kin.nb_pose(q))[None]
+    frames = model.in_view_frames(q[None, kin.n_out :], np.array([jaw]))
+    parts = model.cylinders(T_c_nb, frames)
+    P, axes = jaw_outline(model, T_c_nb, frames, (0.5, 1.0))
+    uv = cam.project_eye(P, 0.0).copy()  # (1, 2, 4, 2)
+    mid = cam.project_eye(axes[0, :, :, :].mean(axis=1), 0.0)  # (2, 2) jaw axis midpoints
+    uv[0, 0, 0] = mid[1]  # jaw 0's first point on jaw 1's axis: covered
+    uv[0, 0, 1] = mid[0]  # ... on its own axis: not covered (by itself)
+    uv[0, 0, 2] = (5.0, 5.0)  # far corner: not covered
+    uv[0, 0, 3] = np.nan
+    covered = covered_outline(parts, cam, uv, 0.0)
+    assert covered.shape == (1, 2, 4)
+    assert covered[0, 0].tolist() == [True, False, False, True]
+
+
+def test_edge_map_lookup_and_window(world):
+    _kin, cam, T_c_b, _T, ren, bench = world
+    cfg = TrackerConfig.from_yaml()
+    q, jaw = true_joints(bench, 6.0)
+    left, _ = ren.render(q, jaw, T_c_b, np.random.default_rng(5))
+    full = edge_map(left, (0, 0, cam.width, cam.height), cfg)
+    win = edge_map(left, (-50, -50, 200, 200), cfg)  # clipped to the image
+    assert (win.x0, win.y0, win.distance.shape) == (0, 0, (200, 200))
+    uv = np.array([[100.0, 100.0], [300.0, 300.0], [np.nan, 1.0], [-3.0, 7.0]])
+    d = win.lookup(uv)
+    assert d[1] == d[2] == d[3] == cfg.silhouette_max_distance
+    assert (full.distance <= cfg.silhouette_max_distance).all()
+    assert (full.distance == 0.0).any()  # the tool's boundary is in the image
+    tiny = edge_map(left, (10, 10, 11, 11), cfg)
+    assert tiny.lookup(uv).tolist() == [cfg.silhouette_max_distance] * 4
+    blank = EdgeMap(np.zeros((4, 4), np.float32), 2, 3, 6.0)
+    assert blank.lookup(np.array([[2.0, 3.0], [5.4, 6.4], [6.0, 3.0]])).tolist() == [0, 0, 6]
+    assert outline_window(np.array([[np.nan, np.nan]]), 5.0, cam) is None
+    assert outline_window(np.array([[10.0, 20.0], [30.0, 25.0]]), 5.0, cam) == (5, 15, 36, 31)
+
+
+def test_windowed_detection_matches_the_whole_image(world):
+    """While tracking, markers and lines are searched in windows: same features as the full
+    image (markers to 0.01 px, lines to 0.5 px and 0.01 rad)."""
+    kin, cam, T_c_b, T_c_bminus, ren, bench = world
+    cfg = TrackerConfig.from_yaml()
+    e = np.zeros(kin.n)
+    e[: kin.n_out] = bench.error_fraction * np.array(bench.e_max)
+    trk = LumpedErrorTracker(kin, cam, cfg, T_c_bminus, np.random.default_rng(0))
+    rng = np.random.default_rng(6)
+    for k in range(5):
+        q, jaw = true_joints(bench, k / 30)
+        left, right = ren.render(q, jaw, T_c_b, rng)
+        out = trk.step(left, right, q - e, jaw, k / 30)
+    assert not out.lost
+    markers, jaws, lines = trk._search_windows()
+    assert all(w is not None for w in markers + jaws + lines)
+    for img, mw, lw, eye in ((left, markers[0], lines[0], 0), (right, markers[1], lines[1], 1)):
+        np.testing.assert_allclose(
+            np.sort(detect_markers(img, cfg, mw), axis=0),
+            np.sort(detect_markers(img, cfg), axis=0),
+            atol=0.01,
+        )
+        theta = trk._theta_windows()[eye]
+        full = detect_shaft_lines(img, cfg, theta)
+        windowed = detect_shaft_lines(img, cfg, theta, lw)
+        full, windowed = full[np.argsort(full[:, 0])], windowed[np.argsort(windowed[:, 0])]
+        assert len(full) == len(windowed) == 2
+        np.testing.assert_allclose(windowed[:, 0], full[:, 0], atol=0.5)
+        np.testing.assert_allclose(windowed[:, 1], full[:, 1], atol=0.01)
+        assert (lw[2] - lw[0]) * (lw[3] - lw[1]) < 0.6 * cam.width * cam.height
+    obs = trk.observe(left, right)
+    assert obs.edges_left is not None and obs.edges_right is not None
+    # lost: whole images, no silhouette
+    trk._last = dataclasses.replace(trk._last, lost=True)
+    assert trk._search_windows() == ([None, None], [None, None], [None, None])
+    obs = trk.observe(left, right)
+    assert obs.edges_left is None and obs.edges_right is None
+
+
+def test_silhouette_likelihood_prefers_the_true_jaw(world):
+    """In the tracker's likelihood, the silhouette term ranks the truth above the yaw/jaw
+    trade-off the markers cannot see."""
+    kin, cam, T_c_b, T_c_bminus, ren, bench = world
+    e = np.zeros(kin.n)
+    e[: kin.n_out] = bench.error_fraction * np.array(bench.e_max)
+    e[kin.n_out :] = bench.in_view_error
+    d = np.radians(2.0)
+    for t in TIMES:
+        q_true, jaw_true = true_joints(bench, t)
+        q_read, jaw_read = q_true - e, jaw_true - bench.jaw_error
+        E = lumped_transform(kin, q_read, q_true, inverse(T_c_bminus) @ T_c_b)
+        c = np.concatenate((e[kin.n_out :], [bench.jaw_error]))
+        cs = c + np.array([[0.0, 0.0, 0.0], [0.0, d, -2 * d], [0.0, -d, 2 * d]])
+        Es = np.repeat(E[None], 3, axis=0)
+        gain = {}
+        for sil in (True, False):
+            trk = LumpedErrorTracker(
+                kin,
+                cam,
+                dataclasses.replace(TrackerConfig.from_yaml(), use_silhouette=sil),
+                T_c_bminus,
+                np.random.default_rng(0),
+            )
+            left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(7))
+            trk.step(left, right, q_read, jaw_read, t)  # an estimate to place the windows
+            trk._last = dataclasses.replace(trk._last, lost=False)
+            obs = trk.observe(left, right)
+            log_l, _, _ = trk.log_likelihood(Es, cs, obs, q_read, jaw_read)
+            gain[sil] = log_l[0] - log_l[1:]
+        assert (gain[True] - gain[False] > 0.1).all(), (t, gain)
+
+
+def test_bad_silhouette_settings_raise_config_errors():
+    base = TrackerConfig.from_yaml()
+    with pytest.raises(ConfigError, match="metal_hsv_lower"):
+        dataclasses.replace(base, metal_hsv_lower=(0, 100, 48), metal_hsv_upper=(180, 60, 255))
+    with pytest.raises(ConfigError, match="metal_hsv_upper"):
+        dataclasses.replace(base, metal_hsv_upper=(180, 60))
+    with pytest.raises(ConfigError, match="silhouette_fractions"):
+        dataclasses.replace(base, silhouette_fractions=())
+    with pytest.raises(ConfigError, match="silhouette_open_kernel"):
+        dataclasses.replace(base, silhouette_open_kernel=4)
