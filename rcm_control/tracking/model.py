@@ -172,6 +172,7 @@ class ToolModel:
         frames: dict[int, FloatArray],
         eyes: FloatArray,
         parts: list[tuple[FloatArray, FloatArray, float]] | None = None,
+        candidates: npt.NDArray[np.bool_] | None = None,
     ) -> npt.NDArray[np.bool_]:
         """Which marker points (N, M, 3) (camera frame) the tool's parts hide from each eye.
 
@@ -181,6 +182,8 @@ class ToolModel:
             frames: :meth:`in_view_frames` of the N joint vectors.
             eyes: (E, 3) optical centres in the left camera frame.
             parts: :meth:`cylinders` of these states in the left camera, if already computed.
+            candidates: (M,) markers to test (e.g. those facing an eye in some state); the
+                others are reported not hidden. None: all.
 
         Returns:
             (E, N, M) boolean.
@@ -191,7 +194,15 @@ class ToolModel:
         p1 = np.stack([p[1] for p in parts], axis=1)
         radii = np.array([p[2] for p in parts])
         e = eyes[:, None, None, :]
-        return hidden_by_cylinders(P_c[None] - e, p0[None] - e, p1[None] - e, radii)
+        if candidates is None:
+            return hidden_by_cylinders(P_c[None] - e, p0[None] - e, p1[None] - e, radii)
+        out = np.zeros((len(eyes), *P_c.shape[:2]), dtype=bool)
+        cols = np.flatnonzero(candidates)
+        if cols.size:
+            out[:, :, cols] = hidden_by_cylinders(
+                P_c[None, :, cols] - e, p0[None] - e, p1[None] - e, radii
+            )
+        return out
 
     def markers_in_nb(self, q_in: FloatArray, jaw: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Marker positions and unit normals (N, M, 3) each, in frame n_b."""

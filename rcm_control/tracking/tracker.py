@@ -473,19 +473,30 @@ class LumpedErrorTracker:
         pts, nrm = self.model.markers_in(T_c_nb, frames)
         return _View(T_c_nb, pts, nrm, frames)
 
+    @staticmethod
+    def _facing(view: _View, offset: float) -> FloatArray:
+        """Cos (N, M) of the angle between each marker's normal and its ray to the eye."""
+        to_eye = np.array([offset, 0.0, 0.0]) - view.points
+        return (view.normals * to_eye).sum(axis=2) / np.linalg.norm(to_eye, axis=2)
+
     def expected(
-        self, view: _View, offset: float, min_cos: float | None = None, hidden: Any = None
+        self,
+        view: _View,
+        offset: float,
+        min_cos: float | None = None,
+        hidden: Any = None,
+        cosv: FloatArray | None = None,
     ) -> tuple[FloatArray, Any]:
         """Pixels (N, M, 2) and expected-visible mask (N, M) of the markers for one eye.
 
         Expected: facing the eye (cos above ``min_cos``), inside the image, and not hidden by a
-        part of the tool (``hidden`` (N, M) when already computed for this eye).
+        part of the tool (``hidden`` (N, M) and ``cosv`` (N, M) when already computed for this
+        eye).
         """
         min_cos = self.cfg.marker_min_cos if min_cos is None else min_cos
         eye = np.array([offset, 0.0, 0.0])
         P = view.points
-        to_eye = eye - P
-        cosv = (view.normals * to_eye).sum(axis=2) / np.linalg.norm(to_eye, axis=2)
+        cosv = self._facing(view, offset) if cosv is None else cosv
         uv = self.cam.project_eye(P, offset)
         vis = (cosv > min_cos) & self.cam.in_image(uv, self.cfg.image_margin)
         if hidden is None:
@@ -514,7 +525,10 @@ class LumpedErrorTracker:
         )
         eyes = np.array([[0.0, 0.0, 0.0], [self.cam.baseline, 0.0, 0.0]])
         parts = self.model.cylinders(T_c_nb, view.frames)
-        hidden = self.model.hidden(view.points, T_c_nb, view.frames, eyes, parts)
+        cosv = [self._facing(view, offset) for offset in eyes[:, 0]]
+        # only markers that face an eye in some state can be expected: test only those
+        candidates = ((cosv[0] > cfg.marker_min_cos) | (cosv[1] > cfg.marker_min_cos)).any(axis=0)
+        hidden = self.model.hidden(view.points, T_c_nb, view.frames, eyes, parts, candidates)
         outline = None
         has_edges = obs.edges_left is not None or obs.edges_right is not None
         if cfg.silhouette_gamma > 0.0 and has_edges:
@@ -525,7 +539,7 @@ class LumpedErrorTracker:
                 (self.cam.baseline, obs.markers_right, obs.lines_right),
             )
         ):
-            uv, vis = self.expected(view, offset, hidden=hidden[e])
+            uv, vis = self.expected(view, offset, hidden=hidden[e], cosv=cosv[e])
             du = uv[:, :, None, 0] - dets[None, None, :, 0]
             dv = uv[:, :, None, 1] - dets[None, None, :, 1]
             s = cfg.point_gamma * np.sqrt(du * du + dv * dv)
@@ -837,14 +851,20 @@ class LumpedErrorTracker:
             T_c_nb = view.T_c_nb
             res, jac = [], []
             n_points = 0
-            hidden = self.model.hidden(view.points, view.T_c_nb, view.frames, eyes)
+            cosv = [self._facing(view, offset) for offset in eyes[:, 0]]
+            candidates = ((cosv[0] > cfg.marker_min_cos) | (cosv[1] > cfg.marker_min_cos)).any(
+                axis=0
+            )
+            hidden = self.model.hidden(
+                view.points, view.T_c_nb, view.frames, eyes, candidates=candidates
+            )
             for e, (offset, dets, lines) in enumerate(
                 (
                     (0.0, obs.markers_left, obs.lines_left),
                     (self.cam.baseline, obs.markers_right, obs.lines_right),
                 )
             ):
-                uv, vis = self.expected(view, offset, hidden=hidden[e])
+                uv, vis = self.expected(view, offset, hidden=hidden[e], cosv=cosv[e])
                 if len(dets):
                     s = np.linalg.norm(uv[:1, :, None, :] - dets[None, None], axis=3)
                     s[~vis[:1]] = np.inf
