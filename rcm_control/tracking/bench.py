@@ -14,6 +14,7 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,7 @@ import numpy.typing as npt
 
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.config import from_mapping, load_yaml, param
+from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import position_orientation_error
 from rcm_control.tracking.config import TrackerConfig
@@ -37,6 +39,10 @@ from rcm_control.tracking.tracker import LumpedErrorTracker, shaft_lines
 
 FloatArray = npt.NDArray[np.float64]
 BENCH_NODE = "rcm_tracker_bench"
+#: The steady-state figures use frames from this time on [s] (the start-up is excluded) ...
+STEADY_START_S = 1.0
+#: ... and the "without recovery second" figures also drop this long after the occlusion [s].
+RECOVERY_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -136,6 +142,7 @@ def simulate(
     e[: kin.n_out] = bench.error_fraction * np.array(bench.e_max)
     e[kin.n_out :] = bench.in_view_error
     n_frames = round(bench.duration * bench.rate)
+    t_overlay = min(bench.overlay_time, (n_frames - 1) / bench.rate)  # a short run: its last frame
     rows = []
     t_render = t_track = c_track = 0.0
     overlay_img = None
@@ -172,7 +179,7 @@ def simulate(
                 *position_orientation_error(out.T_c_nb, T_c_b @ kin.nb_pose(q_true)),
             )
         )
-        if overlay is not None and overlay_img is None and t >= bench.overlay_time:
+        if overlay is not None and overlay_img is None and t >= t_overlay:
             view = tracker.markers_in_camera(
                 out.estimate.T_bminus_bplus[None],
                 np.concatenate((out.estimate.in_view_correction, [out.estimate.jaw_correction]))[
@@ -216,9 +223,16 @@ def summarise(
     ok_pos = dp < bench.converged_position
     ok = ok_pos & (dr < bench.converged_orientation)
     t_occ_end = bench.occlusion_start + bench.occlusion_duration
-    steady = (t >= 1.0) & ~occl
-    settled = steady & ~((t >= t_occ_end) & (t < t_occ_end + 1.0))
+    steady = (t >= STEADY_START_S) & ~occl
+    if not steady.any():
+        raise ConfigError(
+            f"{BENCH_NODE}.duration",
+            bench.duration,
+            f"must leave frames after {STEADY_START_S:g} s outside the occlusion",
+        )
+    settled = steady & ~((t >= t_occ_end) & (t < t_occ_end + RECOVERY_S))
     figures: dict[str, object] = {
+        "seed": bench.seed,
         "frames": n_frames,
         "duration_s": bench.duration,
         "particles": tcfg.num_particles,
@@ -234,7 +248,9 @@ def summarise(
         "tip_position_error_mm_without_recovery_second": {
             "median": float(np.median(dp[settled]) * 1e3),
             "p95": float(np.percentile(dp[settled], 95) * 1e3),
-        },
+        }
+        if settled.any()
+        else None,
         "tip_orientation_error_deg": {
             "median": float(np.degrees(np.median(dr[steady]))),
             "p95": float(np.degrees(np.percentile(dr[steady], 95))),
@@ -264,7 +280,9 @@ def summarise(
         "tracker_cpu_rate_hz": float((n_frames - 1) / c_track) if c_track > 0 else None,
         "tracker_cpu_ms_per_frame": float(c_track / (n_frames - 1) * 1e3),
         "render_ms_per_stereo_frame": float(t_render / (n_frames - 1) * 1e3),
-        "steady_state": "t >= 1 s, occluded frames excluded (recovery second included)",
+        "steady_state": (
+            f"t >= {STEADY_START_S:g} s, occluded frames excluded (recovery second included)"
+        ),
     }
     if not quiet:
         print(json.dumps(figures, indent=2))
@@ -278,15 +296,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="override the duration [s]")
     ap.add_argument("--particles", type=int, default=None, help="override num_particles")
     ap.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="override the seed (renderer seed, tracker seed + 1)",
+    )
+    ap.add_argument(
         "--static-check",
         action="store_true",
         help="also run the sequence with yaw, pitch and insertion held still (roll and wrist "
         "still move): separates the lumped transform's drift from the measurement noise",
     )
     args = ap.parse_args(argv)
+    try:
+        return _run_cli(args)
+    except ConfigError as err:
+        print(f"rcm-tracker-bench: {err}", file=sys.stderr)
+        return 2
+
+
+def _run_cli(args: argparse.Namespace) -> int:
     bench = BenchConfig.from_yaml()
     if args.duration is not None:
         bench = dataclasses.replace(bench, duration=args.duration)
+    if args.seed is not None:
+        bench = dataclasses.replace(bench, seed=args.seed)
     tcfg = TrackerConfig.from_yaml()
     if args.particles is not None:
         tcfg = dataclasses.replace(tcfg, num_particles=args.particles)

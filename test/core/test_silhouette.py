@@ -213,3 +213,22 @@ def test_bad_silhouette_settings_raise_config_errors():
         dataclasses.replace(base, silhouette_fractions=())
     with pytest.raises(ConfigError, match="silhouette_open_kernel"):
         dataclasses.replace(base, silhouette_open_kernel=4)
+
+
+def test_tracker_bench_cli_writes_its_figures(tmp_path, capsys):
+    """rcm-tracker-bench on a 1 s sequence with another seed: JSON with the figures, a PNG."""
+    import json
+
+    from rcm_control.tracking.bench import main
+
+    out, png = tmp_path / "bench.json", tmp_path / "overlay.png"
+    args = ["--duration", "1.5", "--particles", "60", "--seed", "3"]
+    assert main([*args, "--json", str(out), "--png", str(png)]) == 0
+    figures = json.loads(out.read_text())
+    assert figures["seed"] == 3 and figures["frames"] == 45 and figures["particles"] == 60
+    assert figures["tip_position_error_mm"]["median"] < 3.0
+    assert figures["tracker_cpu_rate_hz"] > 0.0
+    assert png.stat().st_size > 0
+    # no steady-state frame left: a clear error naming the value, exit code 2
+    assert main(["--duration", "0.5", "--json", str(out), "--png", str(png)]) == 2
+    assert "rcm_tracker_bench.duration" in capsys.readouterr().err
