@@ -318,7 +318,7 @@ class LumpedErrorTracker:
         return markers, jaws, lines
 
     def _shaft_segment(self, T_c_nb: FloatArray) -> FloatArray:
-        """The shaft's axis (2, 3) in the left camera, from the clevis back, cut at the near plane."""
+        """The shaft's axis (2, 3) in the left camera, from the clevis back, cut at ``min_depth``."""
         p1 = T_c_nb[:3, :3] @ np.array([0.0, 0.0, self.model.clevis_stop]) + T_c_nb[:3, 3]
         p0 = T_c_nb[:3, :3] @ np.array([0.0, 0.0, self.model.shaft_start]) + T_c_nb[:3, 3]
         near = self.cfg.min_depth
@@ -333,8 +333,8 @@ class LumpedErrorTracker:
         uv = self.cam.project_eye(axis, offset)
         ok, a, b = cv2.clipLine(
             (0, 0, self.cam.width, self.cam.height),
-            tuple(int(x) for x in np.rint(np.clip(uv[0], -1e6, 1e6))),
-            tuple(int(x) for x in np.rint(np.clip(uv[1], -1e6, 1e6))),
+            tuple(int(x) for x in np.rint(np.clip(uv[0], -_CLIP_PX, _CLIP_PX))),
+            tuple(int(x) for x in np.rint(np.clip(uv[1], -_CLIP_PX, _CLIP_PX))),
         )
         if not ok:
             return None
@@ -937,6 +937,8 @@ class LumpedErrorTracker:
 _KARCHER_ITERATIONS = 3
 #: Tangent planes closer than this (|n1 x n2|) give no shaft axis.
 _MIN_PLANE_ANGLE = 1e-3
+#: cv2.clipLine takes integer pixels: far-off projections of the shaft axis are clamped here [px].
+_CLIP_PX = 1e6
 #: Best-scoring marker hypotheses that get the Gauss-Newton refinement.
 _N_REFINED = 5
 
