@@ -479,6 +479,22 @@ class LumpedErrorTracker:
         to_eye = np.array([offset, 0.0, 0.0]) - view.points
         return (view.normals * to_eye).sum(axis=2) / np.linalg.norm(to_eye, axis=2)
 
+    def _facing_and_hidden(
+        self,
+        view: _View,
+        eyes: FloatArray,
+        parts: list[tuple[FloatArray, FloatArray, float]] | None = None,
+    ) -> tuple[list[FloatArray], npt.NDArray[np.bool_]]:
+        """Per eye (rows of ``eyes`` (E, 3)) the facing cos (N, M), and hidden (E, N, M).
+
+        Only markers that face an eye in some state can be expected, so only those get the
+        occlusion test (``parts``: the states' :meth:`ToolModel.cylinders`, if computed).
+        """
+        cosv = [self._facing(view, float(eye[0])) for eye in eyes]
+        candidates = np.logical_or.reduce([c > self.cfg.marker_min_cos for c in cosv]).any(axis=0)
+        hidden = self.model.hidden(view.points, view.T_c_nb, view.frames, eyes, parts, candidates)
+        return cosv, hidden
+
     def expected(
         self,
         view: _View,
@@ -525,10 +541,7 @@ class LumpedErrorTracker:
         )
         eyes = np.array([[0.0, 0.0, 0.0], [self.cam.baseline, 0.0, 0.0]])
         parts = self.model.cylinders(T_c_nb, view.frames)
-        cosv = [self._facing(view, offset) for offset in eyes[:, 0]]
-        # only markers that face an eye in some state can be expected: test only those
-        candidates = ((cosv[0] > cfg.marker_min_cos) | (cosv[1] > cfg.marker_min_cos)).any(axis=0)
-        hidden = self.model.hidden(view.points, T_c_nb, view.frames, eyes, parts, candidates)
+        cosv, hidden = self._facing_and_hidden(view, eyes, parts)
         outline = None
         has_edges = obs.edges_left is not None or obs.edges_right is not None
         if cfg.silhouette_gamma > 0.0 and has_edges:
@@ -851,13 +864,7 @@ class LumpedErrorTracker:
             T_c_nb = view.T_c_nb
             res, jac = [], []
             n_points = 0
-            cosv = [self._facing(view, offset) for offset in eyes[:, 0]]
-            candidates = ((cosv[0] > cfg.marker_min_cos) | (cosv[1] > cfg.marker_min_cos)).any(
-                axis=0
-            )
-            hidden = self.model.hidden(
-                view.points, view.T_c_nb, view.frames, eyes, candidates=candidates
-            )
+            cosv, hidden = self._facing_and_hidden(view, eyes)
             for e, (offset, dets, lines) in enumerate(
                 (
                     (0.0, obs.markers_left, obs.lines_left),
