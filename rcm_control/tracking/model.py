@@ -29,7 +29,9 @@ _AXIS_EPS = 1e-9
 #: Visible shape of the LND beyond the tool file (all [m]): the metal clevis at the end of the
 #: shaft (same radius) reaches this far beyond the shaft's stop, past the roll markers at z = 0;
 CLEVIS_OVERHANG = 0.0015
-#: the wrist link (pitch to yaw axis) and the yaw pin radius (the pitch markers sit on it);
+#: the wrist link (from the pitch axis to the yaw pin's curved surface, so that the pin's end
+#: faces with the pitch_3 markers stay free, as on the real tool's fork) and the yaw pin radius
+#: (the pitch markers sit on it);
 WRIST_RADIUS = 0.00275
 #: the jaws' radius (the jaw markers sit on their side faces at +-0.75 mm).
 JAW_RADIUS = 0.00075
@@ -160,7 +162,13 @@ class ToolModel:
             (pt(n, (0, 0, -WRIST_RADIUS)), pt(n, (0, 0, WRIST_RADIUS)), WRIST_RADIUS),
         ]
         if n - nb >= 2:
-            parts.append((pt(nb + 1, (0, 0, 0)), pt(n, (0, 0, 0)), WRIST_RADIUS))
+            # the wrist link (a fork in the real tool) ends at the yaw pin's curved surface,
+            # leaving the pin's end faces (the pitch_3 markers) free
+            a, b = pt(nb + 1, (0, 0, 0)), pt(n, (0, 0, 0))
+            ab = b - a
+            length = np.linalg.norm(ab, axis=1, keepdims=True)
+            b = a + ab * np.maximum(length - WRIST_RADIUS, 0.0) / np.maximum(length, _AXIS_EPS)
+            parts.append((a, b, WRIST_RADIUS))
         for j in (n + 1, n + 2):
             parts.append((pt(j, (0, 0, 0)), pt(j, (0, jaw_len, 0)), JAW_RADIUS))
         return parts
