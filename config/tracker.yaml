@@ -105,6 +105,11 @@ rcm_tracker:
     init_roll_steps: 72                  # [-] shaft hypotheses: roll samples about the axis (5 deg)
     init_shift_step: 0.001               # [m] shaft hypotheses: axial step ...
     init_shift_count: 12                 # [-] ... this many each side of the markers' centroid
+    init_coarse_candidates: 30           # [-] the best-scoring distinct hypotheses get a short Gauss-Newton refinement ...
+    init_coarse_iterations: 3            # [-] ... of this many steps (gate point_gate -> refine_gate) ...
+    init_final_candidates: 5             # [-] ... and the best of those after it the full refine_iterations
+    init_distinct_translation: 0.003     # [m] two hypotheses whose link-n_b poses are closer than this ...
+    init_distinct_rotation: 0.35         # [rad] ... and this (20 deg) are not distinct: only the better one is refined
     refine_iterations: 15                # [-] Gauss-Newton steps on the reprojection error
     refine_gate: 6.0                     # [px] association gate of the refinement
     refine_huber: 1.0                    # [px] Huber threshold of its residuals (robust to outliers)
@@ -142,3 +147,7 @@ rcm_tracker_bench:
     converged_orientation: 0.0349      # [rad] ... and orientation error below this (2 deg) ...
     converged_hold: 0.5                # [s] ... for this long
     overlay_time: 6.0                  # [s] frame drawn in the PNG overlay (the last one if the sequence is shorter)
+    start_time: 0.0                    # [s] the sequence starts at this time of the trajectory
+    startup_starts: [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0]  # [s] --startup-sweep: cold starts at these trajectory times (run k uses seed + k) ...
+    startup_duration: 3.5              # [s] ... each this long, without occlusion
+    startup_target: 1.0                # [s] the sweep counts the starts converged within this

@@ -70,6 +70,12 @@ class BenchConfig:
     converged_orientation: float = param("[rad] convergence threshold, orientation", 0.0, 3.2)
     converged_hold: float = param("[s] convergence must hold this long", 0.0, 100.0)
     overlay_time: float = param("[s] time of the overlay frame", 0.0, 3600.0)
+    start_time: float = param(
+        "[s] the sequence starts at this time of the trajectory", 0.0, 3600.0
+    )
+    startup_starts: tuple[float, ...] = param("[s] start times of the start-up sweep")
+    startup_duration: float = param("[s] length of each start-up run", 0.1, 3600.0)
+    startup_target: float = param("[s] start-up target the sweep counts against", 0.0, 3600.0)
 
     @classmethod
     def from_yaml(cls, path: str = "tracker") -> BenchConfig:
@@ -148,7 +154,7 @@ def simulate(
     overlay_img = None
     for k in range(n_frames):
         t = k / bench.rate
-        q_true, jaw_true = true_joints(bench, t)
+        q_true, jaw_true = true_joints(bench, bench.start_time + t)
         q_read, jaw_read = q_true - e, jaw_true - bench.jaw_error
         occluded = bench.occlusion_start <= t < bench.occlusion_start + bench.occlusion_duration
         t0 = time.perf_counter()
@@ -289,6 +295,46 @@ def summarise(
     return figures
 
 
+def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
+    """Cold starts at ``startup_starts`` along the trajectory, without occlusion.
+
+    Each run lasts ``startup_duration``; a start that has not converged (position and
+    orientation, the bench's criterion) by ``startup_duration - converged_hold`` counts as
+    None.
+    """
+    conv: list[float | None] = []
+    conv_pos: list[float | None] = []
+    for i, start in enumerate(bench.startup_starts):
+        run_cfg = dataclasses.replace(
+            bench,
+            start_time=start,
+            duration=bench.startup_duration,
+            occlusion_duration=0.0,
+            seed=bench.seed + i,
+        )
+        a, *_ = simulate(run_cfg, tcfg)
+        t, dp, dr = a[:, 0], a[:, 1], a[:, 2]
+        ok_pos = dp < bench.converged_position
+        ok = ok_pos & (dr < bench.converged_orientation)
+        for out, flags in ((conv, ok), (conv_pos, ok_pos)):
+            c = settle_time(t, flags, 0.0, bench.converged_hold)
+            out.append(None if math.isnan(c) else c)
+    known = np.array([c for c in conv if c is not None])
+    return {
+        "starts_s": list(bench.startup_starts),
+        "run_s": bench.startup_duration,
+        "seeds": [bench.seed + i for i in range(len(bench.startup_starts))],
+        "converged_position_and_orientation_after_s": conv,
+        "converged_position_after_s": conv_pos,
+        "within_target": int(np.sum(known <= bench.startup_target)),
+        "target_s": bench.startup_target,
+        "median_s": float(np.median([c if c is not None else math.inf for c in conv]))
+        if conv
+        else None,
+        "not_converged": sum(c is None for c in conv),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path, default=Path("tracker_bench.json"), help="output JSON")
@@ -306,6 +352,11 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="also run the sequence with yaw, pitch and insertion held still (roll and wrist "
         "still move): separates the lumped transform's drift from the measurement noise",
+    )
+    ap.add_argument(
+        "--startup-sweep",
+        action="store_true",
+        help="also time cold starts from the startup_starts of config/tracker.yaml",
     )
     args = ap.parse_args(argv)
     try:
@@ -330,6 +381,14 @@ def _run_cli(args: argparse.Namespace) -> int:
         amp[:3] = 0.0  # yaw, pitch, insertion
         still = dataclasses.replace(bench, q_amplitude=tuple(amp.tolist()))
         figures["static_out_of_view_joints"] = run(still, tcfg, None, quiet=True)
+    if args.startup_sweep:
+        sweep = startup_sweep(bench, tcfg)
+        figures["startup_sweep"] = sweep
+        print(
+            f"start-up sweep: {sweep['within_target']} of {len(bench.startup_starts)} starts "
+            f"converged within {bench.startup_target:g} s, median {sweep['median_s']:.2f} s, "
+            f"{sweep['not_converged']} not within {bench.startup_duration:g} s"
+        )
     args.json.write_text(json.dumps(figures, indent=2) + "\n")
     print(
         f"tracker rate: {figures['tracker_rate_hz']:.1f} Hz wall clock, "

@@ -112,6 +112,13 @@ class TrackerConfig:
     init_roll_steps: int = param("[-] roll samples of the shaft hypotheses", 1, 3600)
     init_shift_step: float = param("[m] axial step of the shaft hypotheses", 1e-5, 0.1)
     init_shift_count: int = param("[-] axial steps each side of the markers", 0, 1000)
+    init_coarse_candidates: int = param(
+        "[-] distinct hypotheses given a short refinement", 1, 10000
+    )
+    init_coarse_iterations: int = param("[-] Gauss-Newton steps of that short refinement", 0, 100)
+    init_final_candidates: int = param("[-] best of those given the full refinement", 1, 10000)
+    init_distinct_translation: float = param("[m] hypotheses closer than this ...", 0.0, 1.0)
+    init_distinct_rotation: float = param("[rad] ... and this are not distinct", 0.0, 3.2)
     refine_iterations: int = param("[-] Gauss-Newton steps", 0, 100)
     refine_gate: float = param("[px] refinement association gate", 0.1, 1e3)
     refine_huber: float = param("[px] Huber threshold of the refinement residuals", 0.01, 1e3)

@@ -26,11 +26,13 @@ corrections.
 
 Initialisation: particles around the calibrated hand-eye (E = I), replaced, when the markers allow
 it, by the best of a RANSAC over stereo-triangulated markers (triangles matched to model triangles
-by side lengths, Kabsch, scored with the likelihood) refined by Gauss-Newton on the stereo
-reprojection error. The same is retried (at most every ``reinit_after`` seconds) when the
-confidence stays below ``reinit_confidence`` for ``reinit_after`` seconds, and at once when the
-features come back after vanishing; a hypothesis replaces the particles only if its likelihood
-beats the current estimate's by ``reinit_margin`` and its confidence reaches ``min_confidence``.
+by side lengths, Kabsch) or over shaft axes from the contour lines, scored with the likelihood;
+the best distinct ones get a short Gauss-Newton refinement on the stereo reprojection error, the
+best of those after it the full refinement. The same is retried (at most every ``reinit_after``
+seconds) when the confidence stays below ``reinit_confidence`` for ``reinit_after`` seconds, and
+at once when the features come back after vanishing; a hypothesis replaces the particles only if
+its likelihood beats the current estimate's by ``reinit_margin`` and its confidence reaches
+``min_confidence``.
 """
 
 from __future__ import annotations
@@ -803,10 +805,22 @@ class LumpedErrorTracker:
         )
         if len(hyps) == 0:
             return False
+        cfg = self.cfg
         zeros = np.zeros((len(hyps), self.n_corr))
         log_l, _, _ = self.log_likelihood(hyps, zeros, obs, q, jaw)
-        best = np.argsort(-log_l)[: max(1, min(len(hyps), _N_REFINED))]
-        cands = [self._refine(hyps[i], np.zeros(self.n_corr), obs, q, jaw) for i in best]
+        # the best distinct hypotheses get a short refinement, the best of those the full one:
+        # the raw scores of a coarse grid rank a 5-deg-off right pose below refined-able wrong
+        # ones (a roll flip), and without the distinctness the refined ones are copies
+        chosen = self._distinct(hyps, np.argsort(-log_l), q, cfg.init_coarse_candidates)
+        gates = np.geomspace(
+            cfg.point_gate, min(cfg.refine_gate, cfg.point_gate), cfg.init_coarse_iterations
+        )
+        coarse = [self._refine(hyps[i], np.zeros(self.n_corr), obs, q, jaw, gates) for i in chosen]
+        E_c = np.array([e for e, _ in coarse])
+        c_c = np.array([c for _, c in coarse])
+        scores, _, _ = self.log_likelihood(E_c, c_c, obs, q, jaw)
+        best = np.argsort(-scores)[: cfg.init_final_candidates]
+        cands = [self._refine(E_c[i], c_c[i], obs, q, jaw) for i in best]
         E_c = np.array([e for e, _ in cands])
         c_c = np.array([c for _, c in cands])
         scores, _, _ = self.log_likelihood(E_c, c_c, obs, q, jaw)
@@ -821,6 +835,31 @@ class LumpedErrorTracker:
             return False
         self._init_particles(E_c[k], c_c[k], q)
         return True
+
+    def _distinct(self, hyps: FloatArray, order: IntArray, q: FloatArray, k: int) -> list[int]:
+        """The first ``k`` of ``hyps[order]`` (K, 4, 4) whose link-n_b poses are pairwise distinct.
+
+        Two poses are distinct when their positions differ by ``init_distinct_translation`` or
+        their orientations by ``init_distinct_rotation`` (greedy non-maximum suppression).
+        """
+        cfg = self.cfg
+        T = hyps @ self.kin.nb_pose(q)
+        cos_min = math.cos(cfg.init_distinct_rotation)
+        chosen: list[int] = []
+        for i in order:
+            if chosen:
+                near = (
+                    np.linalg.norm(T[chosen, :3, 3] - T[i, :3, 3], axis=1)
+                    < cfg.init_distinct_translation
+                )
+                # cos of the relative rotation angle: (trace(R_a^T R_b) - 1) / 2
+                cos_a = (np.einsum("kij,ij->k", T[chosen, :3, :3], T[i, :3, :3]) - 1.0) / 2.0
+                if np.any(near & (cos_a > cos_min)):
+                    continue
+            chosen.append(int(i))
+            if len(chosen) >= k:
+                break
+        return chosen
 
     def _refine(
         self,
@@ -946,8 +985,6 @@ _KARCHER_ITERATIONS = 3
 _MIN_PLANE_ANGLE = 1e-3
 #: cv2.clipLine takes integer pixels: far-off projections of the shaft axis are clamped here [px].
 _CLIP_PX = 1e6
-#: Best-scoring marker hypotheses that get the Gauss-Newton refinement.
-_N_REFINED = 5
 
 
 def _log_mean_exp(x: FloatArray) -> float:

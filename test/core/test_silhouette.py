@@ -232,3 +232,23 @@ def test_tracker_bench_cli_writes_its_figures(tmp_path, capsys):
     # no steady-state frame left: a clear error naming the value, exit code 2
     assert main(["--duration", "0.5", "--json", str(out), "--png", str(png)]) == 2
     assert "rcm_tracker_bench.duration" in capsys.readouterr().err
+
+
+def test_startup_sweep_times_cold_starts_along_the_trajectory():
+    """Cold starts at two trajectory times: per-start times within the run, consistent counts."""
+    from rcm_control.tracking.bench import startup_sweep
+
+    bench = dataclasses.replace(
+        BenchConfig.from_yaml(), startup_starts=(2.0, 10.0), startup_duration=1.5, seed=1
+    )
+    tcfg = dataclasses.replace(TrackerConfig.from_yaml(), num_particles=150)
+    sweep = startup_sweep(bench, tcfg)
+    assert sweep["starts_s"] == [2.0, 10.0] and sweep["seeds"] == [1, 2]
+    limit = bench.startup_duration - bench.converged_hold
+    for c in sweep["converged_position_after_s"]:
+        assert c is not None and 0.0 <= c <= min(limit, 1.0)
+    both = sweep["converged_position_and_orientation_after_s"]
+    assert all(c is None or 0.0 <= c <= limit for c in both)
+    known = [c for c in both if c is not None]
+    assert sweep["within_target"] == sum(c <= bench.startup_target for c in known)
+    assert sweep["not_converged"] == both.count(None)
