@@ -77,6 +77,9 @@ rcm_tracker:
     reset_sigma_translation: 0.0003      # [m] spread of the redrawn particles (link n_b frame)
     reset_sigma_rotation: 0.003          # [rad]
     reset_sigma_joint: 0.003             # [rad] spread of their corrections
+    explore_window: 1.5                  # [s] for this long after each (re-)initialisation ...
+    explore_fraction: 0.5                # [-] ... this share of the redrawn particles ...
+    explore_sigma_joint: 0.05            # [rad] ... get their corrections spread this wide (the correction prior's width), for the silhouettes to pick; 0 = off
     # Drift model (an addition to Richter's filter, rcm_control/tracking/drift.py): E(q) =
     # H A(q + e) A(q)^-1 with constant hand-eye error H and out-of-view joint errors e. H and e are
     # fitted (robust Gauss-Newton, prior on e) to a sliding window of the tracker's confident

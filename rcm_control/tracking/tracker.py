@@ -230,6 +230,7 @@ class LumpedErrorTracker:
         self._jaw_prev = 0.0
         self._weak_since: float | None = None  # start of the current low-confidence spell
         self._last_reinit: float | None = None  # time of the last marker re-initialisation try
+        self._t_start: float | None = None  # time of the first frame or the last initialisation
         self._was_blind = False  # the previous frame had too few features
         self._estimate = LumpedEstimate.identity(kin)
         self._last: TrackerOutput | None = None
@@ -403,7 +404,8 @@ class LumpedErrorTracker:
             N = cfg.num_particles
             prior_level = _log_mean_exp(self._log_w)
             k = round(cfg.reset_fraction * N) if not initialised else 0
-            E_new, c_new = self._reset_candidates(obs, q, jaw, k)
+            exploring = self._t_start is not None and t - self._t_start < cfg.explore_window
+            E_new, c_new = self._reset_candidates(obs, q, jaw, k, exploring)
             # one batched likelihood for the particles and the reset candidates
             log_l, matched, expected = self.log_likelihood(
                 np.concatenate((self._E, E_new)), np.concatenate((self._c, c_new)), obs, q, jaw
@@ -446,6 +448,8 @@ class LumpedErrorTracker:
                 lost = confidence < cfg.min_confidence
         self._was_blind = not enough
         self._q_prev, self._t_prev, self._jaw_prev = q.copy(), t, jaw
+        if initialised or self._t_start is None:
+            self._t_start = t
         if self.drift is not None and not initialised and not weak:
             self.drift.add(t, q, E_mean)
         est = LumpedEstimate(E_mean, c_mean[: self.kin.n_in].copy(), float(c_mean[-1]))
@@ -643,7 +647,7 @@ class LumpedErrorTracker:
         self._c = self._c + self.rng.normal(size=(N, self.n_corr)) * sig_c
 
     def _reset_candidates(
-        self, obs: Observation, q: FloatArray, jaw: float, k: int
+        self, obs: Observation, q: FloatArray, jaw: float, k: int, exploring: bool = False
     ) -> tuple[FloatArray, FloatArray]:
         """``k`` sensor-resetting candidates (Lenser and Veloso 2000): ``(E (k, 4, 4), c (k, .))``.
 
@@ -651,6 +655,12 @@ class LumpedErrorTracker:
         previous estimate. :meth:`update` gives them the average prior weight times their own
         likelihood and lets them replace the k lightest particles: the filter then follows the
         lumped transform's drift faster than the random walk alone.
+
+        ``exploring`` (the start-up after an initialisation): ``explore_fraction`` of them get
+        their corrections spread by ``explore_sigma_joint`` as well. The first frames' markers
+        and lines hardly show the wrist yaw and jaw, so the particles' corrections sit at the
+        prior; the spread ones let the silhouettes pick the corrections once the jaws show.
+        Afterwards the spread would only add noise in the directions the images do not see.
         """
         if k == 0:
             return np.zeros((0, 4, 4)), np.zeros((0, self.n_corr))
@@ -664,6 +674,9 @@ class LumpedErrorTracker:
         )
         E_new = self._perturb(np.broadcast_to(E_r, (k, 4, 4)), self.kin.nb_pose(q), xi)
         c_new = c_r[None] + self.rng.normal(size=(k, self.n_corr)) * cfg.reset_sigma_joint
+        m = round(cfg.explore_fraction * k) if exploring else 0
+        if m > 0 and cfg.explore_sigma_joint > 0.0:
+            c_new[:m] += self.rng.normal(size=(m, self.n_corr)) * cfg.explore_sigma_joint
         return E_new, c_new
 
     def _mean(self, w: FloatArray, q: FloatArray) -> tuple[FloatArray, FloatArray]:

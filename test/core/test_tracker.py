@@ -19,7 +19,7 @@ from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import adjoint, exp6, exp6_batch, inverse, log6, position_orientation_error
 from rcm_control.lumped_error import lumped_transform, propagate_joint_errors
 from rcm_control.tracking.association import gated_assignment, sum_likelihood
-from rcm_control.tracking.bench import BenchConfig, true_joints
+from rcm_control.tracking.bench import BenchConfig, simulate, true_joints
 from rcm_control.tracking.particle_filter import (
     effective_sample_size,
     needs_resampling,
@@ -310,7 +310,9 @@ def test_bad_input_raises_typed_errors(world):
 
 def test_sensor_reset_pulls_a_lagging_filter_back(world):
     """All particles 3 mm off sideways: with resetting the filter is back within 10 frames;
-    the random walk alone (same seed) is still off."""
+    the random walk alone (same seed) is still off. The start-up exploration is off: it spends
+    half of the redrawn particles on the corrections (measured with it: 1.2 mm after 10
+    frames; at this still pose 1 px of disparity is 3 mm of depth)."""
     kin, _cam, T_c_b, T_c_bminus, ren, _bench, _e = world
     q_true, jaw_true, q_read, jaw_read, E, c = truth(world, 0.0)
     shift = np.eye(4)
@@ -318,7 +320,9 @@ def test_sensor_reset_pulls_a_lagging_filter_back(world):
     E_off = inverse(T_c_bminus) @ shift @ T_c_bminus @ E
     final = {}
     for frac in (0.0, 0.1):
-        trk = make_tracker(world, seed=7, reset_fraction=frac, init_from_markers=False)
+        trk = make_tracker(
+            world, seed=7, reset_fraction=frac, init_from_markers=False, explore_window=0.0
+        )
         rng = np.random.default_rng(7)
         trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, 0.0)
         N = trk.cfg.num_particles
@@ -403,3 +407,26 @@ def test_jaw_silhouettes_separate_the_wrist_yaw_from_the_jaw(runs):
     0.35 vs 1.50 deg, yaw 0.46 vs 0.66 deg."""
     assert _pooled(runs, True, 2) < np.radians(1.0) and _pooled(runs, True, 1) < np.radians(1.0)
     assert _pooled(runs, True, 2) < 0.5 * _pooled(runs, False, 2)
+
+
+def test_start_up_exploration_lets_the_silhouettes_pick_the_wrist_corrections():
+    """Cold starts at 10, 16 and 18 s of the bench trajectory (seeds 1-3), 1.5 s each: with the
+    exploring reset candidates the corrections leave the prior as the jaws show. Measured over
+    1.0-1.5 s, medians of the 9 runs: orientation 1.53 deg, yaw / jaw correction error 0.82 /
+    0.92 deg; without (explore_sigma_joint = 0) 2.12, 1.49 / 2.32 deg."""
+    bench = BenchConfig.from_yaml()
+    tcfg = TrackerConfig.from_yaml()
+    assert tcfg.explore_sigma_joint > 0.0 and tcfg.explore_window >= 1.0
+    ori, yaw, jaw = [], [], []
+    for start in (10.0, 16.0, 18.0):
+        for seed in (1, 2, 3):
+            run = dataclasses.replace(
+                bench, start_time=start, duration=1.5, occlusion_duration=0.0, seed=seed
+            )
+            a, *_ = simulate(run, tcfg)
+            late = a[:, 0] >= 1.0
+            ori.append(np.median(a[late, 2]))
+            yaw.append(np.median(a[late, 4]))
+            jaw.append(np.median(a[late, 5]))
+    assert np.median(ori) < np.radians(2.0)
+    assert np.median(yaw) < np.radians(1.2) and np.median(jaw) < np.radians(1.5)
