@@ -284,6 +284,32 @@ def test_initialisation_is_not_fooled_by_a_roll_flip(world):
         assert dp < 0.008 and dr < np.radians(10.0), (seed, dp, np.degrees(dr))
 
 
+def test_distinct_hypotheses_suppress_near_copies_in_score_order(world):
+    kin = world[0]
+    trk = make_tracker(world)
+    q = np.zeros(kin.n)
+    q[2] = 0.12
+    A_inv = inverse(kin.nb_pose(q))
+
+    def hyp(dx, angle):  # a link-n_b pose dx [m] along x and turned by angle [rad] about z
+        return exp6(np.array([dx, 0.0, 0.0, 0.0, 0.0, angle])) @ kin.nb_pose(q) @ A_inv
+
+    cfg = trk.cfg
+    d, r = cfg.init_distinct_translation, cfg.init_distinct_rotation
+    hyps = np.array(
+        [
+            hyp(0.0, 0.0),
+            hyp(0.5 * d, 0.5 * r),  # near 0: suppressed
+            hyp(2.0 * d, 0.0),  # far in position
+            hyp(0.0, 2.0 * r),  # far in orientation
+            hyp(0.0, 2.05 * r),  # near 3: suppressed
+        ]
+    )
+    assert trk._distinct(hyps, np.arange(5), q, 10) == [0, 2, 3]
+    assert trk._distinct(hyps, np.array([1, 0, 4, 3, 2]), q, 10) == [1, 4, 2]
+    assert trk._distinct(hyps, np.arange(5), q, 2) == [0, 2]
+
+
 def test_bad_input_raises_typed_errors(world):
     _kin, _cam, T_c_b, _T_c_bminus, ren, _bench, _e = world
     trk = make_tracker(world)
