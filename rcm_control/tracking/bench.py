@@ -300,7 +300,7 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
 
     Each run lasts ``startup_duration``; a start that has not converged (position and
     orientation, the bench's criterion) by ``startup_duration - converged_hold`` counts as
-    None.
+    None (and the median is None when half of the starts or more are).
     """
     conv: list[float | None] = []
     conv_pos: list[float | None] = []
@@ -320,6 +320,8 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
             c = settle_time(t, flags, 0.0, bench.converged_hold)
             out.append(None if math.isnan(c) else c)
     known = np.array([c for c in conv if c is not None])
+    # a start that never converged counts as later than every other one
+    median = float(np.median([c if c is not None else math.inf for c in conv])) if conv else None
     return {
         "starts_s": list(bench.startup_starts),
         "run_s": bench.startup_duration,
@@ -328,9 +330,7 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
         "converged_position_after_s": conv_pos,
         "within_target": int(np.sum(known <= bench.startup_target)),
         "target_s": bench.startup_target,
-        "median_s": float(np.median([c if c is not None else math.inf for c in conv]))
-        if conv
-        else None,
+        "median_s": median if median is not None and math.isfinite(median) else None,
         "not_converged": sum(c is None for c in conv),
     }
 
@@ -384,9 +384,10 @@ def _run_cli(args: argparse.Namespace) -> int:
     if args.startup_sweep:
         sweep = startup_sweep(bench, tcfg)
         figures["startup_sweep"] = sweep
+        median = "none" if sweep["median_s"] is None else f"{sweep['median_s']:.2f} s"
         print(
             f"start-up sweep: {sweep['within_target']} of {len(bench.startup_starts)} starts "
-            f"converged within {bench.startup_target:g} s, median {sweep['median_s']:.2f} s, "
+            f"converged within {bench.startup_target:g} s, median {median}, "
             f"{sweep['not_converged']} not within {bench.startup_duration:g} s"
         )
     args.json.write_text(json.dumps(figures, indent=2) + "\n")

@@ -236,6 +236,8 @@ def test_tracker_bench_cli_writes_its_figures(tmp_path, capsys):
 
 def test_startup_sweep_times_cold_starts_along_the_trajectory():
     """Cold starts at two trajectory times: per-start times within the run, consistent counts."""
+    import json
+
     from rcm_control.tracking.bench import startup_sweep
 
     bench = dataclasses.replace(
@@ -252,3 +254,11 @@ def test_startup_sweep_times_cold_starts_along_the_trajectory():
     known = [c for c in both if c is not None]
     assert sweep["within_target"] == sum(c <= bench.startup_target for c in known)
     assert sweep["not_converged"] == both.count(None)
+    # nothing converges (a 0 mm criterion): no median, and the figures stay strict JSON
+    never = dataclasses.replace(
+        bench, startup_starts=(2.0,), startup_duration=0.8, converged_position=0.0
+    )
+    sweep = startup_sweep(never, dataclasses.replace(tcfg, num_particles=30))
+    assert sweep["median_s"] is None and sweep["not_converged"] == 1
+    assert sweep["within_target"] == 0
+    json.dumps(sweep, allow_nan=False)
