@@ -102,6 +102,14 @@ def settle_time(t: FloatArray, ok: npt.NDArray[np.bool_], start: float, hold: fl
     return float("nan")
 
 
+def converged_flags(
+    bench: BenchConfig, a: FloatArray
+) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """Per frame of a :func:`simulate` table: tip position within the criterion, and both."""
+    ok_pos = a[:, 1] < bench.converged_position
+    return ok_pos, ok_pos & (a[:, 2] < bench.converged_orientation)
+
+
 #: Columns of the per-frame table returned by :func:`simulate`.
 COLUMNS = (
     "t",
@@ -226,8 +234,7 @@ def summarise(
     jaw_err = a[:, 3 + n_in]
     lost = a[:, 4 + n_in] > 0.5
     occl = a[:, 6 + n_in] > 0.5
-    ok_pos = dp < bench.converged_position
-    ok = ok_pos & (dr < bench.converged_orientation)
+    ok_pos, ok = converged_flags(bench, a)
     t_occ_end = bench.occlusion_start + bench.occlusion_duration
     steady = (t >= STEADY_START_S) & ~occl
     if not steady.any():
@@ -313,9 +320,8 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
             seed=bench.seed + i,
         )
         a, *_ = simulate(run_cfg, tcfg)
-        t, dp, dr = a[:, 0], a[:, 1], a[:, 2]
-        ok_pos = dp < bench.converged_position
-        ok = ok_pos & (dr < bench.converged_orientation)
+        t = a[:, 0]
+        ok_pos, ok = converged_flags(bench, a)
         for out, flags in ((conv, ok), (conv_pos, ok_pos)):
             c = settle_time(t, flags, 0.0, bench.converged_hold)
             out.append(None if math.isnan(c) else c)

@@ -825,9 +825,7 @@ class LumpedErrorTracker:
         # the raw scores of a coarse grid rank a 5-deg-off right pose below refined-able wrong
         # ones (a roll flip), and without the distinctness the refined ones are copies
         chosen = self._distinct(hyps, np.argsort(-log_l), q, cfg.init_coarse_candidates)
-        gates = np.geomspace(
-            cfg.point_gate, min(cfg.refine_gate, cfg.point_gate), cfg.init_coarse_iterations
-        )
+        gates = self._gate_schedule(cfg.init_coarse_iterations)
         coarse = [self._refine(hyps[i], np.zeros(self.n_corr), obs, q, jaw, gates) for i in chosen]
         E_c = np.array([e for e, _ in coarse])
         c_c = np.array([c for _, c in coarse])
@@ -874,6 +872,11 @@ class LumpedErrorTracker:
                 break
         return chosen
 
+    def _gate_schedule(self, iterations: int) -> FloatArray:
+        """Association gates (iterations,) [px] shrinking from ``point_gate`` to ``refine_gate``."""
+        cfg = self.cfg
+        return np.geomspace(cfg.point_gate, min(cfg.refine_gate, cfg.point_gate), iterations)
+
     def _refine(
         self,
         E: FloatArray,
@@ -905,9 +908,7 @@ class LumpedErrorTracker:
             cfg.line_gamma_rho * cfg.line_gate_rho + cfg.line_gamma_theta * cfg.line_gate_theta
         )
         if gates is None:
-            gates = np.geomspace(
-                cfg.point_gate, min(cfg.refine_gate, cfg.point_gate), cfg.refine_iterations
-            )
+            gates = self._gate_schedule(cfg.refine_iterations)
         eyes = np.array([[0.0, 0.0, 0.0], [self.cam.baseline, 0.0, 0.0]])
         for gate in gates:
             E_b = self._perturb(np.broadcast_to(E, (n_par + 1, 4, 4)), A, steps[:, :6])
