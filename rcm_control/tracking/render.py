@@ -5,7 +5,8 @@ stereo disparity of its depth), the shaft and wrist links as headlight-shaded cy
 jaws, and blue painted discs at the marker positions of the tool file. Per frame: a global light
 gain, optional occluder blobs and blur, and additive Gaussian sensor noise drawn from a
 precomputed bank. Everything random comes from the ``rng`` passed to :meth:`render`, so a seed
-fixes the frame. Drawing uses cv2 polygons and ellipses with sub-pixel coordinates.
+fixes the frame. Drawing uses cv2 polygons and ellipses with sub-pixel coordinates; the
+outlines of the tool's parts are blended by their pixels' area coverage (:class:`_EdgeBand`).
 
 Cylinders: for an axis through ``p0`` with unit direction ``d`` and radius R, seen from the
 origin, the component ``p_perp`` of ``p0`` orthogonal to ``d`` is the same for every axis point,
@@ -53,6 +54,11 @@ _OCCLUDER_SCALE = (0.5, 1.0)
 _MARKER_SHADE = (0.6, 0.4)
 #: Margin [px] of the noise bank so that each frame takes a random crop of it.
 _NOISE_MARGIN = 16
+#: Half-width [px] of the band around a part's outline whose pixels get their area coverage
+#: (OpenCV's fill reaches less than a pixel beyond an edge).
+_BAND_PX = 1
+#: Hull edges shorter than this [px] give no direction and are skipped.
+_MIN_EDGE_PX = 1e-6
 
 
 @dataclass(frozen=True)
@@ -103,6 +109,60 @@ class _Cylinder:
     radius: float
     bgr: FloatArray
     markers: list[int]  # indices of the markers painted on this part
+
+
+class _EdgeBand:
+    """Pixels near the outline of a convex polygon, with their area coverage.
+
+    The coverage of a pixel is ``clip(0.5 + sd, 0, 1)``, ``sd`` the signed distance [px] of its
+    centre to the polygon's boundary (positive inside; the nearest edge's line), so a drawn
+    outline crosses 50 % intensity on the polygon's edges: no widening, whatever OpenCV's fill
+    covers. Pixels of the band farther out or in than ``_BAND_PX`` keep their fill.
+    """
+
+    def __init__(self, shape: tuple[int, int], hull: FloatArray) -> None:
+        H, W = shape
+        lo = np.floor(hull.min(axis=0) - _BAND_PX).astype(int)
+        hi = np.ceil(hull.max(axis=0) + _BAND_PX).astype(int) + 1
+        self.x0, self.y0 = max(0, int(lo[0])), max(0, int(lo[1]))
+        x1, y1 = min(W, int(hi[0])), min(H, int(hi[1]))
+        self.ys = self.xs = np.zeros(0, np.intp)
+        self.coverage = np.zeros(0)
+        if x1 <= self.x0 or y1 <= self.y0 or len(hull) < 3:
+            return
+        band = np.zeros((y1 - self.y0, x1 - self.x0), np.uint8)
+        local = ((hull - (self.x0, self.y0)) * _SCALE).astype(np.int32)
+        cv2.polylines(band, [local], True, 255, 2 * _BAND_PX + 1, cv2.LINE_8, _SHIFT)
+        found = cv2.findNonZero(band)
+        if found is None:
+            return
+        xy = found.reshape(-1, 2).astype(np.intp) + np.array([self.x0, self.y0])
+        pts = xy.astype(np.float64)
+        a, b = hull, np.roll(hull, -1, axis=0)
+        d = b - a
+        length = np.hypot(d[:, 0], d[:, 1])
+        keep = length > _MIN_EDGE_PX
+        if keep.sum() < 3:
+            return
+        a, d, length = a[keep], d[keep], length[keep]
+        normal = np.column_stack((-d[:, 1], d[:, 0])) / length[:, None]
+        centre = hull.mean(axis=0)
+        normal *= np.where(((centre - a) * normal).sum(axis=1) < 0.0, -1.0, 1.0)[:, None]
+        sd = (pts @ normal.T - (a * normal).sum(axis=1)).min(axis=1)
+        self.xs, self.ys = xy[:, 0], xy[:, 1]
+        self.coverage = np.clip(0.5 + sd, 0.0, 1.0)
+
+    def pixels(self, img: Image) -> Image:
+        """The band's pixels (P, 3) of ``img``."""
+        return img[self.ys, self.xs]
+
+    def blend(self, img: Image, before: Image) -> None:
+        """Mix the band of the drawn ``img`` with its pixels ``before`` drawing, by coverage."""
+        if len(self.coverage) == 0:
+            return
+        a = self.coverage[:, None]
+        mixed = a * img[self.ys, self.xs] + (1.0 - a) * before
+        img[self.ys, self.xs] = np.clip(np.rint(mixed), 0, 255).astype(np.uint8)
 
 
 class StereoRenderer:
@@ -231,17 +291,27 @@ class StereoRenderer:
             out.append(img)
         return out[0], out[1]
 
-    def visible_markers(self, q_true: Any, jaw_true: float, T_c_b_true: Any) -> FloatArray:
-        """Boolean (M,) of the markers that :meth:`render` draws, and their (M, 3) camera points.
+    def visible_markers(
+        self, q_true: Any, jaw_true: float, T_c_b_true: Any, eye: int = 0
+    ) -> FloatArray:
+        """The markers that :meth:`render` draws in one eye, and their (M, 3) camera points.
+
+        Args:
+            q_true: (n,) true joint values.
+            jaw_true: true jaw angle [rad].
+            T_c_b_true: (4, 4) true pose of the PSM base in the left camera frame.
+            eye: 0 = the left image, 1 = the right one.
 
         Returns:
             (M, 4): columns 0..2 the marker centres in the left camera frame [m], column 3 is 1.0
-            for a drawn marker, else 0.0.
+            for a marker drawn in that eye, else 0.0.
         """
         q = self.kin.check_q(q_true, "q_true")
         T_c_b = as_transform(T_c_b_true, "T_c_b_true")
         _, P_m, n_m, hidden = self._scene(q, float(jaw_true), T_c_b)
-        vis = self._marker_visible(P_m, n_m, hidden[0], 0.0)
+        if eye not in (0, 1):
+            raise ConfigError("eye", eye, "must be 0 (left) or 1 (right)")
+        vis = self._marker_visible(P_m, n_m, hidden[eye], (0.0, self.cam.baseline)[eye])
         return np.column_stack((P_m, vis.astype(np.float64)))
 
     # ------------------------------------------------------------------ geometry
@@ -356,8 +426,17 @@ class StereoRenderer:
         quads = (np.stack((ring0[:-1], ring0[1:], ring1[1:], ring1[:-1]), axis=1) * _SCALE).astype(
             np.int32
         )
+        hull = cv2.convexHull(np.concatenate((ring0, ring1)).astype(np.float32))[:, 0]
+        edge = _EdgeBand(img.shape[:2], hull.astype(np.float64))
+        saved = edge.pixels(img).copy()
+        # the hull first (the end cap a strip union may leave open), then the shaded strips;
+        # both cover every pixel they touch, so the edge band is blended back by coverage
+        cv2.fillConvexPoly(
+            img, (hull * _SCALE).astype(np.int32), colours[len(colours) // 2], cv2.LINE_8, _SHIFT
+        )
         for quad, colour in zip(quads, colours, strict=True):
-            cv2.fillConvexPoly(img, quad, colour, cv2.LINE_AA, _SHIFT)
+            cv2.fillConvexPoly(img, quad, colour, cv2.LINE_8, _SHIFT)
+        edge.blend(img, saved)
 
     def _draw_marker(
         self,

@@ -133,7 +133,7 @@ def test_edge_map_lookup_and_window(world):
 
 def test_windowed_detection_matches_the_whole_image(world):
     """While tracking, markers and lines are searched in windows: same features as the full
-    image (markers to 0.01 px, lines to 0.5 px and 0.01 rad)."""
+    image (markers to 0.01 px, lines to Hough's cells)."""
     kin, cam, T_c_b, T_c_bminus, ren, bench = world
     cfg = TrackerConfig.from_yaml()
     e = np.zeros(kin.n)
@@ -158,8 +158,16 @@ def test_windowed_detection_matches_the_whole_image(world):
         windowed = detect_shaft_lines(img, cfg, theta, lw)
         full, windowed = full[np.argsort(full[:, 0])], windowed[np.argsort(windowed[:, 0])]
         assert len(full) == len(windowed) == 2
-        np.testing.assert_allclose(windowed[:, 0], full[:, 0], atol=0.5)
-        np.testing.assert_allclose(windowed[:, 1], full[:, 1], atol=0.01)
+        # the same lines up to Hough's quantisation: two angle cells, and one offset cell at
+        # the window's centre (votes split between neighbouring cells differ with the window)
+        np.testing.assert_allclose(windowed[:, 1], full[:, 1], atol=2 * cfg.line_hough_theta)
+        centre = 0.5 * np.array([lw[0] + lw[2], lw[1] + lw[3]])
+
+        def offset(lines, centre=centre):
+            return centre[0] * np.cos(lines[:, 1]) + centre[1] * np.sin(lines[:, 1]) - lines[:, 0]
+
+        cell = cfg.line_downscale * cfg.line_hough_rho
+        np.testing.assert_allclose(offset(windowed), offset(full), atol=cell)
         assert (lw[2] - lw[0]) * (lw[3] - lw[1]) < 0.6 * cam.width * cam.height
     obs = trk.observe(left, right)
     assert obs.edges_left is not None and obs.edges_right is not None
