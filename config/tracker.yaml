@@ -154,3 +154,11 @@ rcm_tracker_bench:
     startup_starts: [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0]  # [s] --startup-sweep: cold starts at these trajectory times (run k uses seed + k) ...
     startup_duration: 3.5              # [s] ... each this long, without occlusion
     startup_target: 1.0                # [s] the sweep counts the starts converged within this
+    # Information reference of each sweep start (rcm_control/tracking/observability.py): the RMS
+    # tip-orientation error the in-view corrections leave at the MAP estimate, from the Fisher
+    # information of the start's features at the true state (markers with detection_noise_px,
+    # and these stds; lumped transform known, noise independent across frames: optimistic)
+    information_line_rho_px: 0.8       # [px] shaft-line offset std (measured median |error| 0.5-0.8 px)
+    information_line_theta_rad: 0.005  # [rad] shaft-line angle std (measured median 0.28 deg)
+    information_outline_px: 1.0        # [px] jaw-outline point std normal to the jaw (binary metal mask: pixel-quantised)
+    information_fraction: 0.5          # [-] "corrections determined" once the reference is below this share of converged_orientation

@@ -26,8 +26,15 @@ from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.config import from_mapping, load_yaml, param
 from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
-from rcm_control.linalg import position_orientation_error
+from rcm_control.linalg import inverse, position_orientation_error
+from rcm_control.lumped_error import lumped_transform
 from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.observability import (
+    CorrectionInformation,
+    FeatureNoise,
+    TrueFrame,
+    information_curve,
+)
 from rcm_control.tracking.render import (
     RenderConfig,
     StereoRenderer,
@@ -43,6 +50,9 @@ BENCH_NODE = "rcm_tracker_bench"
 STEADY_START_S = 1.0
 #: ... and the "without recovery second" figures also drop this long after the occlusion [s].
 RECOVERY_S = 1.0
+#: The information bound needs a marker std > 0; a noise-free bench uses this [px]
+#: (the detector's own precision on noise-free images is a few tenths of a pixel).
+MIN_MARKER_STD_PX = 0.1
 
 
 @dataclass(frozen=True)
@@ -76,6 +86,12 @@ class BenchConfig:
     startup_starts: tuple[float, ...] = param("[s] start times of the start-up sweep")
     startup_duration: float = param("[s] length of each start-up run", 0.1, 3600.0)
     startup_target: float = param("[s] start-up target the sweep counts against", 0.0, 3600.0)
+    information_line_rho_px: float = param("[px] shaft-line offset std of the bound", 1e-6, 100.0)
+    information_line_theta_rad: float = param("[rad] shaft-line angle std of the bound", 1e-9, 1.0)
+    information_outline_px: float = param("[px] jaw-outline point std of the bound", 1e-6, 100.0)
+    information_fraction: float = param(
+        "[-] corrections determined: bound below this share of converged_orientation", 0.0, 1.0
+    )
 
     @classmethod
     def from_yaml(cls, path: str = "tracker") -> BenchConfig:
@@ -311,6 +327,8 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
     """
     conv: list[float | None] = []
     conv_pos: list[float | None] = []
+    bound_at_target: list[float] = []
+    determined: list[float | None] = []
     for i, start in enumerate(bench.startup_starts):
         run_cfg = dataclasses.replace(
             bench,
@@ -325,6 +343,11 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
         for out, flags in ((conv, ok), (conv_pos, ok_pos)):
             c = settle_time(t, flags, 0.0, bench.converged_hold)
             out.append(None if math.isnan(c) else c)
+        t_b, rms, _ = startup_information(run_cfg, tcfg)
+        k = min(int(np.searchsorted(t_b, bench.startup_target)), len(t_b) - 1)
+        bound_at_target.append(math.degrees(float(rms[k])))
+        below = np.flatnonzero(rms < bench.information_fraction * bench.converged_orientation)
+        determined.append(float(t_b[below[0]]) if below.size else None)
     known = np.array([c for c in conv if c is not None])
     # a start that never converged counts as later than every other one
     median = float(np.median([c if c is not None else math.inf for c in conv])) if conv else None
@@ -338,7 +361,48 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
         "target_s": bench.startup_target,
         "median_s": median if median is not None and math.isfinite(median) else None,
         "not_converged": sum(c is None for c in conv),
+        "information_reference": {
+            "orientation_rms_at_target_deg": bound_at_target,
+            "corrections_determined_after_s": determined,
+            "criterion": (
+                "RMS tip-orientation error of the MAP in-view corrections from the features "
+                "seen so far (lumped transform known; rcm_control.tracking.observability); "
+                f"determined: below {bench.information_fraction:g} x the convergence threshold"
+            ),
+        },
     }
+
+
+def startup_information(
+    bench: BenchConfig, tcfg: TrackerConfig
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`~rcm_control.tracking.observability.information_curve` of a bench run's frames.
+
+    The features' stds: the markers' ``detection_noise_px``, the ``information_*`` values.
+    """
+    kin = PsmKinematics.from_config()
+    cam = StereoCamera.from_config()
+    T_c_b, T_c_bminus = load_hand_eye()
+    renderer = StereoRenderer(kin, cam, RenderConfig.from_yaml())
+    tracker = LumpedErrorTracker(kin, cam, tcfg, T_c_bminus, np.random.default_rng(bench.seed))
+    noise = FeatureNoise(
+        max(bench.detection_noise_px, MIN_MARKER_STD_PX),
+        bench.information_line_rho_px,
+        bench.information_line_theta_rad,
+        bench.information_outline_px,
+    )
+    e = np.zeros(kin.n)
+    e[: kin.n_out] = bench.error_fraction * np.array(bench.e_max)
+    e[kin.n_out :] = bench.in_view_error
+    c = np.concatenate((e[kin.n_out :], [bench.jaw_error]))
+    frames = []
+    for k in range(round(bench.duration * bench.rate)):
+        t = k / bench.rate
+        q_true, jaw_true = true_joints(bench, bench.start_time + t)
+        q_read, jaw_read = q_true - e, jaw_true - bench.jaw_error
+        E = lumped_transform(kin, q_read, q_true, inverse(T_c_bminus) @ T_c_b)
+        frames.append(TrueFrame(t, E, c, q_read, jaw_read, q_true, jaw_true, T_c_b))
+    return information_curve(CorrectionInformation(tracker, renderer, noise), frames)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,129 @@
+"""Information bound of the in-view corrections (rcm_control.tracking.observability)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from rcm_control.camera import StereoCamera, load_hand_eye
+from rcm_control.exceptions import ConfigError
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.linalg import inverse
+from rcm_control.lumped_error import lumped_transform
+from rcm_control.tracking.bench import BenchConfig, startup_information, true_joints
+from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.observability import CorrectionInformation, FeatureNoise
+from rcm_control.tracking.render import StereoRenderer
+from rcm_control.tracking.tracker import LumpedErrorTracker
+
+#: Monte Carlo fits of the scatter test ...
+N_FITS = 300
+#: ... with the noise (and the prior) scaled down by this: the fit's linear regime, where the
+#: Cramer-Rao bound is reached (at full noise the weak wrist yaw is 1 deg off, and bends).
+SCALE = 0.1
+
+
+@pytest.fixture(scope="module")
+def world():
+    kin = PsmKinematics.from_config()
+    cam = StereoCamera.from_config()
+    T_c_b, T_c_bminus = load_hand_eye()
+    bench = BenchConfig.from_yaml()
+    tracker = LumpedErrorTracker(
+        kin, cam, TrackerConfig.from_yaml(), T_c_bminus, np.random.default_rng(0)
+    )
+    e = np.zeros(kin.n)
+    e[: kin.n_out] = bench.error_fraction * np.array(bench.e_max)
+    e[kin.n_out :] = bench.in_view_error
+    return kin, cam, T_c_b, T_c_bminus, bench, tracker, StereoRenderer(kin, cam), e
+
+
+def frame(world, t):
+    kin, _cam, T_c_b, T_c_bminus, bench, _trk, _ren, e = world
+    q_true, jaw_true = true_joints(bench, t)
+    q_read, jaw_read = q_true - e, jaw_true - bench.jaw_error
+    E = lumped_transform(kin, q_read, q_true, inverse(T_c_bminus) @ T_c_b)
+    c = np.concatenate((e[kin.n_out :], [bench.jaw_error]))
+    return E, c, q_read, jaw_read, q_true, jaw_true
+
+
+def test_fisher_information_predicts_the_scatter_of_a_least_squares_fit(world):
+    """The Cramer-Rao covariance of one frame equals the scatter of an independent nonlinear
+    fit (scipy least squares on noisy features, with the prior as a pseudo-observation), to
+    Monte Carlo precision."""
+    kin, _cam, T_c_b, _T, _bench, trk, ren, _e = world
+    noise = FeatureNoise(1.0, 0.8, 0.005, 1.0)
+    info = CorrectionInformation(trk, ren, noise)
+    E, c, q_read, jaw_read, q_true, jaw_true = frame(world, 6.0)
+    F = info.frame_information(E, c, q_read, jaw_read, q_true, jaw_true, T_c_b)
+    prior = np.zeros((9, 9))
+    prior[6:, 6:] = info.prior
+    cov = np.linalg.inv(F + prior)
+    drawn = np.array(
+        [ren.visible_markers(q_true, jaw_true, T_c_b, eye)[:, 3] > 0.5 for eye in (0, 1)]
+    )
+    outline = info._outline_normals(E, c, q_read, jaw_read)
+    theta_ref = info.line_angles(E, q_read)
+    A = kin.nb_pose(q_read)
+
+    def feats(x):
+        Ex = trk._perturb(E[None], A, x[None, :6])
+        return info.features(Ex, (c + x[6:])[None], q_read, jaw_read, drawn, outline, theta_ref)[0]
+
+    f0 = feats(np.zeros(9))
+    sig_c = np.sqrt(np.diag(info.prior)) ** -1
+    rng = np.random.default_rng(7)
+    fits = []
+    for _ in range(N_FITS):
+        y = f0 + SCALE * rng.normal(size=f0.shape)  # whitened features: unit noise, scaled
+        c_prior = SCALE * rng.normal(size=3) * sig_c  # the prior as a pseudo-observation
+
+        def res(x, y=y, c_prior=c_prior):
+            return np.concatenate((feats(x) - y, (x[6:] - c_prior) / sig_c)) / SCALE
+
+        fit = least_squares(res, np.zeros(9), x_scale=1e-3 * SCALE, xtol=1e-12, ftol=1e-12)
+        fits.append(fit.x)
+    spread = np.cov(np.array(fits).T) / SCALE**2
+    ratio = np.diag(spread) / np.diag(cov)
+    # 300 samples: variance ratios in the chi-square 99 % band [0.80, 1.22], widened a little
+    assert (ratio > 0.75).all() and (ratio < 1.3).all(), ratio
+
+
+def test_unknown_lumped_transform_never_adds_information(world):
+    """The Schur complement (lumped transform free) is below the known-transform block."""
+    _kin, _cam, T_c_b, _T, _bench, trk, ren, _e = world
+    info = CorrectionInformation(trk, ren, FeatureNoise(1.0, 0.8, 0.005, 1.0))
+    for t in (0.0, 3.0, 9.0):
+        info.add(info.frame_information(*frame(world, t), T_c_b))
+    assert info.frames == 3
+    eig = np.linalg.eigvalsh(info.known_E - info.free_E)
+    assert eig.min() > -1e-6 * np.abs(eig).max()
+    assert np.trace(info.free_E) < np.trace(info.known_E)
+
+
+def test_a_hidden_jaw_leaves_the_closed_form_of_a_rank_one_observation(world):
+    """From t = 8 s one jaw (link n + 2) is behind the other and shows neither marker nor
+    outline: only the other jaw's angle, yaw + jaw / 2, is seen. With the prior N(0, s^2 I)
+    the MAP yaw is then 0.8 (yaw + jaw / 2), whatever the noise, and the bound on the tip
+    orientation tends to |yaw - 0.8 (yaw + jaw / 2)|: 1.72 deg for the bench's errors."""
+    _kin, _cam, _T_c_b, _T, bench, _trk, _ren, _e = world
+    run = dataclasses.replace(bench, start_time=8.0, duration=1.5)
+    _t, known, free = startup_information(run, TrackerConfig.from_yaml())
+    yaw, jaw = bench.in_view_error[1], bench.jaw_error
+    closed_form = abs(yaw - 0.8 * (yaw + 0.5 * jaw))
+    assert np.degrees(closed_form) == pytest.approx(1.72, abs=0.01)
+    assert np.degrees(known[-1]) == pytest.approx(np.degrees(closed_form), abs=0.05)
+    assert (free >= known - 1e-12).all()
+    # at the bench's own start the hidden jaw shows within the first second and 1.5 s pin it
+    run0 = dataclasses.replace(bench, start_time=0.0, duration=1.5)
+    t0, known0, _ = startup_information(run0, TrackerConfig.from_yaml())
+    assert np.degrees(known0[t0 <= 0.6]).min() > 1.0
+    assert np.degrees(known0[-1]) < 0.2
+
+
+def test_feature_noise_is_validated():
+    with pytest.raises(ConfigError, match="outline_px"):
+        FeatureNoise(1.0, 0.8, 0.005, 0.0)
+    with pytest.raises(ConfigError, match="marker_px"):
+        FeatureNoise(float("nan"), 0.8, 0.005, 1.0)
