@@ -120,7 +120,7 @@ rcm_tracker:
     # --- lost / re-initialisation
     min_features: 4                      # [-] fewer detected markers + lines (both images) = lost
     min_confidence: 0.5                  # [-] matched share of the expected features below this = lost
-    reinit_confidence: 0.8               # [-] below this the tracker tries a marker re-initialisation
+    reinit_confidence: 0.8               # [-] below this the tracker tries a marker re-initialisation; an initialisation prefers candidates explaining at least this share of their expected features
     reinit_after: 2.0                    # [s] ... after this long, and at most this often (a try costs ~0.4 s)
     reinit_margin: 0.5                   # [-] log-likelihood gain a re-initialisation must bring
 

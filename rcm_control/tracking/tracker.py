@@ -834,8 +834,12 @@ class LumpedErrorTracker:
         cands = [self._refine(E_c[i], c_c[i], obs, q, jaw) for i in best]
         E_c = np.array([e for e, _ in cands])
         c_c = np.array([c for _, c in cands])
-        scores, _, _ = self.log_likelihood(E_c, c_c, obs, q, jaw)
-        k = int(np.argmax(scores))
+        scores, matched, expected = self.log_likelihood(E_c, c_c, obs, q, jaw)
+        # the sum-form likelihood barely charges expected features that are not seen: a roll
+        # flip can outscore the right pose while it explains only half of what it expects, so
+        # a candidate that explains enough (as a tracked estimate must) goes first
+        explains = matched / np.maximum(expected, 1) >= cfg.reinit_confidence
+        k = int(np.argmax(np.where(explains, scores, -np.inf) if explains.any() else scores))
         w = normalized_weights(self._log_w)
         E_now, c_now = self._mean(w, q)
         now, _, _ = self.log_likelihood(E_now[None], c_now[None], obs, q, jaw)

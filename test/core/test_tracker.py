@@ -270,11 +270,13 @@ def test_initialisation_from_markers_and_shaft_finds_the_pose(world):
 def test_initialisation_is_not_fooled_by_a_roll_flip(world):
     # at t = 10 s the cameras see two markers each and the shaft: a pose rolled ~100 deg about
     # the shaft, refined, explains half of the features, and on the coarse grid it outscores the
-    # right pose (rank > 100) until both are refined; seeds 1 and 6 used to initialise on it
+    # right pose (rank > 100) until both are refined; seeds 1 and 6 used to initialise on it.
+    # With seed 26 the refined flip (8 of 14 expected features matched) even outscored the
+    # refined right pose (8 of 8): a candidate that explains enough now goes first
     kin, cam, T_c_b, _T_c_bminus, _ren, bench, _e = world
     rcfg = dataclasses.replace(RenderConfig.from_yaml(), marker_jitter_px=bench.detection_noise_px)
     ren = StereoRenderer(kin, cam, rcfg)
-    for seed in (1, 6):
+    for seed in (1, 6, 26):
         trk = make_tracker(world, seed=seed + 1)
         q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, 10.0)
         left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(seed))
