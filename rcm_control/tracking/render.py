@@ -148,7 +148,8 @@ class _EdgeBand:
         normal = np.column_stack((-d[:, 1], d[:, 0])) / length[:, None]
         centre = hull.mean(axis=0)
         normal *= np.where(((centre - a) * normal).sum(axis=1) < 0.0, -1.0, 1.0)[:, None]
-        sd = (pts @ normal.T - (a * normal).sum(axis=1)).min(axis=1)
+        # (K, P): the min runs along the long axis (a min across a short last axis is slow)
+        sd = (normal @ pts.T - (a * normal).sum(axis=1)[:, None]).min(axis=0)
         self.xs, self.ys = xy[:, 0], xy[:, 1]
         self.coverage = np.clip(0.5 + sd, 0.0, 1.0)
 
