@@ -122,48 +122,53 @@ class _EdgeBand:
 
     def __init__(self, shape: tuple[int, int], hull: FloatArray) -> None:
         H, W = shape
-        lo = np.floor(hull.min(axis=0) - _BAND_PX).astype(int)
-        hi = np.ceil(hull.max(axis=0) + _BAND_PX).astype(int) + 1
-        self.x0, self.y0 = max(0, int(lo[0])), max(0, int(lo[1]))
-        x1, y1 = min(W, int(hi[0])), min(H, int(hi[1]))
-        self.ys = self.xs = np.zeros(0, np.intp)
-        self.coverage = np.zeros(0)
-        if x1 <= self.x0 or y1 <= self.y0 or len(hull) < 3:
+        self.flat = np.zeros(0, np.intp)  # flat pixel indices of the band
+        self.coverage = np.zeros((0, 1))
+        if len(hull) < 3:
             return
-        band = np.zeros((y1 - self.y0, x1 - self.x0), np.uint8)
-        local = ((hull - (self.x0, self.y0)) * _SCALE).astype(np.int32)
+        x0 = max(0, math.floor(hull[:, 0].min()) - _BAND_PX)
+        y0 = max(0, math.floor(hull[:, 1].min()) - _BAND_PX)
+        x1 = min(W, math.ceil(hull[:, 0].max()) + _BAND_PX + 1)
+        y1 = min(H, math.ceil(hull[:, 1].max()) + _BAND_PX + 1)
+        if x1 <= x0 or y1 <= y0:
+            return
+        band = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        local = ((hull - (x0, y0)) * _SCALE).astype(np.int32)
         cv2.polylines(band, [local], True, 255, 2 * _BAND_PX + 1, cv2.LINE_8, _SHIFT)
         found = cv2.findNonZero(band)
         if found is None:
             return
-        xy = found.reshape(-1, 2).astype(np.intp) + np.array([self.x0, self.y0])
-        pts = xy.astype(np.float64)
-        a, b = hull, np.roll(hull, -1, axis=0)
-        d = b - a
+        xy = found.reshape(-1, 2) + np.array([x0, y0], np.int32)
+        d = np.concatenate((hull[1:], hull[:1])) - hull
         length = np.hypot(d[:, 0], d[:, 1])
         keep = length > _MIN_EDGE_PX
-        if keep.sum() < 3:
+        if np.count_nonzero(keep) < 3:
             return
-        a, d, length = a[keep], d[keep], length[keep]
-        normal = np.column_stack((-d[:, 1], d[:, 0])) / length[:, None]
-        centre = hull.mean(axis=0)
-        normal *= np.where(((centre - a) * normal).sum(axis=1) < 0.0, -1.0, 1.0)[:, None]
+        a = hull[keep]
+        normal = np.stack((-d[keep, 1], d[keep, 0])) / length[keep]  # (2, K)
+        # a convex hull runs one way round: one edge tells which side is inside
+        if (hull.mean(axis=0) - a[0]) @ normal[:, 0] < 0.0:
+            normal = -normal
         # (K, P): the min runs along the long axis (a min across a short last axis is slow)
-        sd = (normal @ pts.T - (a * normal).sum(axis=1)[:, None]).min(axis=0)
-        self.xs, self.ys = xy[:, 0], xy[:, 1]
-        self.coverage = np.clip(0.5 + sd, 0.0, 1.0)
+        sd = (normal.T @ xy.T - np.einsum("ki,ik->k", a, normal)[:, None]).min(axis=0)
+        self.flat = xy[:, 1].astype(np.intp) * W + xy[:, 0]
+        self.coverage = np.clip(0.5 + sd, 0.0, 1.0)[:, None]
 
     def pixels(self, img: Image) -> Image:
-        """The band's pixels (P, 3) of ``img``."""
-        return img[self.ys, self.xs]
+        """The band's pixels (P, 3) of ``img`` (a copy)."""
+        return img.reshape(-1, 3)[self.flat]
 
     def blend(self, img: Image, before: Image) -> None:
-        """Mix the band of the drawn ``img`` with its pixels ``before`` drawing, by coverage."""
-        if len(self.coverage) == 0:
+        """Mix the band of the drawn ``img`` with its pixels ``before`` drawing, by coverage.
+
+        ``img`` must be C-contiguous (the renderer's own frames are), so that its flat view
+        writes through.
+        """
+        if len(self.flat) == 0:
             return
-        a = self.coverage[:, None]
-        mixed = a * img[self.ys, self.xs] + (1.0 - a) * before
-        img[self.ys, self.xs] = np.clip(np.rint(mixed), 0, 255).astype(np.uint8)
+        flat = img.reshape(-1, 3)
+        mixed = before + self.coverage * (flat[self.flat] - before.astype(np.float64))
+        flat[self.flat] = np.rint(mixed).astype(np.uint8)
 
 
 class StereoRenderer:
@@ -429,7 +434,7 @@ class StereoRenderer:
         )
         hull = cv2.convexHull(np.concatenate((ring0, ring1)).astype(np.float32))[:, 0]
         edge = _EdgeBand(img.shape[:2], hull.astype(np.float64))
-        saved = edge.pixels(img).copy()
+        saved = edge.pixels(img)
         # the hull first (the end cap a strip union may leave open), then the shaded strips;
         # both cover every pixel they touch, so the edge band is blended back by coverage
         cv2.fillConvexPoly(
