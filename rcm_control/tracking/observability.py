@@ -45,6 +45,8 @@ FloatArray = npt.NDArray[np.float64]
 _FD_STEP = 1e-6
 #: Unknowns per frame: 6 of the lumped transform, then the corrections.
 _N_POSE = 6
+#: A projected jaw axis shorter than this [px] (seen end-on) gives no outline direction.
+_MIN_PX = 1e-12
 
 
 @dataclass(frozen=True)
@@ -134,10 +136,15 @@ class CorrectionInformation:
             ]
         )
 
-    def _outline_normals(
+    def outline_normals(
         self, E: FloatArray, c: FloatArray, q_read: FloatArray, jaw_read: float
     ) -> list[tuple[npt.NDArray[np.intp], FloatArray]]:
-        """Per eye: uncovered outline points at the state and their image normals."""
+        """Per eye: the uncovered outline points inside the image, and their image normals.
+
+        Returns:
+            Per eye ``(flat indices (P,), unit normals (P, 2))``: the points the state leaves
+            uncovered, and the normal of their projected jaw axis.
+        """
         trk = self.tracker
         view = trk.markers_in_camera(E[None], c[None], q_read, jaw_read)
         out, axes = jaw_outline(trk.model, view.T_c_nb, view.frames, trk.cfg.silhouette_fractions)
@@ -148,12 +155,24 @@ class CorrectionInformation:
             covered = covered_outline(parts, trk.cam, uv, offset)[0]  # (2, Q)
             ax = trk.cam.project_eye(axes, offset)[0]  # (2, 2, 2): jaw, pivot/tip, uv
             direction = ax[:, 1] - ax[:, 0]
-            direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
+            direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), _MIN_PX)
             normal = np.stack((-direction[:, 1], direction[:, 0]), axis=1)  # (2, 2)
             normals = np.broadcast_to(normal[:, None], (*covered.shape, 2))
             ok = ~covered & trk.cam.in_image(uv[0], trk.cfg.image_margin)
             result.append((np.flatnonzero(ok.reshape(-1)), normals.reshape(-1, 2)[ok.reshape(-1)]))
         return result
+
+    def drawn_markers(
+        self, q_true: FloatArray, jaw_true: float, T_c_b_true: FloatArray
+    ) -> npt.NDArray[np.bool_]:
+        """(2, M): the markers the renderer draws inside the left / right image."""
+        trk = self.tracker
+        eyes = []
+        for eye, offset in enumerate((0.0, trk.cam.baseline)):
+            vm = self.renderer.visible_markers(q_true, jaw_true, T_c_b_true, eye)
+            uv = trk.cam.project_eye(vm[:, :3], offset)
+            eyes.append((vm[:, 3] > 0.5) & trk.cam.in_image(uv, trk.cfg.image_margin))
+        return np.array(eyes)
 
     # ------------------------------------------------------------------ information
     def frame_information(
@@ -172,17 +191,14 @@ class CorrectionInformation:
         ``jaw_read``); the true joints and base pose give the renderer's drawn markers.
         """
         trk = self.tracker
-        eyes = []
-        for eye, offset in enumerate((0.0, trk.cam.baseline)):
-            vm = self.renderer.visible_markers(q_true, jaw_true, T_c_b_true, eye)
-            uv = trk.cam.project_eye(vm[:, :3], offset)
-            eyes.append((vm[:, 3] > 0.5) & trk.cam.in_image(uv, trk.cfg.image_margin))
-        drawn = np.array(eyes)
-        outline = self._outline_normals(E, c, q_read, jaw_read)
+        drawn = self.drawn_markers(q_true, jaw_true, T_c_b_true)
+        outline = self.outline_normals(E, c, q_read, jaw_read)
         theta_ref = self.line_angles(E, q_read)
         n = _N_POSE + trk.n_corr
         steps = _FD_STEP * np.vstack((np.eye(n), -np.eye(n)))
-        Es = trk._perturb(np.broadcast_to(E, (2 * n, 4, 4)), trk.kin.nb_pose(q_read), steps[:, :6])
+        Es = trk._perturb(
+            np.broadcast_to(E, (2 * n, 4, 4)), trk.kin.nb_pose(q_read), steps[:, :_N_POSE]
+        )
         f = self.features(
             Es, c[None] + steps[:, _N_POSE:], q_read, jaw_read, drawn, outline, theta_ref
         )

@@ -60,10 +60,8 @@ def test_fisher_information_predicts_the_scatter_of_a_least_squares_fit(world):
     prior = np.zeros((9, 9))
     prior[6:, 6:] = info.prior
     cov = np.linalg.inv(F + prior)
-    drawn = np.array(
-        [ren.visible_markers(q_true, jaw_true, T_c_b, eye)[:, 3] > 0.5 for eye in (0, 1)]
-    )
-    outline = info._outline_normals(E, c, q_read, jaw_read)
+    drawn = info.drawn_markers(q_true, jaw_true, T_c_b)
+    outline = info.outline_normals(E, c, q_read, jaw_read)
     theta_ref = info.line_angles(E, q_read)
     A = kin.nb_pose(q_read)
 
