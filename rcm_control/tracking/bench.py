@@ -50,7 +50,7 @@ BENCH_NODE = "rcm_tracker_bench"
 STEADY_START_S = 1.0
 #: ... and the "without recovery second" figures also drop this long after the occlusion [s].
 RECOVERY_S = 1.0
-#: The information bound needs a marker std > 0; a noise-free bench uses this [px]
+#: The information reference needs a marker std > 0; a noise-free bench uses this [px]
 #: (the detector's own precision on noise-free images is a few tenths of a pixel).
 MIN_MARKER_STD_PX = 0.1
 
@@ -86,11 +86,17 @@ class BenchConfig:
     startup_starts: tuple[float, ...] = param("[s] start times of the start-up sweep")
     startup_duration: float = param("[s] length of each start-up run", 0.1, 3600.0)
     startup_target: float = param("[s] start-up target the sweep counts against", 0.0, 3600.0)
-    information_line_rho_px: float = param("[px] shaft-line offset std of the bound", 1e-6, 100.0)
-    information_line_theta_rad: float = param("[rad] shaft-line angle std of the bound", 1e-9, 1.0)
-    information_outline_px: float = param("[px] jaw-outline point std of the bound", 1e-6, 100.0)
+    information_line_rho_px: float = param(
+        "[px] shaft-line offset std of the reference", 1e-6, 100.0
+    )
+    information_line_theta_rad: float = param(
+        "[rad] shaft-line angle std of the reference", 1e-9, 1.0
+    )
+    information_outline_px: float = param(
+        "[px] jaw-outline point std of the reference", 1e-6, 100.0
+    )
     information_fraction: float = param(
-        "[-] corrections determined: bound below this share of converged_orientation", 0.0, 1.0
+        "[-] corrections determined: reference below this share of converged_orientation", 0.0, 1.0
     )
 
     @classmethod
@@ -106,6 +112,14 @@ def true_joints(cfg: BenchConfig, t: float) -> tuple[FloatArray, float]:
     q = c + a * np.sin(w * t + np.array(cfg.q_phase))
     jaw = cfg.jaw_center + cfg.jaw_amplitude * math.sin(2.0 * math.pi * t / cfg.jaw_period)
     return q, jaw
+
+
+def reading_errors(bench: BenchConfig, kin: PsmKinematics) -> FloatArray:
+    """Joint reading errors (n,) of the sequence: ``q_read = q_true - e`` [rad or m]."""
+    e = np.zeros(kin.n)
+    e[: kin.n_out] = bench.error_fraction * np.array(bench.e_max)
+    e[kin.n_out :] = bench.in_view_error
+    return e
 
 
 def settle_time(t: FloatArray, ok: npt.NDArray[np.bool_], start: float, hold: float) -> float:
@@ -168,9 +182,7 @@ def simulate(
     renderer = StereoRenderer(kin, cam, rcfg)
     rng_render = np.random.default_rng(bench.seed)
     tracker = LumpedErrorTracker(kin, cam, tcfg, T_c_bminus, np.random.default_rng(bench.seed + 1))
-    e = np.zeros(kin.n)
-    e[: kin.n_out] = bench.error_fraction * np.array(bench.e_max)
-    e[kin.n_out :] = bench.in_view_error
+    e = reading_errors(bench, kin)
     n_frames = round(bench.duration * bench.rate)
     t_overlay = min(bench.overlay_time, (n_frames - 1) / bench.rate)  # a short run: its last frame
     rows = []
@@ -327,7 +339,7 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
     """
     conv: list[float | None] = []
     conv_pos: list[float | None] = []
-    bound_at_target: list[float] = []
+    reference_at_target: list[float] = []
     determined: list[float | None] = []
     for i, start in enumerate(bench.startup_starts):
         run_cfg = dataclasses.replace(
@@ -345,7 +357,7 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
             out.append(None if math.isnan(c) else c)
         t_b, rms, _ = startup_information(run_cfg, tcfg)
         k = min(int(np.searchsorted(t_b, bench.startup_target)), len(t_b) - 1)
-        bound_at_target.append(math.degrees(float(rms[k])))
+        reference_at_target.append(math.degrees(float(rms[k])))
         below = np.flatnonzero(rms < bench.information_fraction * bench.converged_orientation)
         determined.append(float(t_b[below[0]]) if below.size else None)
     known = np.array([c for c in conv if c is not None])
@@ -362,7 +374,7 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
         "median_s": median if median is not None and math.isfinite(median) else None,
         "not_converged": sum(c is None for c in conv),
         "information_reference": {
-            "orientation_rms_at_target_deg": bound_at_target,
+            "orientation_rms_at_target_deg": reference_at_target,
             "corrections_determined_after_s": determined,
             "criterion": (
                 "RMS tip-orientation error of the MAP in-view corrections from the features "
@@ -391,9 +403,7 @@ def startup_information(
         bench.information_line_theta_rad,
         bench.information_outline_px,
     )
-    e = np.zeros(kin.n)
-    e[: kin.n_out] = bench.error_fraction * np.array(bench.e_max)
-    e[kin.n_out :] = bench.in_view_error
+    e = reading_errors(bench, kin)
     c = np.concatenate((e[kin.n_out :], [bench.jaw_error]))
     frames = []
     for k in range(round(bench.duration * bench.rate)):

@@ -11,7 +11,12 @@ from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import inverse
 from rcm_control.lumped_error import lumped_transform
-from rcm_control.tracking.bench import BenchConfig, startup_information, true_joints
+from rcm_control.tracking.bench import (
+    BenchConfig,
+    reading_errors,
+    startup_information,
+    true_joints,
+)
 from rcm_control.tracking.config import TrackerConfig
 from rcm_control.tracking.observability import CorrectionInformation, FeatureNoise
 from rcm_control.tracking.render import StereoRenderer
@@ -33,9 +38,7 @@ def world():
     tracker = LumpedErrorTracker(
         kin, cam, TrackerConfig.from_yaml(), T_c_bminus, np.random.default_rng(0)
     )
-    e = np.zeros(kin.n)
-    e[: kin.n_out] = bench.error_fraction * np.array(bench.e_max)
-    e[kin.n_out :] = bench.in_view_error
+    e = reading_errors(bench, kin)
     return kin, cam, T_c_b, T_c_bminus, bench, tracker, StereoRenderer(kin, cam), e
 
 
