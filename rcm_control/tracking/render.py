@@ -111,6 +111,26 @@ class _Cylinder:
     markers: list[int]  # indices of the markers painted on this part
 
 
+@dataclass(frozen=True)
+class _Surfaces:
+    """Visible surfaces of K parts in E eyes with S shading strips (:meth:`StereoRenderer._surfaces`)."""
+
+    drawn: npt.NDArray[np.bool_]  # (E, K) the part is drawn in the eye
+    outline: npt.NDArray[np.float32]  # (E, K, 2(S+1), 2) [px] corners of the strips, both rings
+    quads: npt.NDArray[np.int32]  # (E, K, S, 4, 2) [px / 2**_SHIFT] strip corners for cv2
+    colours: list[Any]  # [E][K][S] BGR of each strip (lists of 3 floats, for cv2)
+
+
+@dataclass(frozen=True)
+class _Disc:
+    """A marker's ellipse for ``cv2.ellipse`` (centre and axes in 1/2**_SHIFT px)."""
+
+    centre: tuple[int, int]
+    axes: tuple[int, int]
+    angle: float  # [deg] of the first axis (the short one)
+    bgr: tuple[float, float, float]
+
+
 class _EdgeBand:
     """Pixels near the outline of a convex polygon, with their area coverage.
 
@@ -273,12 +293,15 @@ class StereoRenderer:
             (rng.uniform((0, 0), (self.cam.width, self.cam.height)), rng.uniform(*_OCCLUDER_SCALE))
             for _ in range(cfg.occluder_count)
         ]
+        offsets = (0.0, self.cam.baseline)
+        eyes = np.array([[x, 0.0, 0.0] for x in offsets])
+        surfaces = self._surfaces(parts, eyes, gain) if parts else None
         out = []
-        for e, (offset, bg) in enumerate(
-            zip((0.0, self.cam.baseline), self._backgrounds, strict=True)
-        ):
+        for e, (offset, bg) in enumerate(zip(offsets, self._backgrounds, strict=True)):
             img = cv2.convertScaleAbs(bg, alpha=gain)
-            self._draw_tool(img, parts, P_m, n_m, hidden[e], offset, jitter[e], gain)
+            if surfaces is not None:
+                discs = self._discs(P_m, n_m, hidden[e], offset, jitter[e], gain)
+                self._draw_tool(img, parts, surfaces, discs, e, offset)
             for centre, scale in occluders:
                 c = (
                     centre - np.array([self.cam.fx * offset / cfg.background_depth, 0.0])
@@ -365,74 +388,155 @@ class StereoRenderer:
         return (cosv > self.cfg.marker_min_cos) & (P_m[:, 2] > self.cfg.near_clip) & ~hidden
 
     # ------------------------------------------------------------------ drawing
-    def _draw_tool(
+    def _surfaces(self, parts: list[_Cylinder], eyes: FloatArray, gain: float) -> _Surfaces:
+        """The visible surfaces of the K parts seen from the E eyes (E, 3), in one batch.
+
+        Per part and eye the same arithmetic as a part on its own (the pixels do not depend on
+        the batch): the axis clipped at the near plane, the contour angles ``phi0`` (module
+        docstring), the strip corners on both end rings projected, and the headlight shading
+        of the strip centres.
+        """
+        cfg, S = self.cfg, self.cfg.shading_strips
+        near, amb = cfg.near_clip, cfg.ambient
+        radius = np.array([c.radius for c in parts])  # (K,)
+        p0 = np.array([c.p0 for c in parts])[None] - eyes[:, None]  # (E, K, 3) eye frames
+        p1 = np.array([c.p1 for c in parts])[None] - eyes[:, None]
+        behind0, behind1 = p0[..., 2] < near, p1[..., 2] < near
+        drawn = ~(behind0 & behind1)
+        for e, k in zip(*np.nonzero(drawn & (behind0 | behind1)), strict=True):
+            a, b = p0[e, k], p1[e, k]  # clip the axis at the near plane
+            s = (near - a[2]) / (b[2] - a[2])
+            (p0 if behind0[e, k] else p1)[e, k] = a + s * (b - a)
+        with np.errstate(divide="ignore", invalid="ignore"):  # parts not drawn give NaN
+            length = _distances(p1 - p0)
+            d = (p1 - p0) / length[..., None]
+            perp = p0 - np.vecdot(p0, d)[..., None] * d
+            dist = _distances(perp)
+            drawn &= ~(length <= 0.0) & ~(dist <= radius)  # not looking down the axis
+            u = perp / dist[..., None]
+            v = np.cross(d, u)
+            # acos of the math module (numpy's may differ in the last bit); a part not drawn
+            # gets a dummy 0 (equal start and stop would change linspace's arithmetic)
+            cos_phi0 = (-radius / dist).tolist()
+            phi0 = np.array(
+                [
+                    [math.acos(c) if ok else 0.0 for c, ok in zip(row, ok_row, strict=True)]
+                    for row, ok_row in zip(cos_phi0, drawn.tolist(), strict=True)
+                ]
+            )
+            phis = np.linspace(phi0, 2.0 * math.pi - phi0, S + 1, axis=-1)  # (E, K, S+1)
+            normals = (
+                np.cos(phis)[..., None] * u[..., None, :]
+                + np.sin(phis)[..., None] * v[..., None, :]
+            )  # (E, K, S+1, 3)
+            r = radius[:, None, None]
+            rings = self.cam.project_eye(
+                np.stack((p0[..., None, :] + r * normals, p1[..., None, :] + r * normals), axis=2)
+            )  # (E, K, 2, S+1, 2) [px]
+            drawn &= np.isfinite(rings).all(axis=(2, 3, 4))
+            nm = 0.5 * (normals[..., :-1, :] + normals[..., 1:, :])  # (E, K, S, 3) strip centres
+            mid = 0.5 * (p0 + p1)[..., None, :] + r * nm
+            lam = np.maximum(
+                0.0,
+                -np.einsum("...i,...i->...", nm, mid)
+                / (np.linalg.norm(nm, axis=-1) * np.linalg.norm(mid, axis=-1)),
+            )
+            bgr = np.array([c.bgr for c in parts]) * gain  # (K, 3)
+            colours = np.clip(bgr[:, None] * (amb + (1.0 - amb) * lam)[..., None], 0, 255)
+            ring0, ring1 = rings[:, :, 0], rings[:, :, 1]
+            quads = np.stack(
+                (ring0[..., :-1, :], ring0[..., 1:, :], ring1[..., 1:, :], ring1[..., :-1, :]),
+                axis=-2,
+            )  # (E, K, S, 4, 2)
+            quads = (quads * _SCALE).astype(np.int32)
+        outline = rings.reshape(*rings.shape[:2], -1, 2).astype(np.float32)
+        return _Surfaces(drawn, outline, quads, colours.tolist())
+
+    def _discs(
         self,
-        img: Image,
-        parts: list[_Cylinder],
         P_m: FloatArray,
         n_m: FloatArray,
         hidden: FloatArray,
         offset: float,
         jitter: FloatArray,
         gain: float,
+    ) -> list[_Disc | None]:
+        """The ellipse of each of the M markers in the eye at ``[offset, 0, 0]`` (None: not drawn).
+
+        Args:
+            P_m: (M, 3) marker centres [m] in the left camera frame.
+            n_m: (M, 3) their unit outward normals.
+            hidden: (M,) markers hidden by a part of the tool in this eye.
+            offset: the eye's x in the left camera frame [m].
+            jitter: (M, 2) shift of each marker [px].
+            gain: the frame's light gain.
+        """
+        cam, cfg = self.cam, self.cfg
+        vis = self._marker_visible(P_m, n_m, hidden, offset).tolist()
+        if not any(vis):
+            return [None] * len(vis)
+        with np.errstate(divide="ignore", invalid="ignore"):  # markers not drawn may give NaN
+            P = P_m - np.array([offset, 0.0, 0.0])  # (M, 3) eye frame
+            uv = (cam.project_eye(P) + jitter).tolist()
+            Z = P[:, 2]
+            r_px = (cfg.marker_radius * cam.fx / Z).tolist()
+            cosv = np.vecdot(n_m, -P / _distances(P)[:, None]).tolist()
+            # the disc's normal projected into the image gives the direction of its short axis
+            n_img = n_m[:, :2] - n_m[:, 2:] * P[:, :2] / Z[:, None]
+            tilted = (np.vecdot(n_img, n_img) > 0.0).tolist()
+            n_img = n_img.tolist()
+        discs: list[_Disc | None] = []
+        for i, shown in enumerate(vis):
+            if not shown:
+                discs.append(None)
+                continue
+            angle = math.degrees(math.atan2(n_img[i][1], n_img[i][0])) if tilted[i] else 0.0
+            shade = _MARKER_SHADE[0] + _MARKER_SHADE[1] * cosv[i]
+            colour = tuple(float(x) * gain * shade for x in cfg.marker_bgr)
+            centre = (round(uv[i][0] * _SCALE), round(uv[i][1] * _SCALE))
+            axes = (max(1, round(r_px[i] * cosv[i] * _SCALE)), max(1, round(r_px[i] * _SCALE)))
+            discs.append(_Disc(centre, axes, angle, colour))
+        return discs
+
+    def _draw_tool(
+        self,
+        img: Image,
+        parts: list[_Cylinder],
+        surfaces: _Surfaces,
+        discs: list[_Disc | None],
+        eye: int,
+        offset: float,
     ) -> None:
-        if not parts:
-            return
-        eye = np.array([offset, 0.0, 0.0])
-        vis = self._marker_visible(P_m, n_m, hidden, offset)
-        order = sorted(
-            parts, key=lambda c: -float(np.linalg.norm(0.5 * (c.p0 + c.p1) - eye))
-        )  # far to near
-        for c in order:
-            self._draw_cylinder(img, c.p0 - eye, c.p1 - eye, c.radius, c.bgr * gain)
-            for i in c.markers:
-                if vis[i]:
-                    self._draw_marker(img, P_m[i] - eye, n_m[i], offset, jitter[i], gain)
+        """Draw the parts (far to near) and their drawn markers into the image of one eye."""
+        mids = 0.5 * (np.array([c.p0 for c in parts]) + np.array([c.p1 for c in parts]))
+        dist = _distances(mids - np.array([offset, 0.0, 0.0])).tolist()
+        for k in sorted(range(len(parts)), key=lambda k: -dist[k]):  # far to near
+            if surfaces.drawn[eye, k]:
+                self._draw_cylinder(
+                    img, surfaces.outline[eye, k], surfaces.quads[eye, k], surfaces.colours[eye][k]
+                )
+            for i in parts[k].markers:
+                disc = discs[i]
+                if disc is not None:
+                    cv2.ellipse(
+                        img,
+                        disc.centre,
+                        disc.axes,
+                        disc.angle,
+                        0,
+                        360,
+                        disc.bgr,
+                        -1,
+                        cv2.LINE_AA,
+                        _SHIFT,
+                    )
 
-    def _project(self, P: FloatArray) -> FloatArray:
-        """Pixels of points already in the eye's frame."""
-        return self.cam.project_eye(P)
-
+    @staticmethod
     def _draw_cylinder(
-        self, img: Image, p0: FloatArray, p1: FloatArray, radius: float, bgr: FloatArray
+        img: Image, outline: FloatArray, quads: npt.NDArray[np.int32], colours: list[list[float]]
     ) -> None:
-        near = self.cfg.near_clip
-        if p0[2] < near and p1[2] < near:
-            return
-        if p0[2] < near or p1[2] < near:  # clip the axis at the near plane
-            s = (near - p0[2]) / (p1[2] - p0[2])
-            clipped = p0 + s * (p1 - p0)
-            p0, p1 = (clipped, p1) if p0[2] < near else (p0, clipped)
-        length = np.linalg.norm(p1 - p0)
-        if length <= 0.0:
-            return
-        d = (p1 - p0) / length
-        perp = p0 - (p0 @ d) * d
-        dist = np.linalg.norm(perp)
-        if dist <= radius:  # looking down the axis: skip
-            return
-        u = perp / dist
-        v = np.cross(d, u)
-        phi0 = math.acos(-radius / dist)
-        phis = np.linspace(phi0, 2.0 * math.pi - phi0, self.cfg.shading_strips + 1)
-        normals = np.cos(phis)[:, None] * u + np.sin(phis)[:, None] * v  # (S+1, 3)
-        ring0 = self._project(p0 + radius * normals)
-        ring1 = self._project(p1 + radius * normals)
-        if not (np.isfinite(ring0).all() and np.isfinite(ring1).all()):
-            return
-        amb = self.cfg.ambient
-        nm = 0.5 * (normals[:-1] + normals[1:])
-        mid = 0.5 * (p0 + p1) + radius * nm
-        lam = np.maximum(
-            0.0,
-            -np.einsum("si,si->s", nm, mid)
-            / (np.linalg.norm(nm, axis=1) * np.linalg.norm(mid, axis=1)),
-        )
-        colours = np.clip(bgr[None] * (amb + (1.0 - amb) * lam)[:, None], 0, 255).tolist()
-        quads = (np.stack((ring0[:-1], ring0[1:], ring1[1:], ring1[:-1]), axis=1) * _SCALE).astype(
-            np.int32
-        )
-        hull = cv2.convexHull(np.concatenate((ring0, ring1)).astype(np.float32))[:, 0]
+        """Fill one part: the hull of its ``outline`` (2(S+1), 2) [px], then the S strips."""
+        hull = cv2.convexHull(outline)[:, 0]
         edge = _EdgeBand(img.shape[:2], hull.astype(np.float64))
         saved = edge.pixels(img)
         # the hull first (the end cap a strip union may leave open), then the shaded strips;
@@ -444,29 +548,13 @@ class StereoRenderer:
             cv2.fillConvexPoly(img, quad, colour, cv2.LINE_8, _SHIFT)
         edge.blend(img, saved)
 
-    def _draw_marker(
-        self,
-        img: Image,
-        P: FloatArray,
-        normal: FloatArray,
-        offset: float,
-        jitter: FloatArray,
-        gain: float,
-    ) -> None:
-        cam, cfg = self.cam, self.cfg
-        uv = self._project(P[None])[0] + jitter
-        Z = float(P[2])
-        r_px = cfg.marker_radius * cam.fx / Z
-        view = -P / np.linalg.norm(P)
-        cosv = float(normal @ view)
-        # the disc's normal projected into the image gives the direction of its short axis
-        n_img = normal[:2] - normal[2] * P[:2] / Z
-        angle = math.degrees(math.atan2(n_img[1], n_img[0])) if np.linalg.norm(n_img) > 0 else 0.0
-        shade = _MARKER_SHADE[0] + _MARKER_SHADE[1] * cosv
-        colour = tuple(float(x) * gain * shade for x in cfg.marker_bgr)
-        centre = tuple(round(float(x) * _SCALE) for x in uv)
-        axes = (max(1, round(r_px * cosv * _SCALE)), max(1, round(r_px * _SCALE)))
-        cv2.ellipse(img, centre, axes, angle, 0, 360, colour, -1, cv2.LINE_AA, _SHIFT)
+
+def _distances(x: FloatArray) -> FloatArray:
+    """Euclidean norms (...) of vectors (..., 3), each equal to ``np.linalg.norm`` of the vector.
+
+    (``np.linalg.norm(x, axis=-1)`` sums the squares differently and may differ in the last bit.)
+    """
+    return np.sqrt(np.vecdot(x, x))
 
 
 def draw_overlay(
