@@ -112,13 +112,13 @@ class _Cylinder:
 
 
 @dataclass(frozen=True)
-class _Surfaces:
-    """Visible surfaces of K parts in E eyes with S shading strips (:meth:`StereoRenderer._surfaces`)."""
+class _Surface:
+    """One part's visible surface in one eye, ready to fill (S shading strips)."""
 
-    drawn: npt.NDArray[np.bool_]  # (E, K) the part is drawn in the eye
-    outline: npt.NDArray[np.float32]  # (E, K, 2(S+1), 2) [px] corners of the strips, both rings
-    quads: npt.NDArray[np.int32]  # (E, K, S, 4, 2) [px / 2**_SHIFT] strip corners for cv2
-    colours: list[Any]  # [E][K][S] BGR of each strip (lists of 3 floats, for cv2)
+    hull: npt.NDArray[np.int32]  # (N, 2) [1/2**_SHIFT px] convex outline
+    band: _EdgeBand  # pixels along the outline
+    quads: npt.NDArray[np.int32]  # (S, 4, 2) [1/2**_SHIFT px] strip corners
+    colours: list[list[float]]  # (S, 3) BGR of each strip
 
 
 @dataclass(frozen=True)
@@ -138,41 +138,83 @@ class _EdgeBand:
     centre to the polygon's boundary (positive inside; the nearest edge's line), so a drawn
     outline crosses 50 % intensity on the polygon's edges: no widening, whatever OpenCV's fill
     covers. Pixels of the band farther out or in than ``_BAND_PX`` keep their fill.
+
+    Args:
+        flat: (P,) flat pixel indices of the band.
+        coverage: (P, 1) their coverage.
     """
 
-    def __init__(self, shape: tuple[int, int], hull: FloatArray) -> None:
+    def __init__(self, flat: npt.NDArray[np.intp], coverage: FloatArray) -> None:
+        self.flat, self.coverage = flat, coverage
+
+    @classmethod
+    def of_hulls(cls, shape: tuple[int, int], hulls: list[FloatArray]) -> list[_EdgeBand]:
+        """The bands of convex polygons (N_i, 2) [px] in an image of ``shape`` (H, W).
+
+        The per-vertex and per-edge steps run on all polygons at once, the per-pixel ones per
+        polygon; each band is the same as that of its polygon on its own.
+        """
         H, W = shape
-        self.flat = np.zeros(0, np.intp)  # flat pixel indices of the band
-        self.coverage = np.zeros((0, 1))
-        if len(hull) < 3:
-            return
-        x0 = max(0, math.floor(hull[:, 0].min()) - _BAND_PX)
-        y0 = max(0, math.floor(hull[:, 1].min()) - _BAND_PX)
-        x1 = min(W, math.ceil(hull[:, 0].max()) + _BAND_PX + 1)
-        y1 = min(H, math.ceil(hull[:, 1].max()) + _BAND_PX + 1)
-        if x1 <= x0 or y1 <= y0:
-            return
-        band = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        local = ((hull - (x0, y0)) * _SCALE).astype(np.int32)
-        cv2.polylines(band, [local], True, 255, 2 * _BAND_PX + 1, cv2.LINE_8, _SHIFT)
-        found = cv2.findNonZero(band)
-        if found is None:
-            return
-        xy = found.reshape(-1, 2) + np.array([x0, y0], np.int32)
-        d = np.concatenate((hull[1:], hull[:1])) - hull
+        bands = [cls(np.zeros(0, np.intp), np.zeros((0, 1))) for _ in hulls]
+        todo = [i for i, h in enumerate(hulls) if len(h) >= 3]
+        if not todo:
+            return bands
+        sizes = np.array([len(hulls[i]) for i in todo])
+        first = np.cumsum(sizes) - sizes  # (T,) index of each polygon's first vertex
+        pts = np.concatenate([hulls[i] for i in todo], dtype=np.float64)  # (N, 2)
+        # (T, 2) pixel box of each band, clipped to the image (an empty box stays empty)
+        lo = np.floor(np.minimum.reduceat(pts, first)) - _BAND_PX
+        hi = np.ceil(np.maximum.reduceat(pts, first)) + _BAND_PX + 1
+        lo, hi = (np.clip(x, 0, (W, H)).astype(np.int32) for x in (lo, hi))
+        local = ((pts - np.repeat(lo, sizes, axis=0)) * _SCALE).astype(np.int32)
+        nxt = np.arange(1, len(pts) + 1)
+        nxt[first + sizes - 1] = first  # the next vertex round each polygon
+        d = pts[nxt] - pts
         length = np.hypot(d[:, 0], d[:, 1])
         keep = length > _MIN_EDGE_PX
-        if np.count_nonzero(keep) < 3:
-            return
-        a = hull[keep]
-        normal = np.stack((-d[keep, 1], d[keep, 0])) / length[keep]  # (2, K)
-        # a convex hull runs one way round: one edge tells which side is inside
-        if (hull.mean(axis=0) - a[0]) @ normal[:, 0] < 0.0:
-            normal = -normal
-        # (K, P): the min runs along the long axis (a min across a short last axis is slow)
-        sd = (normal.T @ xy.T - np.einsum("ki,ik->k", a, normal)[:, None]).min(axis=0)
-        self.flat = xy[:, 1].astype(np.intp) * W + xy[:, 0]
-        self.coverage = np.clip(0.5 + sd, 0.0, 1.0)[:, None]
+        n_keep = np.add.reduceat(keep, first)
+        a = pts[keep]  # (Nk, 2) starts of the kept edges
+        normal = np.stack((-d[keep, 1], d[keep, 0])) / length[keep]  # (2, Nk)
+        k_first = np.cumsum(n_keep) - n_keep
+        ok = n_keep >= 3
+        # a convex polygon runs one way round: one edge tells which side is inside
+        centre = np.add.reduceat(pts, first) / sizes[:, None]
+        k0 = k_first[ok]
+        side = np.vecdot(centre[ok] - a[k0], normal[:, k0].T)
+        flip = np.zeros(len(todo), bool)
+        flip[ok] = side < 0.0
+        normal *= np.where(np.repeat(flip, n_keep), -1.0, 1.0)
+        offset = np.einsum("ki,ik->k", a, normal)  # (Nk,) of each edge line
+        xys, sds = [], []
+        done = []
+        for t, i in enumerate(todo):
+            (x0, y0), (x1, y1) = lo[t].tolist(), hi[t].tolist()
+            if not ok[t] or x1 <= x0 or y1 <= y0:
+                continue
+            band = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            s = first[t]
+            poly = local[s : s + sizes[t]]
+            cv2.polylines(band, [poly], True, 255, 2 * _BAND_PX + 1, cv2.LINE_8, _SHIFT)
+            found = cv2.findNonZero(band)
+            if found is None:
+                continue
+            xy = found.reshape(-1, 2) + lo[t]
+            ks = slice(k_first[t], k_first[t] + n_keep[t])
+            # (K, P): the min runs along the long axis (a min across a short last axis is slow)
+            sd = np.ascontiguousarray(normal[:, ks]).T @ xy.T
+            sd -= offset[ks, None]
+            xys.append(xy)
+            sds.append(sd.min(axis=0))
+            done.append(i)
+        if not done:
+            return bands
+        xy = np.concatenate(xys)
+        flat = xy[:, 1].astype(np.intp) * W + xy[:, 0]
+        coverage = np.clip(0.5 + np.concatenate(sds), 0.0, 1.0)[:, None]
+        cuts = np.cumsum([len(x) for x in xys[:-1]])
+        for i, f, c in zip(done, np.split(flat, cuts), np.split(coverage, cuts), strict=True):
+            bands[i] = cls(f, c)
+        return bands
 
     def pixels(self, img: Image) -> Image:
         """The band's pixels (P, 3) of ``img`` (a copy)."""
@@ -301,7 +343,7 @@ class StereoRenderer:
             img = cv2.convertScaleAbs(bg, alpha=gain)
             if surfaces is not None:
                 discs = self._discs(P_m, n_m, hidden[e], offset, jitter[e], gain)
-                self._draw_tool(img, parts, surfaces, discs, e, offset)
+                self._draw_tool(img, parts, surfaces[e], discs, offset)
             for centre, scale in occluders:
                 c = (
                     centre - np.array([self.cam.fx * offset / cfg.background_depth, 0.0])
@@ -388,8 +430,10 @@ class StereoRenderer:
         return (cosv > self.cfg.marker_min_cos) & (P_m[:, 2] > self.cfg.near_clip) & ~hidden
 
     # ------------------------------------------------------------------ drawing
-    def _surfaces(self, parts: list[_Cylinder], eyes: FloatArray, gain: float) -> _Surfaces:
-        """The visible surfaces of the K parts seen from the E eyes (E, 3), in one batch.
+    def _surfaces(
+        self, parts: list[_Cylinder], eyes: FloatArray, gain: float
+    ) -> list[list[_Surface | None]]:
+        """The visible surfaces ``[eye][part]`` of the K parts seen from the E eyes (E, 3).
 
         Per part and eye the same arithmetic as a part on its own (the pixels do not depend on
         the batch): the axis clipped at the near plane, the contour angles ``phi0`` (module
@@ -450,7 +494,16 @@ class StereoRenderer:
             )  # (E, K, S, 4, 2)
             quads = (quads * _SCALE).astype(np.int32)
         outline = rings.reshape(*rings.shape[:2], -1, 2).astype(np.float32)
-        return _Surfaces(drawn, outline, quads, colours.tolist())
+        pairs = list(zip(*np.nonzero(drawn), strict=True))
+        hulls = [cv2.convexHull(outline[e, k])[:, 0] for e, k in pairs]
+        bands = _EdgeBand.of_hulls((self.cam.height, self.cam.width), hulls)
+        cuts = np.cumsum([len(h) for h in hulls[:-1]], dtype=np.intp)
+        fills = np.split((np.concatenate(hulls) * _SCALE).astype(np.int32), cuts) if hulls else []
+        bgr_strips = colours.tolist()
+        surfaces: list[list[_Surface | None]] = [[None] * len(parts) for _ in eyes]
+        for (e, k), fill, band in zip(pairs, fills, bands, strict=True):
+            surfaces[e][k] = _Surface(fill, band, quads[e, k], bgr_strips[e][k])
+        return surfaces
 
     def _discs(
         self,
@@ -502,19 +555,17 @@ class StereoRenderer:
         self,
         img: Image,
         parts: list[_Cylinder],
-        surfaces: _Surfaces,
+        surfaces: list[_Surface | None],
         discs: list[_Disc | None],
-        eye: int,
         offset: float,
     ) -> None:
         """Draw the parts (far to near) and their drawn markers into the image of one eye."""
         mids = 0.5 * (np.array([c.p0 for c in parts]) + np.array([c.p1 for c in parts]))
         dist = _distances(mids - np.array([offset, 0.0, 0.0])).tolist()
         for k in sorted(range(len(parts)), key=lambda k: -dist[k]):  # far to near
-            if surfaces.drawn[eye, k]:
-                self._draw_cylinder(
-                    img, surfaces.outline[eye, k], surfaces.quads[eye, k], surfaces.colours[eye][k]
-                )
+            surface = surfaces[k]
+            if surface is not None:
+                self._draw_cylinder(img, surface)
             for i in parts[k].markers:
                 disc = discs[i]
                 if disc is not None:
@@ -532,21 +583,16 @@ class StereoRenderer:
                     )
 
     @staticmethod
-    def _draw_cylinder(
-        img: Image, outline: FloatArray, quads: npt.NDArray[np.int32], colours: list[list[float]]
-    ) -> None:
-        """Fill one part: the hull of its ``outline`` (2(S+1), 2) [px], then the S strips."""
-        hull = cv2.convexHull(outline)[:, 0]
-        edge = _EdgeBand(img.shape[:2], hull.astype(np.float64))
-        saved = edge.pixels(img)
+    def _draw_cylinder(img: Image, surface: _Surface) -> None:
+        """Fill one part: its hull, then the shaded strips, then blend the outline's band."""
+        colours = surface.colours
+        saved = surface.band.pixels(img)
         # the hull first (the end cap a strip union may leave open), then the shaded strips;
         # both cover every pixel they touch, so the edge band is blended back by coverage
-        cv2.fillConvexPoly(
-            img, (hull * _SCALE).astype(np.int32), colours[len(colours) // 2], cv2.LINE_8, _SHIFT
-        )
-        for quad, colour in zip(quads, colours, strict=True):
+        cv2.fillConvexPoly(img, surface.hull, colours[len(colours) // 2], cv2.LINE_8, _SHIFT)
+        for quad, colour in zip(surface.quads, colours, strict=True):
             cv2.fillConvexPoly(img, quad, colour, cv2.LINE_8, _SHIFT)
-        edge.blend(img, saved)
+        surface.band.blend(img, saved)
 
 
 def _distances(x: FloatArray) -> FloatArray:
