@@ -137,7 +137,8 @@ class _EdgeBand:
     The coverage of a pixel is ``clip(0.5 + sd, 0, 1)``, ``sd`` the signed distance [px] of its
     centre to the polygon's boundary (positive inside; the nearest edge's line), so a drawn
     outline crosses 50 % intensity on the polygon's edges: no widening, whatever OpenCV's fill
-    covers. Pixels of the band farther out or in than ``_BAND_PX`` keep their fill.
+    covers. Pixels of the band farther out or in than ``_BAND_PX`` keep their fill, and so do
+    those of full coverage (left out of the band: blending would not change them).
 
     Args:
         flat: (P,) flat pixel indices of the band.
@@ -155,7 +156,7 @@ class _EdgeBand:
         polygon; each band is the same as that of its polygon on its own.
         """
         H, W = shape
-        bands = [cls(np.zeros(0, np.intp), np.zeros((0, 1))) for _ in hulls]
+        bands = [cls(np.zeros(0, np.intp), np.zeros((0, 1)))] * len(hulls)  # empty ones shared
         todo = [i for i, h in enumerate(hulls) if len(h) >= 3]
         if not todo:
             return bands
@@ -165,7 +166,7 @@ class _EdgeBand:
         # (T, 2) pixel box of each band, clipped to the image (an empty box stays empty)
         lo = np.floor(np.minimum.reduceat(pts, first)) - _BAND_PX
         hi = np.ceil(np.maximum.reduceat(pts, first)) + _BAND_PX + 1
-        lo, hi = (np.clip(x, 0, (W, H)).astype(np.int32) for x in (lo, hi))
+        lo, hi = (np.minimum(np.maximum(x, 0), (W, H)).astype(np.int32) for x in (lo, hi))
         local = ((pts - np.repeat(lo, sizes, axis=0)) * _SCALE).astype(np.int32)
         nxt = np.arange(1, len(pts) + 1)
         nxt[first + sizes - 1] = first  # the next vertex round each polygon
@@ -210,10 +211,14 @@ class _EdgeBand:
             return bands
         xy = np.concatenate(xys)
         flat = xy[:, 1].astype(np.intp) * W + xy[:, 0]
-        coverage = np.clip(0.5 + np.concatenate(sds), 0.0, 1.0)[:, None]
-        cuts = np.cumsum([len(x) for x in xys[:-1]])
-        for i, f, c in zip(done, np.split(flat, cuts), np.split(coverage, cuts), strict=True):
-            bands[i] = cls(f, c)
+        coverage = np.clip(0.5 + np.concatenate(sds), 0.0, 1.0)
+        # a pixel of full coverage stays as filled: blending would give the same value
+        partial = coverage < 1.0
+        n_partial = np.add.reduceat(partial, np.cumsum([0] + [len(x) for x in xys[:-1]]))
+        flat, coverage = flat[partial], coverage[partial][:, None]
+        ends = np.cumsum(n_partial).tolist()
+        for i, start, end in zip(done, [0, *ends[:-1]], ends, strict=True):
+            bands[i] = cls(flat[start:end], coverage[start:end])
         return bands
 
     def pixels(self, img: Image) -> Image:
@@ -337,13 +342,15 @@ class StereoRenderer:
         ]
         offsets = (0.0, self.cam.baseline)
         eyes = np.array([[x, 0.0, 0.0] for x in offsets])
-        surfaces = self._surfaces(parts, eyes, gain) if parts else None
+        if parts:
+            order = self._far_to_near(parts, eyes)
+            surfaces = self._surfaces(parts, eyes, gain)
+            discs = self._discs(P_m, n_m, hidden, eyes, jitter, gain)
         out = []
         for e, (offset, bg) in enumerate(zip(offsets, self._backgrounds, strict=True)):
             img = cv2.convertScaleAbs(bg, alpha=gain)
-            if surfaces is not None:
-                discs = self._discs(P_m, n_m, hidden[e], offset, jitter[e], gain)
-                self._draw_tool(img, parts, surfaces[e], discs, offset)
+            if parts:
+                self._draw_tool(img, parts, order[e], surfaces[e], discs[e])
             for centre, scale in occluders:
                 c = (
                     centre - np.array([self.cam.fx * offset / cfg.background_depth, 0.0])
@@ -510,77 +517,81 @@ class StereoRenderer:
         P_m: FloatArray,
         n_m: FloatArray,
         hidden: FloatArray,
-        offset: float,
+        eyes: FloatArray,
         jitter: FloatArray,
         gain: float,
-    ) -> list[_Disc | None]:
-        """The ellipse of each of the M markers in the eye at ``[offset, 0, 0]`` (None: not drawn).
+    ) -> list[list[_Disc | None]]:
+        """The ellipses ``[eye][marker]`` of the M markers seen from the E eyes (None: not drawn).
 
         Args:
             P_m: (M, 3) marker centres [m] in the left camera frame.
             n_m: (M, 3) their unit outward normals.
-            hidden: (M,) markers hidden by a part of the tool in this eye.
-            offset: the eye's x in the left camera frame [m].
-            jitter: (M, 2) shift of each marker [px].
+            hidden: (E, M) markers hidden by a part of the tool in each eye.
+            eyes: (E, 3) eye positions [m] in the left camera frame (on its x axis).
+            jitter: (E, M, 2) shift of each marker [px].
             gain: the frame's light gain.
         """
         cam, cfg = self.cam, self.cfg
-        vis = self._marker_visible(P_m, n_m, hidden, offset).tolist()
-        if not any(vis):
-            return [None] * len(vis)
+        vis = [
+            self._marker_visible(P_m, n_m, h, x).tolist()
+            for h, x in zip(hidden, eyes[:, 0], strict=True)
+        ]
+        if not any(any(v) for v in vis):
+            return [[None] * len(v) for v in vis]
         with np.errstate(divide="ignore", invalid="ignore"):  # markers not drawn may give NaN
-            P = P_m - np.array([offset, 0.0, 0.0])  # (M, 3) eye frame
+            P = P_m[None] - eyes[:, None]  # (E, M, 3) eye frames
             uv = (cam.project_eye(P) + jitter).tolist()
-            Z = P[:, 2]
+            Z = P[..., 2]
             r_px = (cfg.marker_radius * cam.fx / Z).tolist()
-            cosv = np.vecdot(n_m, -P / _distances(P)[:, None]).tolist()
+            cosv = np.vecdot(n_m, -P / _distances(P)[..., None]).tolist()
             # the disc's normal projected into the image gives the direction of its short axis
-            n_img = n_m[:, :2] - n_m[:, 2:] * P[:, :2] / Z[:, None]
+            n_img = n_m[:, :2] - n_m[:, 2:] * P[..., :2] / Z[..., None]
             tilted = (np.vecdot(n_img, n_img) > 0.0).tolist()
             n_img = n_img.tolist()
-        discs: list[_Disc | None] = []
-        for i, shown in enumerate(vis):
-            if not shown:
-                discs.append(None)
-                continue
-            angle = math.degrees(math.atan2(n_img[i][1], n_img[i][0])) if tilted[i] else 0.0
-            shade = _MARKER_SHADE[0] + _MARKER_SHADE[1] * cosv[i]
-            colour = tuple(float(x) * gain * shade for x in cfg.marker_bgr)
-            centre = (round(uv[i][0] * _SCALE), round(uv[i][1] * _SCALE))
-            axes = (max(1, round(r_px[i] * cosv[i] * _SCALE)), max(1, round(r_px[i] * _SCALE)))
-            discs.append(_Disc(centre, axes, angle, colour))
+        discs: list[list[_Disc | None]] = [[None] * len(v) for v in vis]
+        for e, vis_e in enumerate(vis):
+            for i in (i for i, shown in enumerate(vis_e) if shown):
+                nx, ny = n_img[e][i]
+                angle = math.degrees(math.atan2(ny, nx)) if tilted[e][i] else 0.0
+                shade = _MARKER_SHADE[0] + _MARKER_SHADE[1] * cosv[e][i]
+                colour = tuple(float(x) * gain * shade for x in cfg.marker_bgr)
+                centre = (round(uv[e][i][0] * _SCALE), round(uv[e][i][1] * _SCALE))
+                r = r_px[e][i]
+                axes = (max(1, round(r * cosv[e][i] * _SCALE)), max(1, round(r * _SCALE)))
+                discs[e][i] = _Disc(centre, axes, angle, colour)
         return discs
+
+    @staticmethod
+    def _far_to_near(parts: list[_Cylinder], eyes: FloatArray) -> list[list[int]]:
+        """Drawing order ``[eye]`` of the parts: by decreasing distance of their axis centres."""
+        mids = 0.5 * (np.array([c.p0 for c in parts]) + np.array([c.p1 for c in parts]))
+        dist = (-_distances(mids[None] - eyes[:, None])).tolist()  # (E, K)
+        return [sorted(range(len(parts)), key=d.__getitem__) for d in dist]
 
     def _draw_tool(
         self,
         img: Image,
         parts: list[_Cylinder],
+        order: list[int],
         surfaces: list[_Surface | None],
         discs: list[_Disc | None],
-        offset: float,
     ) -> None:
-        """Draw the parts (far to near) and their drawn markers into the image of one eye."""
-        mids = 0.5 * (np.array([c.p0 for c in parts]) + np.array([c.p1 for c in parts]))
-        dist = _distances(mids - np.array([offset, 0.0, 0.0])).tolist()
-        for k in sorted(range(len(parts)), key=lambda k: -dist[k]):  # far to near
+        """Draw the parts in ``order`` and their drawn markers into the image of one eye."""
+        for k in order:
             surface = surfaces[k]
             if surface is not None:
                 self._draw_cylinder(img, surface)
-            for i in parts[k].markers:
-                disc = discs[i]
+            for disc in (discs[i] for i in parts[k].markers):
                 if disc is not None:
-                    cv2.ellipse(
-                        img,
-                        disc.centre,
-                        disc.axes,
-                        disc.angle,
-                        0,
-                        360,
-                        disc.bgr,
-                        -1,
-                        cv2.LINE_AA,
-                        _SHIFT,
-                    )
+                    self._draw_marker(img, disc)
+
+    @staticmethod
+    def _draw_marker(img: Image, disc: _Disc) -> None:
+        """Fill one marker's anti-aliased ellipse."""
+        full_turn = (0, 360)  # [deg] start and end angle of the ellipse arc
+        cv2.ellipse(
+            img, disc.centre, disc.axes, disc.angle, *full_turn, disc.bgr, -1, cv2.LINE_AA, _SHIFT
+        )
 
     @staticmethod
     def _draw_cylinder(img: Image, surface: _Surface) -> None:
