@@ -234,8 +234,12 @@ class _EdgeBand:
         if len(self.flat) == 0:
             return
         flat = img.reshape(-1, 3)
-        mixed = before + self.coverage * (flat[self.flat] - before.astype(np.float64))
-        flat[self.flat] = np.rint(mixed).astype(np.uint8)
+        mixed = np.subtract(
+            flat[self.flat], before, dtype=np.float64
+        )  # before + c (after - before)
+        mixed *= self.coverage
+        mixed += before
+        flat[self.flat] = np.rint(mixed, out=mixed)  # integers in [0, 255]: exact as uint8
 
 
 class StereoRenderer:
@@ -465,7 +469,7 @@ class StereoRenderer:
             dist = _distances(perp)
             drawn &= ~(length <= 0.0) & ~(dist <= radius)  # not looking down the axis
             u = perp / dist[..., None]
-            v = np.cross(d, u)
+            v = _cross(d, u)
             # acos of the math module (numpy's may differ in the last bit); a part not drawn
             # gets a dummy 0 (equal start and stop would change linspace's arithmetic)
             cos_phi0 = (-radius / dist).tolist()
@@ -475,7 +479,10 @@ class StereoRenderer:
                     for row, ok_row in zip(cos_phi0, drawn.tolist(), strict=True)
                 ]
             )
-            phis = np.linspace(phi0, 2.0 * math.pi - phi0, S + 1, axis=-1)  # (E, K, S+1)
+            # (E, K, S+1) from phi0 to 2 pi - phi0 with np.linspace's arithmetic
+            phi1 = 2.0 * math.pi - phi0
+            phis = np.arange(S + 1.0) * ((phi1 - phi0) / S)[..., None] + phi0[..., None]
+            phis[..., -1] = phi1
             normals = (
                 np.cos(phis)[..., None] * u[..., None, :]
                 + np.sin(phis)[..., None] * v[..., None, :]
@@ -489,11 +496,12 @@ class StereoRenderer:
             mid = 0.5 * (p0 + p1)[..., None, :] + r * nm
             lam = np.maximum(
                 0.0,
-                -np.einsum("...i,...i->...", nm, mid)
-                / (np.linalg.norm(nm, axis=-1) * np.linalg.norm(mid, axis=-1)),
+                -np.einsum("...i,...i->...", nm, mid) / (_norms(nm) * _norms(mid)),
             )
             bgr = np.array([c.bgr for c in parts]) * gain  # (K, 3)
-            colours = np.clip(bgr[:, None] * (amb + (1.0 - amb) * lam)[..., None], 0, 255)
+            colours = np.minimum(
+                np.maximum(bgr[:, None] * (amb + (1.0 - amb) * lam)[..., None], 0), 255
+            )
             ring0, ring1 = rings[:, :, 0], rings[:, :, 1]
             quads = np.stack(
                 (ring0[..., :-1, :], ring0[..., 1:, :], ring1[..., 1:, :], ring1[..., :-1, :]),
@@ -604,6 +612,17 @@ class StereoRenderer:
         for quad, colour in zip(surface.quads, colours, strict=True):
             cv2.fillConvexPoly(img, quad, colour, cv2.LINE_8, _SHIFT)
         surface.band.blend(img, saved)
+
+
+def _norms(x: FloatArray) -> FloatArray:
+    """Euclidean norms (...) of vectors (..., 3), as ``np.linalg.norm(x, axis=-1)`` has them."""
+    return np.sqrt(np.add.reduce(x * x, axis=-1))
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross products (..., 3) of vectors (..., 3), as ``np.cross`` computes them."""
+    i, j = [1, 2, 0], [2, 0, 1]
+    return a[..., i] * b[..., j] - a[..., j] * b[..., i]
 
 
 def _distances(x: FloatArray) -> FloatArray:
