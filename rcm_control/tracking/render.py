@@ -429,7 +429,7 @@ class StereoRenderer:
         for j, (j0, j1, rj) in zip((n + 1, n + 2), rest, strict=True):
             parts.append(_Cylinder(j0[0], j1[0], rj, metal, on(j)))
         eyes = np.array([[0.0, 0.0, 0.0], [self.cam.baseline, 0.0, 0.0]])
-        hidden = model.hidden(pts, T_c_nb, frames, eyes)[:, 0]
+        hidden = model.hidden(pts, T_c_nb, frames, eyes, parts=cyl)[:, 0]
         return parts, P_m, n_m, hidden
 
     def _marker_visible(
