@@ -141,8 +141,8 @@ class _EdgeBand:
     those of full coverage (left out of the band: blending would not change them).
 
     Args:
-        flat: (P,) flat pixel indices of the band.
-        coverage: (P, 1) their coverage.
+        flat: (3P,) indices of the band's pixel channels in a flat (H, W, 3) image.
+        coverage: (3P,) their coverage.
     """
 
     def __init__(self, flat: npt.NDArray[np.intp], coverage: FloatArray) -> None:
@@ -156,7 +156,7 @@ class _EdgeBand:
         polygon; each band is the same as that of its polygon on its own.
         """
         H, W = shape
-        bands = [cls(np.zeros(0, np.intp), np.zeros((0, 1)))] * len(hulls)  # empty ones shared
+        bands = [cls(np.zeros(0, np.intp), np.zeros(0))] * len(hulls)  # empty ones shared
         todo = [i for i, h in enumerate(hulls) if len(h) >= 3]
         if not todo:
             return bands
@@ -215,15 +215,18 @@ class _EdgeBand:
         # a pixel of full coverage stays as filled: blending would give the same value
         partial = coverage < 1.0
         n_partial = np.add.reduceat(partial, np.cumsum([0] + [len(x) for x in xys[:-1]]))
-        flat, coverage = flat[partial], coverage[partial][:, None]
-        ends = np.cumsum(n_partial).tolist()
+        flat, coverage = flat[partial], coverage[partial]
+        # per channel: one-dimensional gathers and scatters are the fast ones
+        flat = (3 * flat[:, None] + np.arange(3)).ravel()
+        coverage = np.repeat(coverage, 3)
+        ends = (3 * np.cumsum(n_partial)).tolist()
         for i, start, end in zip(done, [0, *ends[:-1]], ends, strict=True):
             bands[i] = cls(flat[start:end], coverage[start:end])
         return bands
 
     def pixels(self, img: Image) -> Image:
-        """The band's pixels (P, 3) of ``img`` (a copy)."""
-        return img.reshape(-1, 3)[self.flat]
+        """The band's pixel channels (3P,) of the (H, W, 3) ``img`` (a copy)."""
+        return img.reshape(-1)[self.flat]
 
     def blend(self, img: Image, before: Image) -> None:
         """Mix the band of the drawn ``img`` with its pixels ``before`` drawing, by coverage.
@@ -233,10 +236,9 @@ class _EdgeBand:
         """
         if len(self.flat) == 0:
             return
-        flat = img.reshape(-1, 3)
-        mixed = np.subtract(
-            flat[self.flat], before, dtype=np.float64
-        )  # before + c (after - before)
+        flat = img.reshape(-1)
+        # before + c (after - before)
+        mixed = np.subtract(flat[self.flat], before, dtype=np.float64)
         mixed *= self.coverage
         mixed += before
         flat[self.flat] = np.rint(mixed, out=mixed)  # integers in [0, 255]: exact as uint8
