@@ -160,7 +160,7 @@ class _EdgeBand:
         todo = [i for i, h in enumerate(hulls) if len(h) >= 3]
         if not todo:
             return bands
-        sizes = np.array([len(hulls[i]) for i in todo])
+        sizes = [len(hulls[i]) for i in todo]
         first = np.cumsum(sizes) - sizes  # (T,) index of each polygon's first vertex
         pts = np.concatenate([hulls[i] for i in todo], dtype=np.float64)  # (N, 2)
         # (T, 2) pixel box of each band, clipped to the image (an empty box stays empty)
@@ -177,30 +177,31 @@ class _EdgeBand:
         a = pts[keep]  # (Nk, 2) starts of the kept edges
         normal = np.stack((-d[keep, 1], d[keep, 0])) / length[keep]  # (2, Nk)
         k_first = np.cumsum(n_keep) - n_keep
-        ok = n_keep >= 3
+        valid = n_keep >= 3
         # a convex polygon runs one way round: one edge tells which side is inside
-        centre = np.add.reduceat(pts, first) / sizes[:, None]
-        k0 = k_first[ok]
-        side = np.vecdot(centre[ok] - a[k0], normal[:, k0].T)
+        centre = np.add.reduceat(pts, first) / np.array(sizes)[:, None]
+        k0 = k_first[valid]
+        side = np.vecdot(centre[valid] - a[k0], normal[:, k0].T)
         flip = np.zeros(len(todo), bool)
-        flip[ok] = side < 0.0
+        flip[valid] = side < 0.0
         normal *= np.where(np.repeat(flip, n_keep), -1.0, 1.0)
+        ok, n_keep = valid.tolist(), n_keep.tolist()
         offset = np.einsum("ki,ik->k", a, normal)  # (Nk,) of each edge line
-        xys, sds = [], []
-        done = []
-        for t, i in enumerate(todo):
-            (x0, y0), (x1, y1) = lo[t].tolist(), hi[t].tolist()
+        xys, sds, done = [], [], []
+        v_ends, k_ends = (np.cumsum(n).tolist() for n in (sizes, n_keep))
+        for t, (i, (x0, y0, x1, y1)) in enumerate(
+            zip(todo, np.hstack((lo, hi)).tolist(), strict=True)
+        ):
             if not ok[t] or x1 <= x0 or y1 <= y0:
                 continue
             band = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            s = first[t]
-            poly = local[s : s + sizes[t]]
+            poly = local[v_ends[t] - sizes[t] : v_ends[t]]
             cv2.polylines(band, [poly], True, 255, 2 * _BAND_PX + 1, cv2.LINE_8, _SHIFT)
             found = cv2.findNonZero(band)
             if found is None:
                 continue
             xy = found.reshape(-1, 2) + lo[t]
-            ks = slice(k_first[t], k_first[t] + n_keep[t])
+            ks = slice(k_ends[t] - n_keep[t], k_ends[t])
             # (K, P): the min runs along the long axis (a min across a short last axis is slow)
             sd = np.ascontiguousarray(normal[:, ks]).T @ xy.T
             sd -= offset[ks, None]
