@@ -466,15 +466,15 @@ class StereoRenderer:
             s = (near - a[2]) / (b[2] - a[2])
             (p0 if behind0[e, k] else p1)[e, k] = a + s * (b - a)
         with np.errstate(divide="ignore", invalid="ignore"):  # parts not drawn give NaN
-            length = _distances(p1 - p0)
+            length = _norms_dot(p1 - p0)
             d = (p1 - p0) / length[..., None]
             perp = p0 - np.vecdot(p0, d)[..., None] * d
-            dist = _distances(perp)
+            dist = _norms_dot(perp)
             drawn &= ~(length <= 0.0) & ~(dist <= radius)  # not looking down the axis
             u = perp / dist[..., None]
             v = _cross(d, u)
             # acos of the math module (numpy's may differ in the last bit); a part not drawn
-            # gets a dummy 0 (equal start and stop would change linspace's arithmetic)
+            # gets a dummy 0
             cos_phi0 = (-radius / dist).tolist()
             phi0 = np.array(
                 [
@@ -499,7 +499,7 @@ class StereoRenderer:
             mid = 0.5 * (p0 + p1)[..., None, :] + r * nm
             lam = np.maximum(
                 0.0,
-                -np.einsum("...i,...i->...", nm, mid) / (_norms(nm) * _norms(mid)),
+                -np.einsum("...i,...i->...", nm, mid) / (_norms_sum(nm) * _norms_sum(mid)),
             )
             bgr = np.array([c.bgr for c in parts]) * gain  # (K, 3)
             colours = np.minimum(
@@ -554,7 +554,7 @@ class StereoRenderer:
             uv = (cam.project_eye(P) + jitter).tolist()
             Z = P[..., 2]
             r_px = (cfg.marker_radius * cam.fx / Z).tolist()
-            cosv = np.vecdot(n_m, -P / _distances(P)[..., None]).tolist()
+            cosv = np.vecdot(n_m, -P / _norms_dot(P)[..., None]).tolist()
             # the disc's normal projected into the image gives the direction of its short axis
             n_img = n_m[:, :2] - n_m[:, 2:] * P[..., :2] / Z[..., None]
             tilted = (np.vecdot(n_img, n_img) > 0.0).tolist()
@@ -576,7 +576,7 @@ class StereoRenderer:
     def _far_to_near(parts: list[_Cylinder], eyes: FloatArray) -> list[list[int]]:
         """Drawing order ``[eye]`` of the parts: by decreasing distance of their axis centres."""
         mids = 0.5 * (np.array([c.p0 for c in parts]) + np.array([c.p1 for c in parts]))
-        dist = (-_distances(mids[None] - eyes[:, None])).tolist()  # (E, K)
+        dist = (-_norms_dot(mids[None] - eyes[:, None])).tolist()  # (E, K)
         return [sorted(range(len(parts)), key=d.__getitem__) for d in dist]
 
     def _draw_tool(
@@ -599,9 +599,8 @@ class StereoRenderer:
     @staticmethod
     def _draw_marker(img: Image, disc: _Disc) -> None:
         """Fill one marker's anti-aliased ellipse."""
-        full_turn = (0, 360)  # [deg] start and end angle of the ellipse arc
         cv2.ellipse(
-            img, disc.centre, disc.axes, disc.angle, *full_turn, disc.bgr, -1, cv2.LINE_AA, _SHIFT
+            img, disc.centre, disc.axes, disc.angle, 0, 360, disc.bgr, -1, cv2.LINE_AA, _SHIFT
         )
 
     @staticmethod
@@ -617,8 +616,11 @@ class StereoRenderer:
         surface.band.blend(img, saved)
 
 
-def _norms(x: FloatArray) -> FloatArray:
-    """Euclidean norms (...) of vectors (..., 3), as ``np.linalg.norm(x, axis=-1)`` has them."""
+def _norms_sum(x: FloatArray) -> FloatArray:
+    """Euclidean norms (...) of vectors (..., 3), as ``np.linalg.norm(x, axis=-1)`` has them.
+
+    (A sum of squares; the norm of a single vector is a BLAS dot: see :func:`_norms_dot`.)
+    """
     return np.sqrt(np.add.reduce(x * x, axis=-1))
 
 
@@ -628,10 +630,10 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     return a[..., i] * b[..., j] - a[..., j] * b[..., i]
 
 
-def _distances(x: FloatArray) -> FloatArray:
-    """Euclidean norms (...) of vectors (..., 3), each equal to ``np.linalg.norm`` of the vector.
+def _norms_dot(x: FloatArray) -> FloatArray:
+    """Euclidean norms (...) of vectors (..., 3), as ``np.linalg.norm`` of a single vector.
 
-    (``np.linalg.norm(x, axis=-1)`` sums the squares differently and may differ in the last bit.)
+    (The square root of a BLAS dot, which may differ in the last bit from :func:`_norms_sum`.)
     """
     return np.sqrt(np.vecdot(x, x))
 
