@@ -43,6 +43,7 @@ class TrackerConfig:
         "[rad] Hough search around predicted lines (>= pi/2 = all)", 0.0, 3.2
     )
     use_silhouette: bool = param("[-] add the jaw-silhouette likelihood")
+    silhouette_refine: bool = param("[-] the sensor-reset Gauss-Newton fit uses the jaw outlines")
     metal_hsv_lower: tuple[int, ...] = param("[H,S,V] lower HSV bound of the metal parts", 0, 255)
     metal_hsv_upper: tuple[int, ...] = param("[H,S,V] upper HSV bound of the metal parts", 0, 255)
     silhouette_open_kernel: int = param("[px] opening kernel side of the metal mask (odd)", 1, 31)

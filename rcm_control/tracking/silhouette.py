@@ -59,6 +59,22 @@ class EdgeMap:
         out[inside] = self.distance[iv[inside], iu[inside]]
         return out
 
+    def interpolate(self, uv: FloatArray) -> FloatArray:
+        """Bilinear distances (...) at pixels (..., 2), for gradients (outside or NaN: ``max_distance``)."""
+        h, w = self.distance.shape
+        u = np.nan_to_num(uv[..., 0], nan=-2.0) - self.x0
+        v = np.nan_to_num(uv[..., 1], nan=-2.0) - self.y0
+        iu, iv = np.floor(u).astype(np.intp), np.floor(v).astype(np.intp)
+        inside = (iu >= 0) & (iu < w - 1) & (iv >= 0) & (iv < h - 1)
+        out = np.full(u.shape, self.max_distance)
+        a, b = u[inside] - iu[inside], v[inside] - iv[inside]
+        i, j = iv[inside], iu[inside]
+        D = self.distance
+        out[inside] = (1.0 - b) * ((1.0 - a) * D[i, j] + a * D[i, j + 1]) + b * (
+            (1.0 - a) * D[i + 1, j] + a * D[i + 1, j + 1]
+        )
+        return out
+
 
 def metal_mask(img: Image, cfg: TrackerConfig) -> Image:
     """Binary mask (H, W) of the metal parts and the paint, after a morphological opening."""

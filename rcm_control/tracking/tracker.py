@@ -895,9 +895,13 @@ class LumpedErrorTracker:
 
         Nine parameters (a body twist of link n_b and the corrections); marker residuals in px,
         line residuals ``(d rho, d theta gamma_theta / gamma_rho) gamma_rho / gamma`` (their
-        weight relative to the markers is the likelihood's), Huber weights on both,
-        and a prior of std ``correction_prior_sigma`` on the corrections, centred on ``c_prior``
-        (zero, i.e. the readings, by default).
+        weight relative to the markers is the likelihood's). With ``silhouette_refine`` and the
+        frame's edge maps (only while tracking: the sensor reset, a re-initialisation), also
+        the boundary distance [px] of each uncovered jaw-outline point below
+        ``silhouette_max_distance`` (bilinear, so it has a gradient), weighted
+        ``silhouette_gamma / (points per eye) / gamma`` as in the likelihood. Huber weights on
+        all, and a prior of std ``correction_prior_sigma`` on the corrections, centred on
+        ``c_prior`` (zero, i.e. the readings, by default).
         The association gate shrinks from ``point_gate`` to ``refine_gate`` over the iterations
         (or follows ``gates`` [px], one per iteration).
         """
@@ -914,14 +918,28 @@ class LumpedErrorTracker:
         if gates is None:
             gates = self._gate_schedule(cfg.refine_iterations)
         eyes = np.array([[0.0, 0.0, 0.0], [self.cam.baseline, 0.0, 0.0]])
+        use_sil = (
+            cfg.silhouette_refine
+            and self.kin.jaw is not None
+            and (obs.edges_left is not None or obs.edges_right is not None)
+        )
+        # an outline point weighs as in the likelihood: gamma_s / (points per eye) per px, with
+        # two contour points per fraction on each of the two jaws
+        outline_points = 2 * 2 * len(cfg.silhouette_fractions)
+        sil_w = cfg.silhouette_gamma / outline_points / cfg.point_gamma
         for gate in gates:
             E_b = self._perturb(np.broadcast_to(E, (n_par + 1, 4, 4)), A, steps[:, :6])
             c_b = c[None, :] + steps[:, 6:]
             view = self.markers_in_camera(E_b, c_b, q, jaw)
             T_c_nb = view.T_c_nb
-            res, jac = [], []
+            res, jac, norms = [], [], []
             n_points = 0
-            cosv, hidden = self._facing_and_hidden(view, eyes)
+            parts = self.model.cylinders(T_c_nb, view.frames)
+            cosv, hidden = self._facing_and_hidden(view, eyes, parts)
+            outline = None
+            if use_sil:
+                outline, _ = jaw_outline(self.model, T_c_nb, view.frames, cfg.silhouette_fractions)
+                nominal = [(p0[:1], p1[:1], r) for p0, p1, r in parts]
             for e, (offset, dets, lines) in enumerate(
                 (
                     (0.0, obs.markers_left, obs.lines_left),
@@ -935,8 +953,20 @@ class LumpedErrorTracker:
                     _, col = gated_assignment(s, gate)
                     rows = np.flatnonzero(col[0] >= 0)
                     n_points += rows.size
-                    res.append((uv[0, rows] - dets[col[0, rows]]).reshape(-1))
+                    r_m = uv[0, rows] - dets[col[0, rows]]
+                    res.append(r_m.reshape(-1))
                     jac.append(((uv[1:, rows] - uv[:1, rows]) / _FD_STEP).reshape(n_par, -1).T)
+                    norms.append(np.repeat(np.linalg.norm(r_m, axis=1), 2))
+                edges = obs.edges_left if e == 0 else obs.edges_right
+                if outline is not None and edges is not None:
+                    uv_o = self.cam.project_eye(outline, offset)
+                    keep = ~covered_outline(nominal, self.cam, uv_o[:1], offset)[0]
+                    d = edges.interpolate(uv_o)
+                    keep &= d[0] < edges.max_distance  # truncated: no gradient
+                    r_s = sil_w * d[0][keep]
+                    res.append(r_s)
+                    jac.append((sil_w * (d[1:][:, keep] - d[0][keep]) / _FD_STEP).T)
+                    norms.append(np.abs(r_s))
                 if cfg.use_lines and len(lines):
                     pred, valid = shaft_lines(T_c_nb, self.model.shaft_radius, self.cam, offset)
                     if not valid.all():
@@ -955,13 +985,14 @@ class LumpedErrorTracker:
                         ) / _FD_STEP
                         res.append(r_i)
                         jac.append(J_i.T)
+                        norms.append(np.repeat(np.linalg.norm(r_i), 2))
             if n_points < _GN_MIN_POINTS:
                 break
             r, J = np.concatenate(res), np.vstack(jac)
-            # Huber weights per 2-D residual (a marker, or a line's rho/theta pair): a partly
-            # hidden marker or a wrong line must not drag the fit (IRLS)
-            norms = np.repeat(np.linalg.norm(r.reshape(-1, 2), axis=1), 2)
-            sw = np.sqrt(np.minimum(1.0, cfg.refine_huber / np.maximum(norms, 1e-12)))
+            # Huber weights per 2-D residual (a marker, or a line's rho/theta pair) and per
+            # outline point: a partly hidden marker or a wrong line must not drag the fit (IRLS)
+            norm = np.concatenate(norms)
+            sw = np.sqrt(np.minimum(1.0, cfg.refine_huber / np.maximum(norm, 1e-12)))
             r, J = r * sw, J * sw[:, None]
             # prior on the corrections (reading = truth, std correction_prior_sigma) in units of
             # the 1-px residuals: it fixes the directions the markers cannot see (wrist yaw vs

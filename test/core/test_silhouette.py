@@ -131,6 +131,20 @@ def test_edge_map_lookup_and_window(world):
     assert outline_window(np.array([[10.0, 20.0], [30.0, 25.0]]), 5.0, cam) == (5, 15, 36, 31)
 
 
+def test_edge_map_interpolates_bilinearly():
+    """Grid values at pixel centres, linear in between (the Gauss-Newton fit's gradient), and
+    ``max_distance`` outside the window (including its last row and column) or at NaN."""
+    ramp = np.add.outer(2.0 * np.arange(4), np.arange(5)).astype(np.float32)  # 2 v + u
+    em = EdgeMap(ramp, 10, 20, 6.0)
+    uv = np.array([[10.0, 20.0], [12.0, 21.0], [11.25, 21.5], [13.9, 22.9]])
+    expected = 2.0 * (uv[:, 1] - 20) + (uv[:, 0] - 10)
+    assert np.allclose(em.interpolate(uv), expected)
+    assert np.allclose(em.interpolate(uv[:2]), em.lookup(uv[:2]))
+    off = np.array([[9.9, 20.0], [14.0, 21.0], [11.0, 23.0], [np.nan, 21.0]])
+    assert em.interpolate(off).tolist() == [6.0] * 4
+    assert em.interpolate(uv.reshape(2, 2, 2)).shape == (2, 2)
+
+
 def test_windowed_detection_matches_the_whole_image(world):
     """While tracking, markers and lines are searched in windows: same features as the full
     image (markers to 0.01 px, lines to Hough's cells)."""

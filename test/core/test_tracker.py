@@ -27,6 +27,7 @@ from rcm_control.tracking.particle_filter import (
     systematic_resample,
 )
 from rcm_control.tracking.render import RenderConfig, StereoRenderer
+from rcm_control.tracking.silhouette import edge_map
 from rcm_control.tracking.tracker import LumpedErrorTracker, TrackerConfig
 
 
@@ -368,6 +369,33 @@ def test_sensor_reset_pulls_a_lagging_filter_back(world):
     assert final[0.1] < 0.0007 and final[0.0] > 0.001
 
 
+def test_reset_fit_pulls_the_jaw_outlines_onto_the_silhouette(world):
+    """The sensor-reset Gauss-Newton fit with the jaw outlines (``silhouette_refine``): started
+    2.0 deg off in wrist yaw and -2.9 deg in the jaw, its prior centred there (as in the reset),
+    5 steps. Measured at 3, 12 and 15 s: jaw error 1.73 / 1.39 / 1.64 deg with the outlines,
+    3.06 / 3.01 / 3.14 deg without (the markers alone leave the jaw at the prior); yaw 0.86 /
+    0.74 / 0.64 against 1.61 / 1.72 / 1.45 deg."""
+    _kin, cam, T_c_b, _T_c_bminus, ren, _bench, _e = world
+    offset = np.array([0.0, 0.035, -0.05])
+    for t in (3.0, 12.0, 15.0):
+        q_true, jaw_true, q_read, jaw_read, E, c = truth(world, t)
+        left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(3))
+        err = {}
+        for sil in (True, False):
+            trk = make_tracker(world, silhouette_refine=sil)
+            full = (0, 0, cam.width, cam.height)
+            obs = dataclasses.replace(
+                trk.observe(left, right),
+                edges_left=edge_map(left, full, trk.cfg),
+                edges_right=edge_map(right, full, trk.cfg),
+            )
+            gates = np.full(5, trk.cfg.refine_gate)
+            _E, c_r = trk._refine(E, c + offset, obs, q_read, jaw_read, gates, c_prior=c + offset)
+            err[sil] = np.abs(c_r - c)
+        assert err[True][2] < 0.7 * abs(offset[2]) < 0.7 * err[False][2], t
+        assert err[True][1] < err[False][1], t
+
+
 #: Tracker seeds of the 8 s runs below: single runs of 150 particles spread by about +-0.3 deg,
 #: so the claims are checked on the frames of three seeds pooled.
 _RUN_SEEDS = (5, 6, 7)
@@ -408,8 +436,8 @@ def test_drift_model_learns_the_joint_errors_and_tracks_the_moving_lumped_transf
     """On the bench sequence E moves ~1.6 mrad per frame; the tracker learns the joint errors
     that make it move, and tracks the tip orientation within the 1 deg target meanwhile.
 
-    Measured (150 particles, 4-8 s, seeds 5 / 6 / 7): tip orientation median 1.07 / 0.45 /
-    0.40 deg, pooled 0.52 deg. That the drift model beats the random walk shows over longer runs
+    Measured (150 particles, 4-8 s, seeds 5 / 6 / 7): tip orientation median 0.49 / 0.59 /
+    0.37 deg, pooled 0.48 deg. That the drift model beats the random walk shows over longer runs
     (docs/tracker/README.md: 20 s, seeds 1, 4, 5, 7: 0.59-0.74 deg with it, 0.92-1.13 deg
     without); in 4-8 s, with the fit a few seconds old, the two are within each other's
     run-to-run spread.
@@ -432,21 +460,24 @@ def test_drift_model_learns_the_joint_errors_and_tracks_the_moving_lumped_transf
 def test_jaw_silhouettes_separate_the_wrist_yaw_from_the_jaw(runs):
     """One jaw marker is seen at a time, so the markers mostly see yaw -+ jaw / 2; the jaw
     outlines fix both. Measured (150 particles, 4-8 s, seeds 5 / 6 / 7): jaw correction error
-    median 0.67 / 0.43 / 0.17 deg with the silhouettes, 2.13 / 0.36 / 1.50 deg without; wrist
-    yaw 0.81 / 0.32 / 0.40 vs 0.77 / 0.16 / 0.83 deg (no consistent gain in yaw). Pooled: jaw
-    0.35 vs 1.50 deg, yaw 0.46 vs 0.66 deg."""
+    median 0.19 / 0.59 / 0.22 deg with the silhouettes (likelihood and reset fit), 1.60 / 2.63 /
+    2.19 deg without; wrist yaw 0.15 / 0.43 / 0.38 vs 0.11 / 0.83 / 0.27 deg (no consistent
+    gain in yaw). Pooled: jaw 0.28 vs 2.18 deg, yaw 0.32 vs 0.34 deg."""
     assert _pooled(runs, True, 2) < np.radians(1.0) and _pooled(runs, True, 1) < np.radians(1.0)
     assert _pooled(runs, True, 2) < 0.5 * _pooled(runs, False, 2)
 
 
 def test_start_up_exploration_lets_the_silhouettes_pick_the_wrist_corrections():
-    """Cold starts at 10, 16 and 18 s of the bench trajectory (seeds 1-3), 1.5 s each: with the
-    exploring reset candidates the corrections leave the prior as the jaws show. Measured over
-    1.0-1.5 s, medians of the 9 runs: orientation 1.39 deg, yaw / jaw correction error 0.84 /
-    1.85 deg; without (explore_sigma_joint = 0) 1.86, 1.27 / 2.96 deg."""
+    """Cold starts at 10, 16 and 18 s of the bench trajectory (seeds 1-3), 1.5 s each: the
+    exploring reset candidates leave the prior, and the reset fit pulls their jaw outlines onto
+    the silhouettes as the jaws show. Measured over 1.0-1.5 s, medians of the 9 runs of
+    orientation / yaw / jaw correction error: 1.50 / 0.70 / 1.18 deg with both (the defaults);
+    the outline fit alone (explore_sigma_joint = 0) 1.41 / 0.74 / 2.14; the exploration alone
+    (silhouette_refine off) 1.39 / 0.84 / 1.85; neither 1.86 / 1.27 / 2.96 deg."""
     bench = BenchConfig.from_yaml()
     tcfg = TrackerConfig.from_yaml()
     assert tcfg.explore_sigma_joint > 0.0 and tcfg.explore_window >= 1.0
+    assert tcfg.silhouette_refine
     ori, yaw, jaw = [], [], []
     for start in (10.0, 16.0, 18.0):
         for seed in (1, 2, 3):
@@ -459,4 +490,4 @@ def test_start_up_exploration_lets_the_silhouettes_pick_the_wrist_corrections():
             yaw.append(np.median(a[late, 4]))
             jaw.append(np.median(a[late, 5]))
     assert np.median(ori) < np.radians(2.0)
-    assert np.median(yaw) < np.radians(1.1) and np.median(jaw) < np.radians(2.5)
+    assert np.median(yaw) < np.radians(1.1) and np.median(jaw) < np.radians(1.6)
