@@ -28,7 +28,7 @@ rcm_tracker:
     # the metal mask's boundary in a window around the predicted jaws; separates the wrist yaw
     # from the jaw opening, which the one visible jaw marker cannot
     use_silhouette: true                 # [-] add the jaw-silhouette likelihood
-    silhouette_refine: true              # [-] the sensor-reset Gauss-Newton fit also pulls the jaw outlines onto the mask boundary (weighted as in the likelihood)
+    silhouette_refine: false             # [-] true: the sensor-reset Gauss-Newton fit also pulls the jaw outlines onto the mask boundary (weighted as in the likelihood); off by default: on the JPEG sample bag its rotation error was 1.94 deg against 1.19 (docs/tracker)
     metal_hsv_lower: [0, 0, 48]          # [H, S, V] lower bound of the metal (steel) parts
     metal_hsv_upper: [180, 60, 255]      # [H, S, V] upper bound (low saturation, not dark)
     silhouette_open_kernel: 3            # [px] side of the opening kernel of the metal mask (odd)

@@ -436,8 +436,8 @@ def test_drift_model_learns_the_joint_errors_and_tracks_the_moving_lumped_transf
     """On the bench sequence E moves ~1.6 mrad per frame; the tracker learns the joint errors
     that make it move, and tracks the tip orientation within the 1 deg target meanwhile.
 
-    Measured (150 particles, 4-8 s, seeds 5 / 6 / 7): tip orientation median 0.49 / 0.59 /
-    0.37 deg, pooled 0.48 deg. That the drift model beats the random walk shows over longer runs
+    Measured (150 particles, 4-8 s, seeds 5 / 6 / 7): tip orientation median 1.07 / 0.45 /
+    0.40 deg, pooled 0.52 deg. That the drift model beats the random walk shows over longer runs
     (docs/tracker/README.md: 20 s, seeds 1, 4, 5, 7: 0.59-0.74 deg with it, 0.92-1.13 deg
     without); in 4-8 s, with the fit a few seconds old, the two are within each other's
     run-to-run spread.
@@ -460,24 +460,17 @@ def test_drift_model_learns_the_joint_errors_and_tracks_the_moving_lumped_transf
 def test_jaw_silhouettes_separate_the_wrist_yaw_from_the_jaw(runs):
     """One jaw marker is seen at a time, so the markers mostly see yaw -+ jaw / 2; the jaw
     outlines fix both. Measured (150 particles, 4-8 s, seeds 5 / 6 / 7): jaw correction error
-    median 0.19 / 0.59 / 0.22 deg with the silhouettes (likelihood and reset fit), 1.60 / 2.63 /
-    2.19 deg without; wrist yaw 0.15 / 0.43 / 0.38 vs 0.11 / 0.83 / 0.27 deg (no consistent
-    gain in yaw). Pooled: jaw 0.28 vs 2.18 deg, yaw 0.32 vs 0.34 deg."""
+    median 0.67 / 0.43 / 0.17 deg with the silhouettes, 2.13 / 0.36 / 1.50 deg without; wrist
+    yaw 0.81 / 0.32 / 0.40 vs 0.77 / 0.16 / 0.83 deg (no consistent gain in yaw). Pooled: jaw
+    0.35 vs 1.50 deg, yaw 0.46 vs 0.66 deg."""
     assert _pooled(runs, True, 2) < np.radians(1.0) and _pooled(runs, True, 1) < np.radians(1.0)
     assert _pooled(runs, True, 2) < 0.5 * _pooled(runs, False, 2)
 
 
-def test_start_up_exploration_lets_the_silhouettes_pick_the_wrist_corrections():
-    """Cold starts at 10, 16 and 18 s of the bench trajectory (seeds 1-3), 1.5 s each: the
-    exploring reset candidates leave the prior, and the reset fit pulls their jaw outlines onto
-    the silhouettes as the jaws show. Measured over 1.0-1.5 s, medians of the 9 runs of
-    orientation / yaw / jaw correction error: 1.50 / 0.70 / 1.18 deg with both (the defaults);
-    the outline fit alone (explore_sigma_joint = 0) 1.41 / 0.74 / 2.14; the exploration alone
-    (silhouette_refine off) 1.39 / 0.84 / 1.85; neither 1.86 / 1.27 / 2.96 deg."""
+def _late_start_up_medians(tcfg):
+    """Cold starts at 10, 16 and 18 s of the bench trajectory (seeds 1-3), 1.5 s each: medians
+    over the 9 runs of each run's median over 1.0-1.5 s, (orientation, yaw, jaw) [rad]."""
     bench = BenchConfig.from_yaml()
-    tcfg = TrackerConfig.from_yaml()
-    assert tcfg.explore_sigma_joint > 0.0 and tcfg.explore_window >= 1.0
-    assert tcfg.silhouette_refine
     ori, yaw, jaw = [], [], []
     for start in (10.0, 16.0, 18.0):
         for seed in (1, 2, 3):
@@ -489,5 +482,24 @@ def test_start_up_exploration_lets_the_silhouettes_pick_the_wrist_corrections():
             ori.append(np.median(a[late, 2]))
             yaw.append(np.median(a[late, 4]))
             jaw.append(np.median(a[late, 5]))
-    assert np.median(ori) < np.radians(2.0)
-    assert np.median(yaw) < np.radians(1.1) and np.median(jaw) < np.radians(1.6)
+    return np.median(ori), np.median(yaw), np.median(jaw)
+
+
+def test_start_up_corrections_leave_the_prior_as_the_jaws_show():
+    """At a cold start the corrections sit at the prior; once the jaws show, exploring reset
+    candidates spread by the prior's width let the likelihood pick (the default), or the reset
+    fit pulls the jaw outlines onto the silhouettes (silhouette_refine, explore_sigma_joint 0).
+    Measured (:func:`_late_start_up_medians`, orientation / yaw / jaw): exploration 1.39 / 0.84
+    / 1.85 deg; outline fit 1.41 / 0.74 / 2.14 deg; both 1.50 / 0.70 / 1.18 deg; neither 1.86 /
+    1.27 / 2.96 deg."""
+    tcfg = TrackerConfig.from_yaml()
+    assert not tcfg.silhouette_refine and tcfg.explore_sigma_joint > 0.0
+    neither = _late_start_up_medians(dataclasses.replace(tcfg, explore_sigma_joint=0.0))
+    default = _late_start_up_medians(tcfg)
+    outline = _late_start_up_medians(
+        dataclasses.replace(tcfg, silhouette_refine=True, explore_sigma_joint=0.0)
+    )
+    for got in (default, outline):
+        assert got[0] < 0.85 * neither[0] and got[1] < 0.7 * neither[1]
+        assert got[2] < 0.8 * neither[2]
+    assert default[0] < np.radians(2.0) and default[1] < np.radians(1.0)
