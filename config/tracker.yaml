@@ -28,7 +28,8 @@ rcm_tracker:
     # the metal mask's boundary in a window around the predicted jaws; separates the wrist yaw
     # from the jaw opening, which the one visible jaw marker cannot
     use_silhouette: true                 # [-] add the jaw-silhouette likelihood
-    silhouette_refine: false             # [-] true: the sensor-reset Gauss-Newton fit also pulls the jaw outlines onto the mask boundary (weighted as in the likelihood); off by default: on the JPEG sample bag its rotation error was 1.94 deg against 1.19 (docs/tracker)
+    silhouette_refine: false             # [-] true: the sensor-reset Gauss-Newton fit also pulls each jaw-outline point along its normal onto the nearest metal-to-background crossing (weighted as in the likelihood); off by default: on the JPEG sample bag its rotation error was 1.40 deg median against 1.11 (JPEG shrinks the metal mask by ~0.7 px; on the same bag's raw images 0.41 against 0.82, docs/tracker)
+    silhouette_search_step: 0.5          # [px] the outline fit searches each outline point's normal for the metal-to-background crossing at this step (within +-silhouette_max_distance)
     metal_hsv_lower: [0, 0, 48]          # [H, S, V] lower bound of the metal (steel) parts
     metal_hsv_upper: [180, 60, 255]      # [H, S, V] upper bound (low saturation, not dark)
     silhouette_open_kernel: 3            # [px] side of the opening kernel of the metal mask (odd)

@@ -44,6 +44,9 @@ class TrackerConfig:
     )
     use_silhouette: bool = param("[-] add the jaw-silhouette likelihood")
     silhouette_refine: bool = param("[-] the sensor-reset Gauss-Newton fit uses the jaw outlines")
+    silhouette_search_step: float = param(
+        "[px] step of the outline fit's boundary search", 0.05, 5.0
+    )
     metal_hsv_lower: tuple[int, ...] = param("[H,S,V] lower HSV bound of the metal parts", 0, 255)
     metal_hsv_upper: tuple[int, ...] = param("[H,S,V] upper HSV bound of the metal parts", 0, 255)
     silhouette_open_kernel: int = param("[px] opening kernel side of the metal mask (odd)", 1, 31)

@@ -41,12 +41,15 @@ class EdgeMap:
         distance: (h, w) float32 distances, clipped to ``max_distance``.
         x0, y0: top-left pixel of the window in the full image.
         max_distance: value of every pixel outside the window [px].
+        metal: (h, w) float32 metal mask of the window (1 = metal), for the polarity-aware
+            boundary search :meth:`boundary_offset`; None: not kept.
     """
 
     distance: npt.NDArray[np.float32]
     x0: int
     y0: int
     max_distance: float
+    metal: npt.NDArray[np.float32] | None = None
 
     def lookup(self, uv: FloatArray) -> FloatArray:
         """Distances (...) at pixels (..., 2) (nearest pixel; outside or NaN: ``max_distance``)."""
@@ -59,21 +62,51 @@ class EdgeMap:
         out[inside] = self.distance[iv[inside], iu[inside]]
         return out
 
+    def boundary_offset(self, uv: FloatArray, normal: FloatArray, step: float) -> FloatArray:
+        """Signed offsets [px] (M,) along unit ``normal`` (M, 2) to the nearest mask crossing.
+
+        From pixels (M, 2), the nearest metal-to-background crossing (metal behind, background
+        ahead), searched within ``+-max_distance`` at ``step`` [px] on the bilinear mask; NaN
+        where there is none. Unlike :attr:`distance`, this finds only a boundary of the
+        outline's own polarity: a point is never pulled onto the far side of a thin jaw.
+        """
+        M = len(uv)
+        out = np.full(M, np.nan)
+        if self.metal is None or M == 0 or self.metal.size == 0:
+            return out
+        t = np.arange(-self.max_distance, self.max_distance + 0.5 * step, step)
+        pts = uv[:, None, :] + t[None, :, None] * normal[:, None, :]  # (M, S, 2)
+        m = _bilinear(self.metal, pts[..., 0] - self.x0, pts[..., 1] - self.y0, np.nan)
+        a, b = m[:, :-1], m[:, 1:]
+        cross = (a >= 0.5) & (b < 0.5)  # NaN (outside the window) compares False
+        frac = np.where(cross, (a - 0.5) / np.where(cross, a - b, 1.0), 0.0)
+        t_c = np.where(cross, t[None, :-1] + step * frac, np.inf)
+        best = np.argmin(np.abs(t_c), axis=1)
+        found = np.isfinite(t_c[np.arange(M), best])
+        out[found] = t_c[np.arange(M), best][found]
+        return out
+
     def interpolate(self, uv: FloatArray) -> FloatArray:
         """Bilinear distances (...) at pixels (..., 2), for gradients (outside or NaN: ``max_distance``)."""
-        h, w = self.distance.shape
-        u = np.nan_to_num(uv[..., 0], nan=-2.0) - self.x0
-        v = np.nan_to_num(uv[..., 1], nan=-2.0) - self.y0
-        iu, iv = np.floor(u).astype(np.intp), np.floor(v).astype(np.intp)
-        inside = (iu >= 0) & (iu < w - 1) & (iv >= 0) & (iv < h - 1)
-        out = np.full(u.shape, self.max_distance)
-        a, b = u[inside] - iu[inside], v[inside] - iv[inside]
-        i, j = iv[inside], iu[inside]
-        D = self.distance
-        out[inside] = (1.0 - b) * ((1.0 - a) * D[i, j] + a * D[i, j + 1]) + b * (
-            (1.0 - a) * D[i + 1, j] + a * D[i + 1, j + 1]
+        return _bilinear(
+            self.distance, uv[..., 0] - self.x0, uv[..., 1] - self.y0, self.max_distance
         )
-        return out
+
+
+def _bilinear(grid: FloatArray, u: FloatArray, v: FloatArray, fill: float) -> FloatArray:
+    """Bilinear values of ``grid`` (h, w) at (...) positions ``u, v`` [px]; ``fill`` outside."""
+    h, w = grid.shape
+    u = np.nan_to_num(u, nan=-2.0)
+    v = np.nan_to_num(v, nan=-2.0)
+    iu, iv = np.floor(u).astype(np.intp), np.floor(v).astype(np.intp)
+    inside = (iu >= 0) & (iu < w - 1) & (iv >= 0) & (iv < h - 1)
+    out = np.full(u.shape, fill)
+    a, b = u[inside] - iu[inside], v[inside] - iv[inside]
+    i, j = iv[inside], iu[inside]
+    out[inside] = (1.0 - b) * ((1.0 - a) * grid[i, j] + a * grid[i, j + 1]) + b * (
+        (1.0 - a) * grid[i + 1, j] + a * grid[i + 1, j + 1]
+    )
+    return out
 
 
 def metal_mask(img: Image, cfg: TrackerConfig) -> Image:
@@ -105,7 +138,8 @@ def edge_map(img: Image, window: tuple[int, int, int, int], cfg: TrackerConfig) 
     if not edge.any():
         return EdgeMap(np.full(edge.shape, d_max, np.float32), x0, y0, d_max)
     dist = cv2.distanceTransform(cv2.bitwise_not(edge), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return EdgeMap(np.minimum(dist, np.float32(d_max)), x0, y0, d_max)
+    metal = (mask > 0).astype(np.float32)
+    return EdgeMap(np.minimum(dist, np.float32(d_max)), x0, y0, d_max, metal)
 
 
 def jaw_outline(

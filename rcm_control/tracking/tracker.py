@@ -897,9 +897,11 @@ class LumpedErrorTracker:
         line residuals ``(d rho, d theta gamma_theta / gamma_rho) gamma_rho / gamma`` (their
         weight relative to the markers is the likelihood's). With ``silhouette_refine`` and the
         frame's edge maps (only while tracking: the sensor reset, a re-initialisation), also
-        the boundary distance [px] of each uncovered jaw-outline point below
-        ``silhouette_max_distance`` (bilinear, so it has a gradient), weighted
-        ``silhouette_gamma / (points per eye) / gamma`` as in the likelihood. Huber weights on
+        the offset [px] of each uncovered jaw-outline point along its outward image normal to
+        the nearest metal-to-background crossing within ``silhouette_max_distance``
+        (:meth:`EdgeMap.boundary_offset`; a boundary of the other polarity, e.g. the far side
+        of a thin jaw, is never taken), weighted ``silhouette_gamma / (points per eye) / gamma``
+        as in the likelihood; its Jacobian is the normal times the points' motion. Huber weights on
         all, and a prior of std ``correction_prior_sigma`` on the corrections, centred on
         ``c_prior`` (zero, i.e. the readings, by default).
         The association gate shrinks from ``point_gate`` to ``refine_gate`` over the iterations
@@ -940,6 +942,9 @@ class LumpedErrorTracker:
             if use_sil:
                 outline, _ = jaw_outline(self.model, T_c_nb, view.frames, cfg.silhouette_fractions)
                 nominal = [(p0[:1], p1[:1], r) for p0, p1, r in parts]
+                half = outline.shape[2] // 2  # the jaw axis points behind the two contours
+                axis_pts = 0.5 * (outline[0, :, :half] + outline[0, :, half:])
+                axis_pts = np.concatenate((axis_pts, axis_pts), axis=1)
             for e, (offset, dets, lines) in enumerate(
                 (
                     (0.0, obs.markers_left, obs.lines_left),
@@ -959,13 +964,21 @@ class LumpedErrorTracker:
                     norms.append(np.repeat(np.linalg.norm(r_m, axis=1), 2))
                 edges = obs.edges_left if e == 0 else obs.edges_right
                 if outline is not None and edges is not None:
-                    uv_o = self.cam.project_eye(outline, offset)
-                    keep = ~covered_outline(nominal, self.cam, uv_o[:1], offset)[0]
-                    d = edges.interpolate(uv_o)
-                    keep &= d[0] < edges.max_distance  # truncated: no gradient
-                    r_s = sil_w * d[0][keep]
+                    uv_o = self.cam.project_eye(outline, offset)  # (n_par + 1, 2, 2 K, 2)
+                    keep = ~covered_outline(nominal, self.cam, uv_o[:1], offset)[0].reshape(-1)
+                    uv0 = uv_o[0].reshape(-1, 2)
+                    normal = uv0 - self.cam.project_eye(axis_pts, offset).reshape(-1, 2)
+                    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
+                    t_b = np.full(len(uv0), np.nan)
+                    t_b[keep] = edges.boundary_offset(
+                        uv0[keep], normal[keep], cfg.silhouette_search_step
+                    )
+                    ok = np.isfinite(t_b)
+                    # point-to-boundary distance along the outline's normal, normal held fixed
+                    r_s = -sil_w * t_b[ok]
+                    duv = (uv_o[1:].reshape(n_par, -1, 2) - uv0[None])[:, ok] / _FD_STEP
                     res.append(r_s)
-                    jac.append((sil_w * (d[1:][:, keep] - d[0][keep]) / _FD_STEP).T)
+                    jac.append(sil_w * np.einsum("pmi,mi->mp", duv, normal[ok]))
                     norms.append(np.abs(r_s))
                 if cfg.use_lines and len(lines):
                     pred, valid = shaft_lines(T_c_nb, self.model.shaft_radius, self.cam, offset)

@@ -145,6 +145,22 @@ def test_edge_map_interpolates_bilinearly():
     assert em.interpolate(uv.reshape(2, 2, 2)).shape == (2, 2)
 
 
+def test_boundary_offset_finds_only_a_crossing_of_the_outlines_own_polarity():
+    """Along each normal, the metal-to-background crossing nearest the point, sub-pixel on the
+    bilinear mask; a background-to-metal crossing (the far side of a thin jaw) is never taken,
+    and NaN where the search range holds none."""
+    metal = np.zeros((40, 60), np.float32)
+    metal[:, 20:26] = 1.0  # a 6 px wide vertical bar: pixel centres 20-25, crossings at 25.5, 19.5
+    em = EdgeMap(np.zeros_like(metal), 100, 50, 6.0, metal)
+    right, left = np.array([1.0, 0.0]), np.array([-1.0, 0.0])
+    uv = np.array([[124.0, 60.0], [127.2, 60.0], [121.0, 60.0], [121.0, 60.0], [140.0, 60.0]])
+    n = np.array([right, right, left, right, right])
+    t = em.boundary_offset(uv, n, 0.5)
+    assert np.allclose(t[:4], [1.5, -1.7, 1.5, 4.5])  # 4th: the left edge is of the wrong side
+    assert np.isnan(t[4])  # 14 px beyond the bar
+    assert np.isnan(EdgeMap(em.distance, 100, 50, 6.0).boundary_offset(uv, n, 0.5)).all()
+
+
 def test_windowed_detection_matches_the_whole_image(world):
     """While tracking, markers and lines are searched in windows: same features as the full
     image (markers to 0.01 px, lines to Hough's cells)."""

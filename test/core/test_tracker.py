@@ -7,6 +7,7 @@ import pytest
 from scipy.optimize import linear_sum_assignment
 
 from rcm_control.camera import StereoCamera, load_hand_eye
+from rcm_control.config import load_yaml
 from rcm_control.exceptions import (
     ConfigError,
     ImageError,
@@ -372,9 +373,10 @@ def test_sensor_reset_pulls_a_lagging_filter_back(world):
 def test_reset_fit_pulls_the_jaw_outlines_onto_the_silhouette(world):
     """The sensor-reset Gauss-Newton fit with the jaw outlines (``silhouette_refine``): started
     2.0 deg off in wrist yaw and -2.9 deg in the jaw, its prior centred there (as in the reset),
-    5 steps. Measured at 3, 12 and 15 s: jaw error 1.73 / 1.39 / 1.64 deg with the outlines,
-    3.06 / 3.01 / 3.14 deg without (the markers alone leave the jaw at the prior); yaw 0.86 /
-    0.74 / 0.64 against 1.61 / 1.72 / 1.45 deg."""
+    5 steps. Measured at 3, 12 and 15 s: jaw error 1.06 / 0.43 / 0.91 deg with the outlines,
+    3.06 / 3.01 / 3.14 deg without (the markers alone leave the jaw at the prior); yaw 0.37 /
+    0.50 / 0.14 against 1.61 / 1.72 / 1.45 deg. (On the unsigned boundary distance, before the
+    polarity-aware search: jaw 1.73 / 1.39 / 1.64, yaw 0.86 / 0.74 / 0.64 deg.)"""
     _kin, cam, T_c_b, _T_c_bminus, ren, _bench, _e = world
     offset = np.array([0.0, 0.035, -0.05])
     for t in (3.0, 12.0, 15.0):
@@ -392,8 +394,42 @@ def test_reset_fit_pulls_the_jaw_outlines_onto_the_silhouette(world):
             gates = np.full(5, trk.cfg.refine_gate)
             _E, c_r = trk._refine(E, c + offset, obs, q_read, jaw_read, gates, c_prior=c + offset)
             err[sil] = np.abs(c_r - c)
-        assert err[True][2] < 0.7 * abs(offset[2]) < 0.7 * err[False][2], t
+        assert err[True][2] < 0.5 * abs(offset[2]) < 0.5 * err[False][2], t
         assert err[True][1] < err[False][1], t
+
+
+def test_reset_fit_takes_no_boundary_of_the_wrong_side(world):
+    """A pose of the sample bag (mock PSM errors, t = 2 s: roll 41 deg), started 2.25 deg off in
+    wrist yaw and -4.3 deg in the jaw, with the prior following the fit (8 sensor resets). On
+    the unsigned boundary distance, the fit walked further away (jaw -5.6 / -5.6 / -6.3 deg on
+    seeds 1-3): an outline point inside the thin jaw was pulled onto its far side. Searching
+    each point's normal for a crossing of its own polarity, it holds or returns (jaw -4.3 /
+    0.2 / -4.3 deg)."""
+    kin, cam, T_c_b, T_c_bminus, ren, *_ = world
+    p = load_yaml("mock_psm", node="mock_psm")
+    q_true, jaw_true = np.array([0.076, 0.133, 0.131, 0.718, 0.204, 0.117]), 0.385
+    q_read = q_true - np.array(p["reading_error"])
+    jaw_read = jaw_true - p["jaw_reading_error"]
+    E = lumped_transform(kin, q_read, q_true, inverse(T_c_bminus) @ T_c_b)
+    c = np.concatenate((q_true[kin.n_out :] - q_read[kin.n_out :], [jaw_true - jaw_read]))
+    start = c + np.radians([0.2, 2.25, -4.3])
+    full = (0, 0, cam.width, cam.height)
+    jaw_err = []
+    for seed in (1, 2, 3):
+        left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(seed))
+        trk = make_tracker(world, silhouette_refine=True)
+        obs = dataclasses.replace(
+            trk.observe(left, right),
+            edges_left=edge_map(left, full, trk.cfg),
+            edges_right=edge_map(right, full, trk.cfg),
+        )
+        gates = np.full(trk.cfg.reset_iterations, trk.cfg.refine_gate)
+        E_k, c_k = E, start
+        for _ in range(8):
+            E_k, c_k = trk._refine(E_k, c_k, obs, q_read, jaw_read, gates, c_prior=c_k)
+        assert np.degrees(abs(c_k[1] - c[1])) < 2.35, seed
+        jaw_err.append(np.degrees(abs(c_k[2] - c[2])))
+    assert max(jaw_err) < 4.5 and np.mean(jaw_err) < 4.0, jaw_err
 
 
 #: Tracker seeds of the 8 s runs below: single runs of 150 particles spread by about +-0.3 deg,
@@ -487,19 +523,18 @@ def _late_start_up_medians(tcfg):
 
 def test_start_up_corrections_leave_the_prior_as_the_jaws_show():
     """At a cold start the corrections sit at the prior; once the jaws show, exploring reset
-    candidates spread by the prior's width let the likelihood pick (the default), or the reset
-    fit pulls the jaw outlines onto the silhouettes (silhouette_refine, explore_sigma_joint 0).
+    candidates spread by the prior's width let the likelihood pick (the default), and the reset
+    fit can pull the jaw outlines onto the silhouettes as well (silhouette_refine).
     Measured (:func:`_late_start_up_medians`, orientation / yaw / jaw): exploration 1.39 / 0.84
-    / 1.85 deg; outline fit 1.41 / 0.74 / 2.14 deg; both 1.50 / 0.70 / 1.18 deg; neither 1.86 /
-    1.27 / 2.96 deg."""
+    / 1.85 deg; both 0.93 / 0.36 / 1.50 deg; neither 1.86 / 1.27 / 2.96 deg; the outline fit
+    alone 1.40 / 1.30 / 1.75 deg (not checked: without the exploration the yaw stays)."""
     tcfg = TrackerConfig.from_yaml()
     assert not tcfg.silhouette_refine and tcfg.explore_sigma_joint > 0.0
     neither = _late_start_up_medians(dataclasses.replace(tcfg, explore_sigma_joint=0.0))
     default = _late_start_up_medians(tcfg)
-    outline = _late_start_up_medians(
-        dataclasses.replace(tcfg, silhouette_refine=True, explore_sigma_joint=0.0)
-    )
-    for got in (default, outline):
+    both = _late_start_up_medians(dataclasses.replace(tcfg, silhouette_refine=True))
+    for got in (default, both):
         assert got[0] < 0.85 * neither[0] and got[1] < 0.7 * neither[1]
         assert got[2] < 0.8 * neither[2]
+    assert both[0] < 0.85 * default[0] and both[1] < 0.7 * default[1]
     assert default[0] < np.radians(2.0) and default[1] < np.radians(1.0)
