@@ -76,7 +76,7 @@ class EdgeMap:
             return out
         t = np.arange(-self.max_distance, self.max_distance + 0.5 * step, step)
         pts = uv[:, None, :] + t[None, :, None] * normal[:, None, :]  # (M, S, 2)
-        m = _bilinear(self.metal, pts[..., 0] - self.x0, pts[..., 1] - self.y0, np.nan)
+        m = bilinear(self.metal, pts[..., 0] - self.x0, pts[..., 1] - self.y0, np.nan)
         a, b = m[:, :-1], m[:, 1:]
         cross = (a >= 0.5) & (b < 0.5)  # NaN (outside the window) compares False
         frac = np.where(cross, (a - 0.5) / np.where(cross, a - b, 1.0), 0.0)
@@ -86,15 +86,13 @@ class EdgeMap:
         out[found] = t_c[np.arange(M), best][found]
         return out
 
-    def interpolate(self, uv: FloatArray) -> FloatArray:
-        """Bilinear distances (...) at pixels (..., 2), for gradients (outside or NaN: ``max_distance``)."""
-        return _bilinear(
-            self.distance, uv[..., 0] - self.x0, uv[..., 1] - self.y0, self.max_distance
-        )
 
+def bilinear(grid: FloatArray, u: FloatArray, v: FloatArray, fill: float) -> FloatArray:
+    """Bilinear values of ``grid`` (h, w) at (...) positions ``u, v`` [px].
 
-def _bilinear(grid: FloatArray, u: FloatArray, v: FloatArray, fill: float) -> FloatArray:
-    """Bilinear values of ``grid`` (h, w) at (...) positions ``u, v`` [px]; ``fill`` outside."""
+    Pixel centres are at integers; ``fill`` outside the grid (including its last row and
+    column) or at NaN.
+    """
     h, w = grid.shape
     u = np.nan_to_num(u, nan=-2.0)
     v = np.nan_to_num(v, nan=-2.0)

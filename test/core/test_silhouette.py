@@ -17,6 +17,7 @@ from rcm_control.tracking.model import ToolModel
 from rcm_control.tracking.render import StereoRenderer
 from rcm_control.tracking.silhouette import (
     EdgeMap,
+    bilinear,
     covered_outline,
     edge_map,
     jaw_outline,
@@ -131,18 +132,16 @@ def test_edge_map_lookup_and_window(world):
     assert outline_window(np.array([[10.0, 20.0], [30.0, 25.0]]), 5.0, cam) == (5, 15, 36, 31)
 
 
-def test_edge_map_interpolates_bilinearly():
-    """Grid values at pixel centres, linear in between (the Gauss-Newton fit's gradient), and
-    ``max_distance`` outside the window (including its last row and column) or at NaN."""
+def test_bilinear_lookup_is_exact_on_a_ramp():
+    """Grid values at pixel centres, linear in between (the outline fit's sub-pixel crossings),
+    and the fill value outside the grid (including its last row and column) or at NaN."""
     ramp = np.add.outer(2.0 * np.arange(4), np.arange(5)).astype(np.float32)  # 2 v + u
-    em = EdgeMap(ramp, 10, 20, 6.0)
-    uv = np.array([[10.0, 20.0], [12.0, 21.0], [11.25, 21.5], [13.9, 22.9]])
-    expected = 2.0 * (uv[:, 1] - 20) + (uv[:, 0] - 10)
-    assert np.allclose(em.interpolate(uv), expected)
-    assert np.allclose(em.interpolate(uv[:2]), em.lookup(uv[:2]))
-    off = np.array([[9.9, 20.0], [14.0, 21.0], [11.0, 23.0], [np.nan, 21.0]])
-    assert em.interpolate(off).tolist() == [6.0] * 4
-    assert em.interpolate(uv.reshape(2, 2, 2)).shape == (2, 2)
+    uv = np.array([[0.0, 0.0], [2.0, 1.0], [1.25, 1.5], [3.9, 2.9]])
+    expected = 2.0 * uv[:, 1] + uv[:, 0]
+    assert np.allclose(bilinear(ramp, uv[:, 0], uv[:, 1], 6.0), expected)
+    off = np.array([[-0.1, 0.0], [4.0, 1.0], [1.0, 3.0], [np.nan, 1.0]])
+    assert bilinear(ramp, off[:, 0], off[:, 1], 6.0).tolist() == [6.0] * 4
+    assert bilinear(ramp, uv[:, 0].reshape(2, 2), uv[:, 1].reshape(2, 2), 6.0).shape == (2, 2)
 
 
 def test_boundary_offset_finds_only_a_crossing_of_the_outlines_own_polarity():
