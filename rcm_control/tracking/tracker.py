@@ -968,7 +968,9 @@ class LumpedErrorTracker:
                     keep = ~covered_outline(nominal, self.cam, uv_o[:1], offset)[0].reshape(-1)
                     uv0 = uv_o[0].reshape(-1, 2)
                     normal = uv0 - self.cam.project_eye(axis_pts, offset).reshape(-1, 2)
-                    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
+                    normal /= np.maximum(
+                        np.linalg.norm(normal, axis=1, keepdims=True), _MIN_NORMAL_PX
+                    )
                     t_b = np.full(len(uv0), np.nan)
                     t_b[keep] = edges.boundary_offset(
                         uv0[keep], normal[keep], cfg.silhouette_search_step
@@ -1043,6 +1045,9 @@ class LumpedErrorTracker:
 #: Gauss-Newton steps of the Karcher mean (the particles are concentrated: the error after k
 #: steps falls like spread^(2^k)).
 _KARCHER_ITERATIONS = 3
+#: An outline point this close [px] to its jaw axis's image has no normal (the search finds
+#: no crossing along a zero normal, so the point is dropped).
+_MIN_NORMAL_PX = 1e-9
 #: Tangent planes closer than this (|n1 x n2|) give no shaft axis.
 _MIN_PLANE_ANGLE = 1e-3
 #: cv2.clipLine takes integer pixels: far-off projections of the shaft axis are clamped here [px].
