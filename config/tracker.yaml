@@ -28,10 +28,13 @@ rcm_tracker:
     # the metal mask's boundary in a window around the predicted jaws; separates the wrist yaw
     # from the jaw opening, which the one visible jaw marker cannot
     use_silhouette: true                 # [-] add the jaw-silhouette likelihood
-    silhouette_refine: false             # [-] true: the sensor-reset Gauss-Newton fit also pulls each jaw-outline point along its normal onto the nearest metal-to-background crossing (weighted as in the likelihood); off by default: on the JPEG sample bag its rotation error was 1.40 deg median against 1.11 (JPEG shrinks the metal mask by ~0.7 px; on the same bag's raw images 0.41 against 0.82, docs/tracker)
+    silhouette_refine: false             # [-] true: the sensor-reset Gauss-Newton fit also pulls each jaw-outline point along its normal onto the metalness's nearest metal-to-background crossing (weighted as in the likelihood); off by default (measured against the defaults: docs/tracker, "outline reset fit")
     silhouette_search_step: 0.5          # [px] the outline fit searches each outline point's normal for the metal-to-background crossing at this step (within +-silhouette_max_distance)
-    metal_hsv_lower: [0, 0, 48]          # [H, S, V] lower bound of the metal (steel) parts
-    metal_hsv_upper: [180, 60, 255]      # [H, S, V] upper bound (low saturation, not dark)
+    # metal = a continuous metalness >= 1/2 (midpoints of the two ramps). The chroma, unlike the
+    # saturation (chroma / value), is not magnified on the dark rim of a shaded jaw, where JPEG's
+    # 4:2:0 subsampling bleeds tissue chroma into it (docs/tracker, "Jaw silhouettes on JPEG images")
+    metal_chroma_ramp: [5.0, 90.0]       # [0-255] chroma max-min(B, G, R): metalness 1 at or below the first, 0 at or above the second (steel ~7, tissue ~95)
+    metal_value_ramp: [30.0, 66.0]       # [0-255] value max(B, G, R): metalness 0 at or below the first, 1 at or above the second (the dark shaft is no metal)
     silhouette_open_kernel: 3            # [px] side of the opening kernel of the metal mask (odd)
     silhouette_fractions: [0.4, 0.6, 0.8, 1.0]  # [-] contour samples along each jaw (fractions of its length; 1 = the corners of its tip)
     silhouette_gamma: 2.0                # [1/px] likelihood -gamma * mean truncated boundary distance, per eye

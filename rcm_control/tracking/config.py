@@ -47,8 +47,16 @@ class TrackerConfig:
     silhouette_search_step: float = param(
         "[px] step of the outline fit's boundary search", 0.05, 5.0
     )
-    metal_hsv_lower: tuple[int, ...] = param("[H,S,V] lower HSV bound of the metal parts", 0, 255)
-    metal_hsv_upper: tuple[int, ...] = param("[H,S,V] upper HSV bound of the metal parts", 0, 255)
+    metal_chroma_ramp: tuple[float, ...] = param(
+        "[0-255] chroma (max - min of B, G, R) at which the metalness is 1 and 0",
+        0.0,
+        255.0,
+    )
+    metal_value_ramp: tuple[float, ...] = param(
+        "[0-255] value (max of B, G, R) at which the outline fit's metalness is 0 and 1",
+        0.0,
+        255.0,
+    )
     silhouette_open_kernel: int = param("[px] opening kernel side of the metal mask (odd)", 1, 31)
     silhouette_fractions: tuple[float, ...] = param(
         "[-] outline samples along each jaw, fractions of its length", 0.0, 1.0
@@ -140,13 +148,16 @@ class TrackerConfig:
 
     def __post_init__(self) -> None:
         w = TRACKER_NODE
-        for kind in ("marker", "metal"):
-            lower, upper = getattr(self, f"{kind}_hsv_lower"), getattr(self, f"{kind}_hsv_upper")
-            for name, value in ((f"{kind}_hsv_lower", lower), (f"{kind}_hsv_upper", upper)):
-                if len(value) != 3:
-                    raise ConfigError(f"{w}.{name}", value, "must have 3 values")
-            if any(lo > hi for lo, hi in zip(lower, upper, strict=True)):
-                raise ConfigError(f"{w}.{kind}_hsv_lower", lower, "must be <= upper")
+        lower, upper = self.marker_hsv_lower, self.marker_hsv_upper
+        for name, value in (("marker_hsv_lower", lower), ("marker_hsv_upper", upper)):
+            if len(value) != 3:
+                raise ConfigError(f"{w}.{name}", value, "must have 3 values")
+        if any(lo > hi for lo, hi in zip(lower, upper, strict=True)):
+            raise ConfigError(f"{w}.marker_hsv_lower", lower, "must be <= upper")
+        for name in ("metal_chroma_ramp", "metal_value_ramp"):
+            ramp = getattr(self, name)
+            if len(ramp) != 2 or ramp[0] >= ramp[1]:
+                raise ConfigError(f"{w}.{name}", ramp, "must be two values, the first smaller")
         if self.use_silhouette and not self.silhouette_fractions:
             raise ConfigError(f"{w}.silhouette_fractions", (), "needs at least one value")
         for name in ("marker_open_kernel", "line_blur_kernel", "silhouette_open_kernel"):

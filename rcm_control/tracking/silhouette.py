@@ -2,7 +2,7 @@ r"""Jaw silhouettes: a feature that separates the wrist yaw from the jaw opening
 
 Each jaw carries one painted marker on its outer side face, so a camera sees at most one of them
 and the markers mostly observe ``yaw -+ jaw / 2`` of that jaw only. The outlines of both jaws
-fix both angles. Detection: the metal parts (low saturation, not dark; the paint counts as
+fix both angles. Detection: the metal parts (low chroma, not dark; the paint counts as
 metal) are segmented in a window around the predicted jaws, and the distance [px] of every
 pixel of the window to the mask's boundary is computed (``cv2.distanceTransform``). Model: each
 jaw is a cylinder of radius R along y of its frame; at the axis points ``P_k = o + f_k L y``
@@ -41,8 +41,8 @@ class EdgeMap:
         distance: (h, w) float32 distances, clipped to ``max_distance``.
         x0, y0: top-left pixel of the window in the full image.
         max_distance: value of every pixel outside the window [px].
-        metal: (h, w) float32 metal mask of the window (1 = metal), for the polarity-aware
-            boundary search :meth:`boundary_offset`; None: not kept.
+        metal: (h, w) float32 :func:`metalness` of the window (1 = metal), for the
+            polarity-aware boundary search :meth:`boundary_offset`; None: not kept.
     """
 
     distance: npt.NDArray[np.float32]
@@ -65,8 +65,9 @@ class EdgeMap:
     def boundary_offset(self, uv: FloatArray, normal: FloatArray, step: float) -> FloatArray:
         """Signed offsets [px] (M,) along unit ``normal`` (M, 2) to the nearest mask crossing.
 
-        From pixels (M, 2), the nearest metal-to-background crossing (metal behind, background
-        ahead), searched within ``+-max_distance`` at ``step`` [px] on the bilinear mask; NaN
+        From pixels (M, 2), the nearest metal-to-background crossing of the 1/2 level (metal
+        behind, background ahead), searched within ``+-max_distance`` at ``step`` [px] on the
+        bilinear :attr:`metal` field; NaN
         where there is none. Unlike :attr:`distance`, this finds only a boundary of the
         outline's own polarity: a point is never pulled onto the far side of a thin jaw.
         """
@@ -108,15 +109,40 @@ def bilinear(grid: FloatArray, u: FloatArray, v: FloatArray, fill: float) -> Flo
 
 
 def metal_mask(img: Image, cfg: TrackerConfig) -> Image:
-    """Binary mask (H, W) of the metal parts and the paint, after a morphological opening."""
-    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
-    mask = cv2.inRange(hsv, np.array(cfg.metal_hsv_lower), np.array(cfg.metal_hsv_upper))
-    paint = cv2.inRange(hsv, np.array(cfg.marker_hsv_lower), np.array(cfg.marker_hsv_upper))
-    mask = cv2.bitwise_or(mask, paint)
+    """Binary mask (H, W) of the metal parts and the paint (:func:`metalness` >= 1/2), opened."""
+    return _opened_mask(metalness(img, cfg), cfg)
+
+
+def _opened_mask(metal: npt.NDArray[np.float32], cfg: TrackerConfig) -> Image:
+    mask = np.where(metal >= 0.5, np.uint8(255), np.uint8(0))
     k = cfg.silhouette_open_kernel
     if k > 1:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
     return mask
+
+
+def metalness(img: Image, cfg: TrackerConfig) -> npt.NDArray[np.float32]:
+    """Continuous metal field (H, W) in [0, 1] of a BGR image.
+
+    ``min(ramp(chroma), ramp(value))`` with chroma = max - min and value = max of B, G, R, each
+    ramp linear between the ``metal_chroma_ramp`` / ``metal_value_ramp`` ends; the paint counts
+    as metal (1). Its 1/2 level (the mask of :func:`metal_mask`, the crossing of
+    :meth:`EdgeMap.boundary_offset`) lies half-way between steel and tissue, where a symmetric
+    blur leaves an edge. A saturation threshold (chroma / value, the previous mask) magnifies,
+    on the dark rim of a shaded jaw, the tissue chroma that JPEG's 4:2:0 subsampling spreads into
+    the jaw, and the mask shrinks (docs/tracker, "Jaw silhouettes on JPEG images").
+    """
+    b, g, r = cv2.split(img)  # OpenCV's per-pixel max / min: numpy's over a length-3 axis is slow
+    hi = cv2.max(cv2.max(b, g), r)
+    chroma = cv2.subtract(hi, cv2.min(cv2.min(b, g), r)).astype(np.float32)
+    c0, c1 = cfg.metal_chroma_ramp
+    v0, v1 = cfg.metal_value_ramp
+    m = np.minimum((c1 - chroma) / (c1 - c0), (hi.astype(np.float32) - v0) / (v1 - v0))
+    np.clip(m, 0.0, 1.0, out=m)
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    paint = cv2.inRange(hsv, np.array(cfg.marker_hsv_lower), np.array(cfg.marker_hsv_upper))
+    m[paint > 0] = 1.0
+    return m
 
 
 def edge_map(img: Image, window: tuple[int, int, int, int], cfg: TrackerConfig) -> EdgeMap:
@@ -131,12 +157,12 @@ def edge_map(img: Image, window: tuple[int, int, int, int], cfg: TrackerConfig) 
     d_max = cfg.silhouette_max_distance
     if x1 - x0 < 2 or y1 - y0 < 2:
         return EdgeMap(np.full((0, 0), d_max, np.float32), 0, 0, d_max)
-    mask = metal_mask(img[y0:y1, x0:x1], cfg)
+    metal = metalness(img[y0:y1, x0:x1], cfg)
+    mask = _opened_mask(metal, cfg)
     edge = cv2.morphologyEx(mask, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8))
     if not edge.any():
         return EdgeMap(np.full(edge.shape, d_max, np.float32), x0, y0, d_max)
     dist = cv2.distanceTransform(cv2.bitwise_not(edge), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    metal = (mask > 0).astype(np.float32)
     return EdgeMap(np.minimum(dist, np.float32(d_max)), x0, y0, d_max, metal)
 
 

@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import cv2
 import numpy as np
 import pytest
 
@@ -21,6 +22,8 @@ from rcm_control.tracking.silhouette import (
     covered_outline,
     edge_map,
     jaw_outline,
+    metal_mask,
+    metalness,
     outline_window,
     silhouette_distance,
 )
@@ -240,14 +243,87 @@ def test_silhouette_likelihood_prefers_the_true_jaw(world):
         assert (gain[True] - gain[False] > 0.1).all(), (t, gain)
 
 
+def jpeg_420(img, quality=90):
+    """The image through OpenCV's JPEG codec (its default 4:2:0 chroma subsampling)."""
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    assert ok
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR)
+
+
+def saturation_mask(img, cfg):
+    """The metal mask before :func:`metalness` (session 7): HSV saturation <= 60 and value >= 48,
+    or paint, opened; as a 0/1 field."""
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    mask = cv2.inRange(hsv, np.array([0, 0, 48]), np.array([180, 60, 255]))
+    paint = cv2.inRange(hsv, np.array(cfg.marker_hsv_lower), np.array(cfg.marker_hsv_upper))
+    k = np.ones((cfg.silhouette_open_kernel,) * 2, np.uint8)
+    mask = cv2.morphologyEx(cv2.bitwise_or(mask, paint), cv2.MORPH_OPEN, k)
+    return (mask > 0).astype(np.float32)
+
+
+def true_outline_offsets(world, field):
+    """Boundary offsets [px] along the outward normals of the uncovered true outline points,
+    both eyes, at 20 bench frames, on raw and on JPEG images; ``field(img)`` is the metal field
+    the search runs on."""
+    kin, cam, T_c_b, _T, ren, bench = world
+    cfg = TrackerConfig.from_yaml()
+    model = ToolModel(kin)
+    found = {"raw": [], "jpeg": []}
+    for t in np.arange(0.5, 20.0, 1.0):
+        q, jaw = true_joints(bench, t)
+        images = ren.render(q, jaw, T_c_b, np.random.default_rng(5))
+        T_c_nb = (T_c_b @ kin.nb_pose(q))[None]
+        frames = model.in_view_frames(q[None, kin.n_out :], np.array([jaw]))
+        P, _ = jaw_outline(model, T_c_nb, frames, cfg.silhouette_fractions)
+        half = P.shape[2] // 2
+        axis = 0.5 * (P[:, :, :half] + P[:, :, half:])
+        axis = np.concatenate((axis, axis), axis=2)
+        for img, offset in zip(images, (0.0, cam.baseline), strict=True):
+            uv = cam.project_eye(P, offset)
+            keep = ~covered_outline(model.cylinders(T_c_nb, frames), cam, uv, offset)[0]
+            normal = uv[0] - cam.project_eye(axis, offset)[0]
+            normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+            for name, im in (("raw", img), ("jpeg", jpeg_420(img))):
+                em = EdgeMap(np.zeros(im.shape[:2], np.float32), 0, 0, 6.0, field(im, cfg))
+                found[name].extend(em.boundary_offset(uv[0][keep], normal[keep], 0.25))
+    return {k: np.asarray(v) for k, v in found.items()}
+
+
+def test_metalness_boundary_survives_jpeg_chroma_subsampling(world):
+    """On the true outline, the 1/2 crossing of :func:`metalness` lies within 0.35 px of the
+    model on raw and on JPEG (4:2:0) images (medians, measured -0.07 / -0.27 px), and JPEG moves
+    it by under 0.3 px (0.20). The binary saturation mask's crossing moves > 0.5 px inwards
+    under JPEG (0.70: the dark rim of a shaded jaw divides the bled-in tissue chroma by a small
+    value). The likelihood's mask (metalness >= 1/2, opened: -0.10 / -0.25 px) moves under 0.3 px
+    too."""
+    m = true_outline_offsets(world, metalness)
+    b = true_outline_offsets(world, saturation_mask)
+    opened = true_outline_offsets(
+        world, lambda im, cfg: (metal_mask(im, cfg) > 0).astype(np.float32)
+    )
+    med = {k: float(np.nanmedian(v)) for k, v in m.items()}
+    med_b = {k: float(np.nanmedian(v)) for k, v in b.items()}
+    assert np.isfinite(m["raw"]).sum() >= 40, m
+    assert abs(med["raw"]) <= 0.35 and abs(med["jpeg"]) <= 0.35, med
+    assert abs(med["jpeg"] - med["raw"]) < 0.3, med
+    assert med_b["jpeg"] - med_b["raw"] < -0.5, med_b
+    # the likelihood's mask is metalness >= 1/2, opened: its crossing moves as little
+    med_o = {k: float(np.nanmedian(v)) for k, v in opened.items()}
+    assert abs(med_o["jpeg"] - med_o["raw"]) < 0.3, med_o
+
+
 def test_bad_silhouette_settings_raise_config_errors():
     base = TrackerConfig.from_yaml()
-    with pytest.raises(ConfigError, match="metal_hsv_lower"):
-        dataclasses.replace(base, metal_hsv_lower=(0, 100, 48), metal_hsv_upper=(180, 60, 255))
-    with pytest.raises(ConfigError, match="metal_hsv_upper"):
-        dataclasses.replace(base, metal_hsv_upper=(180, 60))
+    with pytest.raises(ConfigError, match="marker_hsv_lower"):
+        dataclasses.replace(base, marker_hsv_lower=(0, 100, 48), marker_hsv_upper=(180, 60, 255))
+    with pytest.raises(ConfigError, match="marker_hsv_upper"):
+        dataclasses.replace(base, marker_hsv_upper=(180, 60))
     with pytest.raises(ConfigError, match="silhouette_fractions"):
         dataclasses.replace(base, silhouette_fractions=())
+    with pytest.raises(ConfigError, match="metal_chroma_ramp"):
+        dataclasses.replace(base, metal_chroma_ramp=(90.0, 5.0))
+    with pytest.raises(ConfigError, match="metal_value_ramp"):
+        dataclasses.replace(base, metal_value_ramp=(30.0,))
     with pytest.raises(ConfigError, match="silhouette_open_kernel"):
         dataclasses.replace(base, silhouette_open_kernel=4)
 
