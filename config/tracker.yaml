@@ -167,3 +167,6 @@ rcm_tracker_bench:
     information_line_theta_rad: 0.005  # [rad] shaft-line angle std (measured median 0.28 deg)
     information_outline_px: 1.0        # [px] jaw-outline point std normal to the jaw (binary metal mask: pixel-quantised)
     information_fraction: 0.5          # [-] "corrections determined" once the reference is below this share of converged_orientation
+    # The tracked reference also keeps the lumped transform's error: a linearised Kalman filter
+    # about the truth with the tracker's random walk (sigma_*_rate, motion gains; no drift model)
+    information_lumped_sigma: [0.01, 0.05]  # [m, rad] its prior stds of the lumped transform (the hand-eye error's size, 10 mm / 3 deg)

@@ -98,6 +98,9 @@ class BenchConfig:
     information_fraction: float = param(
         "[-] corrections determined: reference below this share of converged_orientation", 0.0, 1.0
     )
+    information_lumped_sigma: tuple[float, ...] = param(
+        "[m, rad] the tracked reference's prior stds of the lumped transform", 1e-9, 10.0
+    )
 
     @classmethod
     def from_yaml(cls, path: str = "tracker") -> BenchConfig:
@@ -340,6 +343,7 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
     conv: list[float | None] = []
     conv_pos: list[float | None] = []
     reference_at_target: list[float] = []
+    tracked_at_target: list[float] = []
     determined: list[float | None] = []
     for i, start in enumerate(bench.startup_starts):
         run_cfg = dataclasses.replace(
@@ -355,9 +359,10 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
         for out, flags in ((conv, ok), (conv_pos, ok_pos)):
             c = settle_time(t, flags, 0.0, bench.converged_hold)
             out.append(None if math.isnan(c) else c)
-        t_b, rms, _ = startup_information(run_cfg, tcfg)
+        t_b, rms, _, tracked = startup_information(run_cfg, tcfg)
         k = min(int(np.searchsorted(t_b, bench.startup_target)), len(t_b) - 1)
         reference_at_target.append(math.degrees(float(rms[k])))
+        tracked_at_target.append(math.degrees(float(tracked[k])))
         below = np.flatnonzero(rms < bench.information_fraction * bench.converged_orientation)
         determined.append(float(t_b[below[0]]) if below.size else None)
     known = np.array([c for c in conv if c is not None])
@@ -375,11 +380,14 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
         "not_converged": sum(c is None for c in conv),
         "information_reference": {
             "orientation_rms_at_target_deg": reference_at_target,
+            "tracked_orientation_rms_at_target_deg": tracked_at_target,
             "corrections_determined_after_s": determined,
             "criterion": (
                 "RMS tip-orientation error of the MAP in-view corrections from the features "
                 "seen so far (lumped transform known; rcm_control.tracking.observability); "
                 f"determined: below {bench.information_fraction:g} x the convergence threshold"
+                "; tracked: the same with the lumped transform's error kept, a linearised "
+                "Kalman filter with the tracker's random walk (FilteredReference)"
             ),
         },
     }
@@ -387,10 +395,14 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
 
 def startup_information(
     bench: BenchConfig, tcfg: TrackerConfig
-) -> tuple[FloatArray, FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """:func:`~rcm_control.tracking.observability.information_curve` of a bench run's frames.
 
-    The features' stds: the markers' ``detection_noise_px``, the ``information_*`` values.
+    The features' stds: the markers' ``detection_noise_px``, the ``information_*`` values. The
+    tracked reference starts from ``information_lumped_sigma`` and the correction prior, and
+    walks as the tracker's motion model without the drift model
+    (:meth:`LumpedErrorTracker.random_walk_stds`; the rotation about the base is taken as a
+    rotation of link n_b, and the small out-of-view joint noise is left out).
     """
     kin = PsmKinematics.from_config()
     cam = StereoCamera.from_config()
@@ -405,14 +417,36 @@ def startup_information(
     )
     e = reading_errors(bench, kin)
     c = np.concatenate((e[kin.n_out :], [bench.jaw_error]))
-    frames = []
+    frames: list[TrueFrame] = []
+    walk: list[FloatArray | None] = []
     for k in range(round(bench.duration * bench.rate)):
         t = k / bench.rate
         q_true, jaw_true = true_joints(bench, bench.start_time + t)
         q_read, jaw_read = q_true - e, jaw_true - bench.jaw_error
         E = lumped_transform(kin, q_read, q_true, inverse(T_c_bminus) @ T_c_b)
+        if frames:
+            prev = frames[-1]
+            dq = q_read[: kin.n_out] - prev.q_read[: kin.n_out]
+            s_t, s_r, s_rcm, s_c = tracker.random_walk_stds(t - prev.t, dq)
+            walk.append(np.concatenate(([s_t] * 3, [math.hypot(s_r, s_rcm)] * 3, s_c)))
+        else:
+            walk.append(None)
         frames.append(TrueFrame(t, E, c, q_read, jaw_read, q_true, jaw_true, T_c_b))
-    return information_curve(CorrectionInformation(tracker, renderer, noise), frames)
+    if len(bench.information_lumped_sigma) != 2:
+        raise ConfigError(
+            "rcm_tracker_bench.information_lumped_sigma",
+            bench.information_lumped_sigma,
+            "must be [translation, rotation]",
+        )
+    s_0 = np.concatenate(
+        (
+            [bench.information_lumped_sigma[0]] * 3,
+            [bench.information_lumped_sigma[1]] * 3,
+            [tcfg.correction_prior_sigma] * tracker.n_corr,
+        )
+    )
+    info = CorrectionInformation(tracker, renderer, noise)
+    return information_curve(info, frames, (s_0, walk))
 
 
 def main(argv: list[str] | None = None) -> int:

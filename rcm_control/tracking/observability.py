@@ -22,7 +22,9 @@ It is a reference, not a strict bound: the Bayes-optimal (linearised MAP) estima
 tracker's prior, for the bench's true errors. It leaves out the lumped transform's own error,
 and it treats the noise as independent across frames, so a tracker using these features and
 this prior is expected to do no better, but a lucky run (noise that happens to push towards
-the truth) can.
+the truth) can. :class:`FilteredReference` keeps the lumped transform's error: a linearised
+Kalman filter on the same per-frame information whose lumped transform walks as the
+tracker's motion model says.
 """
 
 from __future__ import annotations
@@ -262,21 +264,87 @@ class TrueFrame:
     T_c_b: FloatArray  # (4, 4) true base pose in the left camera
 
 
+class FilteredReference:
+    """A linearised Kalman filter about the true state, with the tracker's own random walk.
+
+    State ``x = (xi, c)`` (9,): the body perturbation of link n_b of the lumped transform and
+    the corrections. Unlike :class:`CorrectionInformation` it keeps the lumped transform's error
+    (its roll about the shaft turns the tip as much as the corrections do) and lets it move
+    between frames as the tracker's motion model says (:meth:`step`'s ``sigma``: per frame, the
+    tracker's ``_predict`` stds without the drift model), with the truth held at ``xi = 0``
+    (the drift itself assumed predicted). Started from ``N((0, 0), diag(sigma_0^2))`` with the
+    true ``c``: the correction prior's bias propagates as ``b <- S L_pred b`` and the noise as
+    ``N <- S L_pred N L_pred S + S F S`` (``S`` the posterior covariance, ``L_pred`` the
+    predicted information). The RMS tip-orientation error is that of ``b b^T + N`` through the
+    tip rotation's Jacobian with respect to ``(xi, c)``.
+
+    Args:
+        info: supplies the features' information and the tip Jacobian.
+        sigma_0: (9,) prior stds [m, rad]: the lumped transform's initial uncertainty, then
+            the corrections' prior.
+        c_true: (3,) the true corrections.
+    """
+
+    def __init__(
+        self, info: CorrectionInformation, sigma_0: FloatArray, c_true: FloatArray
+    ) -> None:
+        self.info = info
+        n = _N_POSE + info.tracker.n_corr
+        self.L = np.diag(1.0 / np.asarray(sigma_0, dtype=np.float64) ** 2)
+        self.b = np.concatenate((np.zeros(_N_POSE), -np.asarray(c_true, dtype=np.float64)))
+        self.N = np.zeros((n, n))
+
+    def step(self, F: FloatArray, sigma: FloatArray | None) -> None:
+        """Predict with random-walk stds ``sigma`` (9,) (None: the first frame), add ``F`` (9, 9)."""
+        L_pred = self.L
+        if sigma is not None:
+            L_pred = np.linalg.inv(np.linalg.inv(self.L) + np.diag(np.asarray(sigma) ** 2))
+        self.L = L_pred + F
+        S = np.linalg.inv(self.L)
+        M = S @ L_pred
+        self.b = M @ self.b
+        self.N = M @ self.N @ M.T + S @ F @ S
+
+    def orientation_rms(self, q_read: FloatArray, c_true: FloatArray) -> float:
+        """RMS tip-orientation error [rad] of the filter's estimate at the readings ``q_read``."""
+        kin = self.info.tracker.kin
+        q = q_read.copy()
+        q[kin.n_out :] += c_true[: kin.n_in]
+        # a body rotation w of link n_b turns the tip by R_nb_tip^T w; translation does not
+        R_nb_tip = kin.nb_pose(q)[:3, :3].T @ kin.tip_pose(q)[:3, :3]
+        J = np.zeros((3, len(self.b)))
+        J[:, 3:_N_POSE] = R_nb_tip.T
+        J[:, _N_POSE:] = self.info.tip_rotation_jacobian(q_read, c_true)
+        mse = np.outer(self.b, self.b) + self.N
+        return float(np.sqrt(np.trace(J @ mse @ J.T)))
+
+
 def information_curve(
-    info: CorrectionInformation, frames: list[TrueFrame]
-) -> tuple[FloatArray, FloatArray, FloatArray]:
+    info: CorrectionInformation,
+    frames: list[TrueFrame],
+    tracked: tuple[FloatArray, list[FloatArray | None]] | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Accumulate ``frames`` into ``info``; the MAP tip-orientation RMS error after each.
 
+    ``tracked``: ``(sigma_0 (9,), per-frame random-walk stds (9,) or None)`` of a
+    :class:`FilteredReference` run on the same frames' information; None: not run.
+
     Returns:
-        ``(t (K,), known_E (K,), free_E (K,))``: times [s] and RMS errors [rad] with the lumped
-        transform known and unknown per frame.
+        ``(t (K,), known_E (K,), free_E (K,), tracked_E (K,))``: times [s] and RMS errors [rad]
+        with the lumped transform known, unknown per frame, and tracked by the filter (NaN
+        when not run).
     """
-    t, known, free = [], [], []
-    for f in frames:
-        info.add(
-            info.frame_information(f.E, f.c, f.q_read, f.jaw_read, f.q_true, f.jaw_true, f.T_c_b)
-        )
+    t, known, free, filt = [], [], [], []
+    ref = FilteredReference(info, tracked[0], frames[0].c) if tracked and frames else None
+    for k, f in enumerate(frames):
+        F = info.frame_information(f.E, f.c, f.q_read, f.jaw_read, f.q_true, f.jaw_true, f.T_c_b)
+        info.add(F)
         t.append(f.t)
         known.append(info.orientation_rms(f.q_read, f.c, known_E=True))
         free.append(info.orientation_rms(f.q_read, f.c, known_E=False))
-    return np.array(t), np.array(known), np.array(free)
+        if ref is not None and tracked is not None:
+            ref.step(F, tracked[1][k])
+            filt.append(ref.orientation_rms(f.q_read, f.c))
+        else:
+            filt.append(float("nan"))
+    return np.array(t), np.array(known), np.array(free), np.array(filt)

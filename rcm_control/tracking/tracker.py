@@ -620,11 +620,7 @@ class LumpedErrorTracker:
         if self.drift is not None:  # predicted drift first; the noise covers what it misses
             self._E = self._E @ self.drift.increment(self._q_prev, q)
             scale = self.drift.noise_scale()
-        sig_t = cfg.sigma_translation_rate * math.sqrt(dt) + scale * float(
-            np.abs(dq) @ self._gain_t
-        )
-        sig_r = cfg.sigma_rotation_rate * math.sqrt(dt)
-        sig_rcm = scale * float(np.abs(dq) @ self._gain_r)
+        sig_t, sig_r, sig_rcm, sig_c = self.random_walk_stds(dt, dq, scale)
         if not cfg.motion_rotation_about_base:
             sig_r, sig_rcm = sig_r + sig_rcm, 0.0
         xi = self.rng.normal(size=(N, 6)) * np.array([sig_t] * 3 + [sig_r] * 3)
@@ -643,8 +639,27 @@ class LumpedErrorTracker:
             gens = kin.out_of_view_jacobian(q).T
             xi += (self.rng.normal(size=(N, kin.n_out)) * sig_j) @ gens
         self._E = self._perturb(self._E, A, xi)
-        sig_c = math.sqrt(dt) * np.array([cfg.sigma_joint_rate] * kin.n_in + [cfg.sigma_jaw_rate])
         self._c = self._c + self.rng.normal(size=(N, self.n_corr)) * sig_c
+
+    def random_walk_stds(
+        self, dt: float, dq: FloatArray, scale: float = 1.0
+    ) -> tuple[float, float, float, FloatArray]:
+        """The motion model's stds over ``dt`` [s] with out-of-view joint motion ``dq`` (n_out,).
+
+        Returns:
+            ``(translation [m], rotation [rad], rotation about the base from the joint motion
+            [rad], corrections (n_in + 1,) [rad])``; ``scale`` multiplies the joint-motion terms
+            (the drift model's posterior/prior ratio).
+        """
+        cfg = self.cfg
+        sig_t = cfg.sigma_translation_rate * math.sqrt(dt) + scale * float(
+            np.abs(dq) @ self._gain_t
+        )
+        sig_r = cfg.sigma_rotation_rate * math.sqrt(dt)
+        sig_rcm = scale * float(np.abs(dq) @ self._gain_r)
+        n_in = self.kin.n_in
+        sig_c = math.sqrt(dt) * np.array([cfg.sigma_joint_rate] * n_in + [cfg.sigma_jaw_rate])
+        return sig_t, sig_r, sig_rcm, sig_c
 
     def _reset_candidates(
         self, obs: Observation, q: FloatArray, jaw: float, k: int, exploring: bool = False

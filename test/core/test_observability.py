@@ -18,7 +18,11 @@ from rcm_control.tracking.bench import (
     true_joints,
 )
 from rcm_control.tracking.config import TrackerConfig
-from rcm_control.tracking.observability import CorrectionInformation, FeatureNoise
+from rcm_control.tracking.observability import (
+    CorrectionInformation,
+    FeatureNoise,
+    FilteredReference,
+)
 from rcm_control.tracking.render import StereoRenderer
 from rcm_control.tracking.tracker import LumpedErrorTracker
 
@@ -110,17 +114,44 @@ def test_a_hidden_jaw_leaves_the_closed_form_of_a_rank_one_observation(world):
     orientation tends to |yaw - 0.8 (yaw + jaw / 2)|: 1.72 deg for the bench's errors."""
     _kin, _cam, _T_c_b, _T, bench, _trk, _ren, _e = world
     run = dataclasses.replace(bench, start_time=8.0, duration=1.5)
-    _t, known, free = startup_information(run, TrackerConfig.from_yaml())
+    _t, known, free, tracked = startup_information(run, TrackerConfig.from_yaml())
     yaw, jaw = bench.in_view_error[1], bench.jaw_error
     closed_form = abs(yaw - 0.8 * (yaw + 0.5 * jaw))
     assert np.degrees(closed_form) == pytest.approx(1.72, abs=0.01)
     assert np.degrees(known[-1]) == pytest.approx(np.degrees(closed_form), abs=0.05)
     assert (free >= known - 1e-12).all()
-    # at the bench's own start the hidden jaw shows within the first second and 1.5 s pin it
+    # tracking the lumped transform with the tracker's random walk does not move that limit
+    assert np.degrees(tracked[-1]) == pytest.approx(np.degrees(closed_form), abs=0.1)
+    # at the bench's own start the hidden jaw shows within the first second and 1.5 s pin it;
+    # with the lumped transform's own error kept, the filter reference is below 1 deg by 1 s
     run0 = dataclasses.replace(bench, start_time=0.0, duration=1.5)
-    t0, known0, _ = startup_information(run0, TrackerConfig.from_yaml())
+    t0, known0, _, tracked0 = startup_information(run0, TrackerConfig.from_yaml())
     assert np.degrees(known0[t0 <= 0.6]).min() > 1.0
     assert np.degrees(known0[-1]) < 0.2
+    assert np.degrees(tracked0[t0 <= 0.9]).min() > 1.0
+    assert np.degrees(tracked0[np.searchsorted(t0, 1.0)]) < 1.0
+
+
+def test_filtered_reference_with_a_pinned_lumped_transform_is_the_known_transform_one(world):
+    """A lumped transform known to 1e-9 that does not move: the filter's bias and noise
+    telescope to the batch MAP's, so its RMS equals the known-transform reference, frame by
+    frame (0, 0.5, 1 s of the bench start)."""
+    _kin, _cam, T_c_b, _T, _bench, trk, ren, _e = world
+    info = CorrectionInformation(trk, ren, FeatureNoise(1.0, 0.8, 0.005, 1.0))
+    c = frame(world, 0.0)[1]
+    sigma_c = trk.cfg.correction_prior_sigma
+    ref = FilteredReference(info, np.array([1e-9] * 6 + [sigma_c] * 3), c)
+    # the same frames with a lumped transform to be found (10 mm, 3 deg) leave more error
+    loose = FilteredReference(info, np.array([0.01] * 3 + [0.05] * 3 + [sigma_c] * 3), c)
+    for k, t in enumerate((0.0, 0.5, 1.0)):
+        E, c, q_read, jaw_read, q_true, jaw_true = frame(world, t)
+        F = info.frame_information(E, c, q_read, jaw_read, q_true, jaw_true, T_c_b)
+        info.add(F)
+        for r in (ref, loose):
+            r.step(F, None if k == 0 else np.zeros(9))
+        known = info.orientation_rms(q_read, c, known_E=True)
+        assert ref.orientation_rms(q_read, c) == pytest.approx(known, rel=1e-6, abs=1e-9)
+        assert loose.orientation_rms(q_read, c) > 1.05 * known
 
 
 def test_feature_noise_is_validated():
