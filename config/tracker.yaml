@@ -85,6 +85,21 @@ rcm_tracker:
     explore_window: 1.5                  # [s] for this long after each (re-)initialisation ...
     explore_fraction: 0.5                # [-] ... this share of the redrawn particles ...
     explore_sigma_joint: 0.05            # [rad] ... get their corrections spread this wide (the correction prior's width), for the silhouettes to pick; 0 = off
+    # Output filter (an addition to Richter's filter): an iterated Kalman filter on the state
+    # (link-n_b twist, corrections) runs beside the particles. Its update is the reset fit's
+    # Gauss-Newton (markers, shaft lines, jaw-outline offsets) with the predicted state as a
+    # prior; it predicts with the particles' drift and random walk. It takes a newly seen
+    # feature in at once, where the particles need 2-8 frames. Its state is the estimate while
+    # the particles' mean lies within output_filter_gate of it; else it restarts from that mean.
+    output_filter: false                 # [-] true: the filter's state is the estimate; false: the particles' weighted mean (off by default: it costs ~40 % of the rate, 47 against ~76 Hz, and the live demo was not run with it; figures in docs/tracker, "Output filter")
+    output_filter_iterations: 3          # [-] Gauss-Newton steps per update
+    output_filter_sigma_translation: 0.003  # [m] initial std of the link-n_b position (at each (re)start; 0.001 left a 6 mm initial error 3 mm off for 0.9 s on seed 6, 0.005: seed 3 converged in orientation after 1.63 s)
+    output_filter_sigma_rotation: 0.1    # [rad] initial std of its rotation (the roll about the shaft is what the first frames hardly show)
+    output_filter_pixel_sigma: 1.0       # [px] std of a marker coordinate in the update (the lines and outlines weigh relative to it as in the likelihood)
+    output_filter_outline_sigma: 2.4     # [px] std of a jaw-outline point's offset to the metal boundary in the update (2.4 = the likelihood's weight point_gamma * 16 points / silhouette_gamma; 1.0 converged later on seeds 1-7, 1.23-1.93 s)
+    output_filter_huber: 1.0             # [px] Huber threshold of the update's residuals (3.0: start-ups did not converge within 2.5 s on 5 of 7 seeds)
+    output_filter_gate: 30.0             # [-] squared Mahalanobis distance of the particles' mean (filter + particle covariance) beyond which the filter restarts from it
+    output_filter_cover_margin: 1.0      # [px] in its fit an outline point is covered by another part only this far inside it (an emerging jaw is seen a frame earlier)
     # Drift model (an addition to Richter's filter, rcm_control/tracking/drift.py): E(q) =
     # H A(q + e) A(q)^-1 with constant hand-eye error H and out-of-view joint errors e. H and e are
     # fitted (robust Gauss-Newton, prior on e) to a sliding window of the tracker's confident

@@ -95,6 +95,29 @@ class TrackerConfig:
         "[rad/rad or rad/m] rotation noise per |dq_j|, out-of-view joints", 0.0, 10.0
     )
     motion_rotation_about_base: bool = param("[-] motion rotation noise about the RCM, else body")
+    output_filter: bool = param(
+        "[-] an iterated Kalman filter beside the particles gives the estimate"
+    )
+    output_filter_iterations: int = param("[-] Gauss-Newton steps of its update", 1, 50)
+    output_filter_sigma_translation: float = param(
+        "[m] its initial std of the link-n_b position", 1e-9, 1.0
+    )
+    output_filter_sigma_rotation: float = param(
+        "[rad] its initial std of the link-n_b rotation", 1e-9, 3.2
+    )
+    output_filter_pixel_sigma: float = param(
+        "[px] std of its update's unit residual (a marker coordinate)", 1e-3, 100.0
+    )
+    output_filter_outline_sigma: float = param(
+        "[px] std of a jaw-outline point's boundary offset in its update", 1e-3, 100.0
+    )
+    output_filter_huber: float = param("[px] Huber threshold of its update's residuals", 1e-3, 1e3)
+    output_filter_gate: float = param(
+        "[-] squared Mahalanobis distance to the particles' mean that restarts it", 0.0, 1e9
+    )
+    output_filter_cover_margin: float = param(
+        "[px] its fit counts an outline point covered this far inside another part", 0.0, 50.0
+    )
     drift_model: bool = param("[-] predict E's drift from estimated out-of-view joint errors")
     drift_prior_sigma: tuple[float, ...] = param(
         "[rad or m] prior std of each out-of-view joint error (0 = not estimated)", 0.0, 10.0

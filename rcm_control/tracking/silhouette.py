@@ -216,6 +216,7 @@ def covered_outline(
     cam: StereoCamera,
     uv: FloatArray,
     eye_offset: float,
+    margin_px: float = 0.0,
 ) -> npt.NDArray[np.bool_]:
     """Which outline pixels (N, 2, Q, 2) lie inside the image of another part of the tool.
 
@@ -230,6 +231,8 @@ def covered_outline(
         cam: the stereo pair.
         uv: (N, 2, Q, 2) the outline's pixels in this eye.
         eye_offset: x of the eye in the left camera frame [m].
+        margin_px: a point counts as covered only this far [px] inside a part's projected
+            radius (the output filter's fit: a jaw emerging from behind the other one).
 
     Returns:
         (N, 2, Q) boolean.
@@ -250,7 +253,8 @@ def covered_outline(
     bu, bv = ba[:, :, None, 0], ba[:, :, None, 1]
     t = np.clip((du * bu + dv * bv) * inv_len2[:, :, None], 0.0, 1.0)
     ru, rv = du - t * bu, dv - t * bv
-    inside = (ru * ru + rv * rv) < (radius_px * radius_px)[:, :, None]
+    r_in = np.maximum(radius_px - margin_px, 0.0)
+    inside = (ru * ru + rv * rv) < (r_in * r_in)[:, :, None]
     # a jaw does not cover itself: cover n_cov - 2 + j against the points of jaw j
     inside[:, n_cov - 2, :Q] = False
     inside[:, n_cov - 1, Q:] = False

@@ -52,6 +52,8 @@ from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import (
     exp6_batch,
     inverse,
+    log3_batch,
+    log6,
     mean_rotation,
 )
 from rcm_control.lumped_error import LumpedEstimate, imaginary_poses
@@ -233,7 +235,15 @@ class LumpedErrorTracker:
         self._t_start: float | None = None  # time of the first frame or the last initialisation
         self._was_blind = False  # the previous frame had too few features
         self._estimate = LumpedEstimate.identity(kin)
+        # the particles' own mean (E, c) of the last frame: their reset fit starts there, so
+        # the output filter never steers the particles it is checked against
+        self._pf_mean: tuple[FloatArray, FloatArray] | None = None
         self._last: TrackerOutput | None = None
+        # the output filter's state (E, c, covariance (9, 9) of (link-n_b twist, c)), and the
+        # last prediction's drift factor and random-walk stds (9,)
+        self._kf: tuple[FloatArray, FloatArray, FloatArray] | None = None
+        self._kf_drift = np.eye(4)
+        self._kf_walk = np.zeros(6 + self.n_corr)
         self._gain_t = self._per_joint(self.cfg.motion_translation_gain, "motion_translation_gain")
         self._gain_r = self._per_joint(self.cfg.motion_rotation_gain, "motion_rotation_gain")
         self.drift = DriftModel(kin, self.cfg.drift_settings()) if self.cfg.drift_model else None
@@ -428,6 +438,11 @@ class LumpedErrorTracker:
                 resampled = True
         w = normalized_weights(self._log_w)
         E_mean, c_mean = self._mean(w, q)
+        self._pf_mean = (E_mean, c_mean)
+        if cfg.output_filter:
+            E_mean, c_mean = self._filter_step(
+                E_mean, c_mean, w, obs, q, jaw, enough and not initialised
+            )
         lost = (not enough) or confidence < cfg.min_confidence
         weak = (not enough) or confidence < cfg.reinit_confidence
         self._weak_since = (t if self._weak_since is None else self._weak_since) if weak else None
@@ -444,6 +459,8 @@ class LumpedErrorTracker:
                 initialised = True
                 w = normalized_weights(self._log_w)
                 E_mean, c_mean = self._mean(w, q)
+                self._pf_mean = (E_mean, c_mean)
+                self._kf = None  # the output filter restarts from the new particles
                 confidence = self._confidence(E_mean, c_mean, obs, q, jaw)
                 lost = confidence < cfg.min_confidence
         self._was_blind = not enough
@@ -468,6 +485,81 @@ class LumpedErrorTracker:
             initialised=initialised,
         )
         return self._last
+
+    # ------------------------------------------------------------------ output filter
+    def _filter_start(self, E: FloatArray, c: FloatArray) -> None:
+        cfg = self.cfg
+        sigma = np.array(
+            [cfg.output_filter_sigma_translation] * 3
+            + [cfg.output_filter_sigma_rotation] * 3
+            + [cfg.correction_prior_sigma] * self.n_corr
+        )
+        self._kf = (E.copy(), c.copy(), np.diag(sigma**2))
+
+    def _particle_covariance(
+        self, w: FloatArray, E: FloatArray, c: FloatArray, q: FloatArray
+    ) -> FloatArray:
+        """Diagonal covariance (9, 9) of the particles about ``(E, c)``: link-n_b twist, corrections."""
+        A = self.kin.nb_pose(q)
+        T, T_m = self._E @ A, E @ A
+        dp = (T[:, :3, 3] - T_m[:3, 3]) @ T_m[:3, :3]  # in the mean's link-n_b frame
+        dw = log3_batch(np.swapaxes(T_m[None, :3, :3], 1, 2) @ T[:, :3, :3])
+        d = np.concatenate((dp, dw, self._c - c[None]), axis=1)
+        return np.diag(w @ (d * d))
+
+    def _filter_step(
+        self,
+        E_pf: FloatArray,
+        c_pf: FloatArray,
+        w: FloatArray,
+        obs: Observation,
+        q: FloatArray,
+        jaw: float,
+        usable: bool,
+    ) -> tuple[FloatArray, FloatArray]:
+        """The output filter's estimate ``(E, c)`` for this frame.
+
+        It is the particles' mean ``(E_pf, c_pf)`` when the filter (re)starts: at an
+        initialisation, without features (``usable`` False), after a failed update, or when the
+        particles' mean lies beyond ``output_filter_gate`` of it (squared Mahalanobis distance
+        under the filter's and the particles' covariance; ``w`` (N,) their weights).
+        """
+        cfg = self.cfg
+        if self._kf is None or not usable:
+            self._filter_start(E_pf, c_pf)
+            return E_pf, c_pf
+        E, c, P = self._kf
+        E = E @ self._kf_drift
+        P = P + np.diag(self._kf_walk**2)
+        gates = np.full(cfg.output_filter_iterations, cfg.refine_gate)
+        E_f, c_f, H = self._gauss_newton(
+            E,
+            c,
+            obs,
+            q,
+            jaw,
+            gates,
+            prior_information=np.linalg.inv(P),
+            use_outline=True,
+            cover_margin=cfg.output_filter_cover_margin,
+            pixel_sigma=cfg.output_filter_pixel_sigma,
+            outline_weight=cfg.output_filter_pixel_sigma / cfg.output_filter_outline_sigma,
+            huber=cfg.output_filter_huber,
+        )
+        if H is None or not (np.all(np.isfinite(E_f)) and np.all(np.isfinite(c_f))):
+            self._filter_start(E_pf, c_pf)
+            return E_pf, c_pf
+        P_f = np.linalg.inv(H)
+        P_f = 0.5 * (P_f + P_f.T)
+        A = self.kin.nb_pose(q)
+        d = np.concatenate((log6(inverse(E_f @ A) @ E_pf @ A), c_pf - c_f))
+        S = P_f + self._particle_covariance(w, E_pf, c_pf, q)
+        m2 = float(d @ np.linalg.solve(S, d))
+        if not (math.isfinite(m2) and m2 <= cfg.output_filter_gate):
+            self._filter_start(E_pf, c_pf)
+            return E_pf, c_pf
+        self._kf = (E_f, c_f, P_f)
+        return E_f, c_f
 
     # ------------------------------------------------------------------ model
     def markers_in_camera(self, E: FloatArray, c: FloatArray, q: FloatArray, jaw: float) -> _View:
@@ -617,10 +709,13 @@ class LumpedErrorTracker:
         dt = min(max(t - self._t_prev, 0.0), cfg.max_dt)
         dq = q[: kin.n_out] - self._q_prev[: kin.n_out]
         scale = 1.0
+        self._kf_drift = np.eye(4)
         if self.drift is not None:  # predicted drift first; the noise covers what it misses
-            self._E = self._E @ self.drift.increment(self._q_prev, q)
+            self._kf_drift = self.drift.increment(self._q_prev, q)
+            self._E = self._E @ self._kf_drift
             scale = self.drift.noise_scale()
         sig_t, sig_r, sig_rcm, sig_c = self.random_walk_stds(dt, dq, scale)
+        self._kf_walk = np.concatenate(([sig_t] * 3, [math.hypot(sig_r, sig_rcm)] * 3, sig_c))
         if not cfg.motion_rotation_about_base:
             sig_r, sig_rcm = sig_r + sig_rcm, 0.0
         xi = self.rng.normal(size=(N, 6)) * np.array([sig_t] * 3 + [sig_r] * 3)
@@ -667,9 +762,10 @@ class LumpedErrorTracker:
         """``k`` sensor-resetting candidates (Lenser and Veloso 2000): ``(E (k, 4, 4), c (k, .))``.
 
         They are drawn around a Gauss-Newton fit of the current features started at the
-        previous estimate. :meth:`update` gives them the average prior weight times their own
-        likelihood and lets them replace the k lightest particles: the filter then follows the
-        lumped transform's drift faster than the random walk alone.
+        particles' previous mean (not the output filter's estimate). :meth:`update` gives them
+        the average prior weight times their own likelihood and lets them replace the k
+        lightest particles: the filter then follows the lumped transform's drift faster than
+        the random walk alone.
 
         ``exploring`` (the start-up after an initialisation): ``explore_fraction`` of them get
         their corrections spread by ``explore_sigma_joint`` as well. The first frames' markers
@@ -680,8 +776,13 @@ class LumpedErrorTracker:
         if k == 0:
             return np.zeros((0, 4, 4)), np.zeros((0, self.n_corr))
         cfg = self.cfg
-        E_m = self._estimate.T_bminus_bplus  # the previous estimate (E does not depend on q)
-        c_m = np.concatenate((self._estimate.in_view_correction, [self._estimate.jaw_correction]))
+        if self._pf_mean is not None:  # the particles' previous mean (E does not depend on q)
+            E_m, c_m = self._pf_mean
+        else:
+            E_m = self._estimate.T_bminus_bplus
+            c_m = np.concatenate(
+                (self._estimate.in_view_correction, [self._estimate.jaw_correction])
+            )
         gates = np.full(cfg.reset_iterations, cfg.refine_gate)
         E_r, c_r = self._refine(E_m, c_m, obs, q, jaw, gates, c_prior=c_m)
         xi = self.rng.normal(size=(k, 6)) * np.array(
@@ -906,6 +1007,26 @@ class LumpedErrorTracker:
         gates: FloatArray | None = None,
         c_prior: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray]:
+        """:meth:`_gauss_newton` with the correction prior (the initialisation, the reset fit)."""
+        E, c, _ = self._gauss_newton(E, c, obs, q, jaw, gates, c_prior)
+        return E, c
+
+    def _gauss_newton(
+        self,
+        E: FloatArray,
+        c: FloatArray,
+        obs: Observation,
+        q: FloatArray,
+        jaw: float,
+        gates: FloatArray | None = None,
+        c_prior: FloatArray | None = None,
+        prior_information: FloatArray | None = None,
+        use_outline: bool | None = None,
+        cover_margin: float = 0.0,
+        pixel_sigma: float = 1.0,
+        outline_weight: float | None = None,
+        huber: float | None = None,
+    ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
         """Gauss-Newton on the stereo reprojection error of the associated markers and lines.
 
         Nine parameters (a body twist of link n_b and the corrections); marker residuals in px,
@@ -921,6 +1042,17 @@ class LumpedErrorTracker:
         ``c_prior`` (zero, i.e. the readings, by default).
         The association gate shrinks from ``point_gate`` to ``refine_gate`` over the iterations
         (or follows ``gates`` [px], one per iteration).
+
+        The output filter's update: ``prior_information`` (9, 9) replaces the correction prior
+        by a Gaussian about the start ``(E, c)`` (twist of link n_b, then corrections); the
+        outline residuals are used when ``use_outline`` (None: ``silhouette_refine``), with
+        ``cover_margin`` [px] for the covered test and weight ``outline_weight`` (None: as in
+        the likelihood); residuals are divided by ``pixel_sigma``; Huber threshold ``huber``
+        [px] (None: ``refine_huber``).
+
+        Returns:
+            ``(E, c, H)``: the fit and the information (9, 9) of its last step (None if no step
+            was taken).
         """
         cfg = self.cfg
         A = self.kin.nb_pose(q)
@@ -936,7 +1068,7 @@ class LumpedErrorTracker:
             gates = self._gate_schedule(cfg.refine_iterations)
         eyes = np.array([[0.0, 0.0, 0.0], [self.cam.baseline, 0.0, 0.0]])
         use_sil = (
-            cfg.silhouette_refine
+            (cfg.silhouette_refine if use_outline is None else use_outline)
             and self.kin.jaw is not None
             and (obs.edges_left is not None or obs.edges_right is not None)
         )
@@ -944,6 +1076,13 @@ class LumpedErrorTracker:
         # two contour points per fraction on each of the two jaws
         outline_points = 2 * 2 * len(cfg.silhouette_fractions)
         sil_w = cfg.silhouette_gamma / outline_points / cfg.point_gamma
+        if outline_weight is not None:
+            sil_w = outline_weight
+        huber = cfg.refine_huber if huber is None else huber
+        L_prior = None if prior_information is None else np.linalg.cholesky(prior_information).T
+        x_start = np.concatenate((np.zeros(6), c))
+        xi_moved = np.zeros(6)  # the fit's move of link n_b from the start (first order)
+        H: FloatArray | None = None
         for gate in gates:
             E_b = self._perturb(np.broadcast_to(E, (n_par + 1, 4, 4)), A, steps[:, :6])
             c_b = c[None, :] + steps[:, 6:]
@@ -980,7 +1119,8 @@ class LumpedErrorTracker:
                 edges = obs.edges_left if e == 0 else obs.edges_right
                 if outline is not None and edges is not None:
                     uv_o = self.cam.project_eye(outline, offset)  # (n_par + 1, 2, 2 K, 2)
-                    keep = ~covered_outline(nominal, self.cam, uv_o[:1], offset)[0].reshape(-1)
+                    keep = ~covered_outline(nominal, self.cam, uv_o[:1], offset, cover_margin)
+                    keep = keep[0].reshape(-1)
                     uv0 = uv_o[0].reshape(-1, 2)
                     normal = uv0 - self.cam.project_eye(axis_pts, offset).reshape(-1, 2)
                     normal /= np.maximum(
@@ -1022,14 +1162,19 @@ class LumpedErrorTracker:
             # Huber weights per 2-D residual (a marker, or a line's rho/theta pair) and per
             # outline point: a partly hidden marker or a wrong line must not drag the fit (IRLS)
             norm = np.concatenate(norms)
-            sw = np.sqrt(np.minimum(1.0, cfg.refine_huber / np.maximum(norm, 1e-12)))
-            r, J = r * sw, J * sw[:, None]
-            # prior on the corrections (reading = truth, std correction_prior_sigma) in units of
-            # the 1-px residuals: it fixes the directions the markers cannot see (wrist yaw vs
-            # jaw when only one jaw's marker is visible)
-            r = np.concatenate((r, (c - c0) / cfg.correction_prior_sigma))
-            J_prior = np.zeros((self.n_corr, n_par))
-            J_prior[:, 6:] = np.eye(self.n_corr) / cfg.correction_prior_sigma
+            sw = np.sqrt(np.minimum(1.0, huber / np.maximum(norm, 1e-12)))
+            r, J = r * sw / pixel_sigma, J * sw[:, None] / pixel_sigma
+            if L_prior is None:
+                # prior on the corrections (reading = truth, std correction_prior_sigma) in units
+                # of the 1-px residuals: it fixes the directions the markers cannot see (wrist
+                # yaw vs jaw when only one jaw's marker is visible)
+                r = np.concatenate((r, (c - c0) / cfg.correction_prior_sigma))
+                J_prior = np.zeros((self.n_corr, n_par))
+                J_prior[:, 6:] = np.eye(self.n_corr) / cfg.correction_prior_sigma
+            else:  # the output filter's predicted state
+                dx = np.concatenate((xi_moved, c)) - x_start
+                r = np.concatenate((r, L_prior @ dx))
+                J_prior = L_prior
             J = np.vstack((J, J_prior))
             H = J.T @ J
             # Marquardt (scale-free) damping; the tiny ridge keeps unobserved parameters fixed
@@ -1039,7 +1184,8 @@ class LumpedErrorTracker:
                 break
             E = self._perturb(E[None], A, delta[None, :6])[0]
             c = c + delta[6:]
-        return E, c
+            xi_moved = xi_moved + delta[:6]
+        return E, c, H
 
     def _per_joint(self, values: tuple[float, ...], name: str) -> FloatArray:
         if len(values) != self.kin.n_out:

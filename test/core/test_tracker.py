@@ -17,7 +17,15 @@ from rcm_control.exceptions import (
     ShapeError,
 )
 from rcm_control.kinematics import PsmKinematics
-from rcm_control.linalg import adjoint, exp6, exp6_batch, inverse, log6, position_orientation_error
+from rcm_control.linalg import (
+    adjoint,
+    exp3,
+    exp6,
+    exp6_batch,
+    inverse,
+    log6,
+    position_orientation_error,
+)
 from rcm_control.lumped_error import lumped_transform, propagate_joint_errors
 from rcm_control.tracking.association import gated_assignment, sum_likelihood
 from rcm_control.tracking.bench import BenchConfig, simulate, true_joints
@@ -353,7 +361,12 @@ def test_sensor_reset_pulls_a_lagging_filter_back(world):
     final = {}
     for frac in (0.0, 0.1):
         trk = make_tracker(
-            world, seed=7, reset_fraction=frac, init_from_markers=False, explore_window=0.0
+            world,
+            seed=7,
+            reset_fraction=frac,
+            init_from_markers=False,
+            explore_window=0.0,
+            output_filter=False,
         )
         rng = np.random.default_rng(7)
         trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, 0.0)
@@ -364,6 +377,8 @@ def test_sensor_reset_pulls_a_lagging_filter_back(world):
             np.zeros(N),
         )
         trk._estimate = dataclasses.replace(trk._estimate, T_bminus_bplus=E_off)
+        # the particles' own mean, where their reset fit starts
+        trk._pf_mean = (E_off, trk._pf_mean[1])
         for k in range(1, 11):
             out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, k / 30)
         final[frac] = position_orientation_error(out.T_c_nb, T_c_b @ kin.nb_pose(q_true))[0]
@@ -439,7 +454,8 @@ _RUN_SEEDS = (5, 6, 7)
 
 @pytest.fixture(scope="module")
 def runs(world):
-    """8 s of the bench sequence per seed, with and without the jaw silhouettes (150 particles).
+    """8 s of the bench sequence per seed, with and without the jaw silhouettes (150 particles;
+    the particles' own estimate, without the output filter).
 
     Returns ``{(seed, silhouettes): (tip orientation errors (240,), |yaw correction error|,
     |jaw correction error|, the tracker)}`` [rad].
@@ -448,7 +464,9 @@ def runs(world):
     out = {}
     for seed in _RUN_SEEDS:
         for sil in (True, False):
-            trk = make_tracker(world, seed=seed, use_silhouette=sil, num_particles=150)
+            trk = make_tracker(
+                world, seed=seed, use_silhouette=sil, num_particles=150, output_filter=False
+            )
             rng = np.random.default_rng(seed)
             ori, yaw, jaw = [], [], []
             for k in range(240):  # 8 s at 30 Hz
@@ -528,7 +546,7 @@ def test_start_up_corrections_leave_the_prior_as_the_jaws_show():
     Measured (:func:`_late_start_up_medians`, orientation / yaw / jaw): exploration 1.39 / 0.68
     / 1.66 deg; both 1.19 / 0.29 / 0.78 deg; neither 1.85 / 1.13 / 2.64 deg; the outline fit
     alone 1.19 / 0.80 / 1.12 deg (not checked)."""
-    tcfg = TrackerConfig.from_yaml()
+    tcfg = dataclasses.replace(TrackerConfig.from_yaml(), output_filter=False)  # the particles'
     assert not tcfg.silhouette_refine and tcfg.explore_sigma_joint > 0.0
     neither = _late_start_up_medians(dataclasses.replace(tcfg, explore_sigma_joint=0.0))
     default = _late_start_up_medians(tcfg)
@@ -539,3 +557,68 @@ def test_start_up_corrections_leave_the_prior_as_the_jaws_show():
     assert both[0] < 0.95 * default[0] and both[1] < 0.7 * default[1]
     assert both[2] < 0.7 * default[2]
     assert default[0] < np.radians(2.0) and default[1] < np.radians(1.0)
+
+
+# ---------------------------------------------------------------------- output filter
+def _start_up_orientation(world, output_filter, seed):
+    """Tip orientation errors [rad] (48,) of a cold start at the bench's start (1.6 s)."""
+    kin, _cam, T_c_b, _T, ren, _bench, _e = world
+    trk = make_tracker(world, seed=seed, output_filter=output_filter)
+    rng = np.random.default_rng(seed)
+    ori = []
+    for k in range(48):
+        t = k / 30
+        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+        ori.append(position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))[1])
+    return np.array(ori)
+
+
+def test_output_filter_takes_the_newly_seen_jaw_in_at_once(world):
+    """At the bench's start one jaw is hidden until 0.93 s. Over 1.1-1.6 s the output filter's
+    tip orientation error stays below 2 deg on every seed, with a median below 1 deg; the
+    particles' mean alone is still above 2 deg on some seed. Measured (seeds 1 / 2 / 3, median
+    over the window; its maximum): filter 0.83 / 0.82 / 0.87 deg (0.86 / 0.84 / 0.90), particles
+    0.96 / 3.83 / 0.85 deg (2.26 / 4.11 / 1.43)."""
+    late = slice(33, 48)
+    pf_max = []
+    for seed in (1, 2, 3):
+        kf = _start_up_orientation(world, True, seed)[late]
+        pf = _start_up_orientation(world, False, seed)[late]
+        assert kf.max() < np.radians(2.0) and np.median(kf) < np.radians(1.0), seed
+        pf_max.append(pf.max())
+    assert max(pf_max) > np.radians(2.0)
+
+
+def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
+    """A filter state rolled 10 deg about the shaft is not followed: the particles' mean lies
+    far beyond the gate, the filter restarts from it (initial covariance), and the estimate
+    stays within 1 deg of the truth."""
+    kin, _cam, T_c_b, _T, ren, _bench, _e = world
+    trk = make_tracker(world, seed=4, output_filter=True)
+    rng = np.random.default_rng(4)
+    for k in range(45):
+        t = 2.0 + k / 30
+        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+    E_f, c_f, P_f = trk._kf
+    turn = np.eye(4)
+    turn[:3, :3] = exp3(np.array([0.0, 0.0, np.radians(10.0)]))
+    A = kin.nb_pose(q_read)  # the previous frame's link n_b: roll it about its own z
+    trk._kf = (E_f @ A @ turn @ inverse(A), c_f, P_f)
+    t = 2.0 + 45 / 30
+    q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+    out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+    cfg = trk.cfg
+    sigma0 = [cfg.output_filter_sigma_translation] * 3 + [cfg.output_filter_sigma_rotation] * 3
+    np.testing.assert_allclose(np.diag(trk._kf[2])[:6], np.square(sigma0))
+    err = position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))[1]
+    assert err < np.radians(1.0)
+    # the tool gone: lost, a finite estimate (the particles'), and the filter waits at its start
+    for k in range(46, 49):
+        t = 2.0 + k / 30
+        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+        images = ren.render(q_true, jaw_true, T_c_b, rng, tool_visible=False)
+        out = trk.step(*images, q_read, jaw_read, t)
+        assert out.lost and np.all(np.isfinite(out.T_c_tip))
+        np.testing.assert_allclose(np.diag(trk._kf[2])[:6], np.square(sigma0))
