@@ -102,6 +102,14 @@ class BenchConfig:
         "[m, rad] the tracked reference's prior stds of the lumped transform", 1e-9, 10.0
     )
 
+    def __post_init__(self) -> None:
+        if len(self.information_lumped_sigma) != 2:
+            raise ConfigError(
+                f"{BENCH_NODE}.information_lumped_sigma",
+                self.information_lumped_sigma,
+                "must be [translation, rotation]",
+            )
+
     @classmethod
     def from_yaml(cls, path: str = "tracker") -> BenchConfig:
         """Load the ``rcm_tracker_bench`` section."""
@@ -432,12 +440,6 @@ def startup_information(
         else:
             walk.append(None)
         frames.append(TrueFrame(t, E, c, q_read, jaw_read, q_true, jaw_true, T_c_b))
-    if len(bench.information_lumped_sigma) != 2:
-        raise ConfigError(
-            "rcm_tracker_bench.information_lumped_sigma",
-            bench.information_lumped_sigma,
-            "must be [translation, rotation]",
-        )
     s_0 = np.concatenate(
         (
             [bench.information_lumped_sigma[0]] * 3,

@@ -488,6 +488,7 @@ class LumpedErrorTracker:
 
     # ------------------------------------------------------------------ output filter
     def _filter_start(self, E: FloatArray, c: FloatArray) -> None:
+        """(Re)start the output filter at ``(E, c)`` with its initial covariance (9, 9)."""
         cfg = self.cfg
         sigma = np.array(
             [cfg.output_filter_sigma_translation] * 3

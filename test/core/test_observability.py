@@ -155,6 +155,8 @@ def test_filtered_reference_with_a_pinned_lumped_transform_is_the_known_transfor
 
 
 def test_feature_noise_is_validated():
+    with pytest.raises(ConfigError, match="information_lumped_sigma"):
+        dataclasses.replace(BenchConfig.from_yaml(), information_lumped_sigma=(0.01,))
     with pytest.raises(ConfigError, match="outline_px"):
         FeatureNoise(1.0, 0.8, 0.005, 0.0)
     with pytest.raises(ConfigError, match="marker_px"):
