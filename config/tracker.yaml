@@ -91,7 +91,7 @@ rcm_tracker:
     # prior; it predicts with the particles' drift and random walk. It takes a newly seen
     # feature in at once, where the particles need 2-8 frames. Its state is the estimate while
     # the particles' mean lies within output_filter_gate of it; else it restarts from that mean.
-    output_filter: false                 # [-] true: the filter's state is the estimate; false: the particles' weighted mean (off by default: it costs ~40 % of the rate, 47 against ~76 Hz, and the live demo was not run with it; figures in docs/tracker, "Output filter")
+    output_filter: false                 # [-] true: the filter's state is the estimate; false: the particles' weighted mean (off by default: it costs ~40 % of the rate, 47 against ~76 Hz, and the sample bag's rotation, 1.76 against 1.20 deg; make demo with it: 20/20 and 20/20 at 0.15 / 0.12 mm; figures in docs/tracker, "Output filter")
     output_filter_iterations: 3          # [-] Gauss-Newton steps per update
     output_filter_sigma_translation: 0.003  # [m] initial std of the link-n_b position (at each (re)start; 0.001 left a 6 mm initial error 3 mm off for 0.9 s on seed 6, 0.005: seed 3 converged in orientation after 1.63 s)
     output_filter_sigma_rotation: 0.1    # [rad] initial std of its rotation (the roll about the shaft is what the first frames hardly show)
