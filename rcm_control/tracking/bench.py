@@ -42,7 +42,7 @@ from rcm_control.tracking.render import (
     limit_cv_threads,
     write_png,
 )
-from rcm_control.tracking.tracker import LumpedErrorTracker, shaft_lines
+from rcm_control.tracking.tracker import LumpedErrorTracker, shaft_lines, state_walk_stds
 
 FloatArray = npt.NDArray[np.float64]
 BENCH_NODE = "rcm_tracker_bench"
@@ -435,8 +435,7 @@ def startup_information(
         if frames:
             prev = frames[-1]
             dq = q_read[: kin.n_out] - prev.q_read[: kin.n_out]
-            s_t, s_r, s_rcm, s_c = tracker.random_walk_stds(t - prev.t, dq)
-            walk.append(np.concatenate(([s_t] * 3, [math.hypot(s_r, s_rcm)] * 3, s_c)))
+            walk.append(state_walk_stds(*tracker.random_walk_stds(t - prev.t, dq)))
         else:
             walk.append(None)
         frames.append(TrueFrame(t, E, c, q_read, jaw_read, q_true, jaw_true, T_c_b))

@@ -716,7 +716,7 @@ class LumpedErrorTracker:
             self._E = self._E @ self._kf_drift
             scale = self.drift.noise_scale()
         sig_t, sig_r, sig_rcm, sig_c = self.random_walk_stds(dt, dq, scale)
-        self._kf_walk = np.concatenate(([sig_t] * 3, [math.hypot(sig_r, sig_rcm)] * 3, sig_c))
+        self._kf_walk = state_walk_stds(sig_t, sig_r, sig_rcm, sig_c)
         if not cfg.motion_rotation_about_base:
             sig_r, sig_rcm = sig_r + sig_rcm, 0.0
         xi = self.rng.normal(size=(N, 6)) * np.array([sig_t] * 3 + [sig_r] * 3)
@@ -1214,6 +1214,14 @@ _MIN_NORMAL_PX = 1e-9
 _MIN_PLANE_ANGLE = 1e-3
 #: cv2.clipLine takes integer pixels: far-off projections of the shaft axis are clamped here [px].
 _CLIP_PX = 1e6
+
+
+def state_walk_stds(sig_t: float, sig_r: float, sig_rcm: float, sig_c: FloatArray) -> FloatArray:
+    """:meth:`LumpedErrorTracker.random_walk_stds` as stds (9,) of (link-n_b twist, corrections).
+
+    The rotation about the base is taken as a rotation of link n_b (its lever arm is left out).
+    """
+    return np.concatenate(([sig_t] * 3, [math.hypot(sig_r, sig_rcm)] * 3, sig_c))
 
 
 def _log_mean_exp(x: FloatArray) -> float:
