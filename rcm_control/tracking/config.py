@@ -71,6 +71,11 @@ class TrackerConfig:
     point_gate: float = param("[px] point association gate tau", 0.1, 1e4)
     marker_min_cos: float = param("[-] visibility threshold of a model marker", 0.0, 1.0)
     image_margin: float = param("[px] expected markers lie this far inside the image", 0.0, 1e3)
+    merge_touching_markers: bool = param("[-] expect touching marker discs as one blob")
+    marker_radius: float = param("[m] radius of the painted marker discs", 1e-5, 0.01)
+    marker_merge_margin: float = param(
+        "[px] gap below which two marker discs merge", -100.0, 100.0
+    )
     use_lines: bool = param("[-] use the shaft-line likelihood")
     line_gamma_rho: float = param("[1/px] line likelihood gamma_rho", 0.0, 100.0)
     line_gamma_theta: float = param("[1/rad] line likelihood gamma_theta", 0.0, 1000.0)
@@ -114,6 +119,14 @@ class TrackerConfig:
     output_filter_huber: float = param("[px] Huber threshold of its update's residuals", 1e-3, 1e3)
     output_filter_gate: float = param(
         "[-] squared Mahalanobis distance to the particles' mean that restarts it", 0.0, 1e9
+    )
+    output_filter_walk_scale: float = param(
+        "[-] its lumped random walk over the particles' while the drift model is inactive",
+        1.0,
+        1e3,
+    )
+    fit_marker_min_cos: float = param(
+        "[-] visibility threshold of a model marker in the Gauss-Newton fits", 0.0, 1.0
     )
     output_filter_cover_margin: float = param(
         "[px] its fit counts an outline point covered this far inside another part", 0.0, 50.0

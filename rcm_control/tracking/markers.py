@@ -111,3 +111,73 @@ def detect_markers(
     img = check_image(img, "image")
     x0, y0, x1, y1 = window
     return detect_marker_blobs(img[y0:y1, x0:x1], cfg)[0] + np.array([x0, y0], dtype=np.float64)
+
+
+def merge_touching(
+    uv: FloatArray,
+    vis: npt.NDArray[np.bool_],
+    points: FloatArray,
+    normals: FloatArray,
+    radius: float,
+    fx: float,
+    margin: float,
+) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """Expected markers whose painted discs touch in the image, as the one blob detected.
+
+    The detector finds one blob where two discs overlap; its centroid lies between them, up
+    to a disc radius (~6 px) from either model marker. Each visible pair whose image ellipses
+    (semi-axes ``r`` and ``r cos``, ``r = radius fx / z``, the short one along the projected
+    normal) come within ``margin`` [px] along the line joining their centres becomes one
+    expected marker at the area-weighted centroid (the first index; the second is no longer
+    expected).
+
+    Args:
+        uv: (N, M, 2) projected marker centres [px] of N states.
+        vis: (N, M) expected-visible mask.
+        points: (N, M, 3) marker centres in the eye's frame [m].
+        normals: (N, M, 3) their unit normals in the same frame.
+        radius: disc radius [m].
+        fx: focal length [px].
+        margin: [px] gap below which two ellipses merge (0: when they touch).
+
+    Returns:
+        ``(uv, vis)``: the merged centres and mask (copies when something merged).
+    """
+    M = uv.shape[1]
+    if M < 2 or radius <= 0.0:
+        return uv, vis
+    Z = np.maximum(points[..., 2], 1e-9)
+    r = radius * fx / Z  # (N, M) long semi-axis [px]
+    iu, ju = np.triu_indices(M, 1)
+    du = uv[:, ju] - uv[:, iu]  # (N, P, 2): from i to j
+    d = np.linalg.norm(du, axis=2)
+    # cheap bound first (the long semi-axes): most pairs are far apart in every state
+    close = (d < r[:, iu] + r[:, ju] + margin) & vis[:, iu] & vis[:, ju]
+    pairs = np.flatnonzero(close.any(axis=0))
+    if pairs.size == 0:
+        return uv, vis
+    # ellipses of the markers of those pairs only: short semi-axis a along the normal's image
+    # direction n (the renderer's), long semi-axis r
+    m = np.unique(np.concatenate((iu[pairs], ju[pairs])))
+    P, n, Zm = points[:, m], normals[:, m], Z[:, m, None]
+    a = r[:, m] * np.clip(-(n * P).sum(axis=2) / np.linalg.norm(P, axis=2), 0.0, 1.0)
+    n_img = n[..., :2] - n[..., 2:] * P[..., :2] / Zm
+    n_img = n_img / np.maximum(np.linalg.norm(n_img, axis=2, keepdims=True), 1e-12)
+    col = {k: i for i, k in enumerate(m.tolist())}
+    uv, vis = uv.copy(), vis.copy()
+    for p in pairs:
+        i, j = iu[p], ju[p]
+        ki, kj = col[int(i)], col[int(j)]
+        u = du[:, p] / np.maximum(d[:, p], 1e-12)[:, None]
+        # support of each ellipse along u: sqrt((a cos)^2 + (r sin)^2), cos to its short axis
+        ci = np.clip((u * n_img[:, ki]).sum(axis=1), -1.0, 1.0)
+        cj = np.clip((u * n_img[:, kj]).sum(axis=1), -1.0, 1.0)
+        hi = np.sqrt((a[:, ki] * ci) ** 2 + r[:, i] ** 2 * (1.0 - ci**2))
+        hj = np.sqrt((a[:, kj] * cj) ** 2 + r[:, j] ** 2 * (1.0 - cj**2))
+        sel = (d[:, p] < hi + hj + margin) & vis[:, i] & vis[:, j]
+        if not sel.any():
+            continue
+        wi, wj = (a[sel, ki] * r[sel, i])[:, None], (a[sel, kj] * r[sel, j])[:, None]
+        uv[sel, i] = (wi * uv[sel, i] + wj * uv[sel, j]) / np.maximum(wi + wj, 1e-12)
+        vis[sel, j] = False
+    return uv, vis

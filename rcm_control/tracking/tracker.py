@@ -61,7 +61,7 @@ from rcm_control.tracking.association import gated_assignment, sum_likelihood
 from rcm_control.tracking.config import TrackerConfig
 from rcm_control.tracking.drift import DriftModel
 from rcm_control.tracking.lines import detect_shaft_lines
-from rcm_control.tracking.markers import check_image, detect_markers
+from rcm_control.tracking.markers import check_image, detect_markers, merge_touching
 from rcm_control.tracking.model import ToolModel
 from rcm_control.tracking.particle_filter import (
     effective_sample_size,
@@ -583,14 +583,17 @@ class LumpedErrorTracker:
         view: _View,
         eyes: FloatArray,
         parts: list[tuple[FloatArray, FloatArray, float]] | None = None,
+        min_cos: float | None = None,
     ) -> tuple[list[FloatArray], npt.NDArray[np.bool_]]:
         """Per eye (rows of ``eyes`` (E, 3)) the facing cos (N, M), and hidden (E, N, M).
 
-        Only markers that face an eye in some state can be expected, so only those get the
-        occlusion test (``parts``: the states' :meth:`ToolModel.cylinders`, if computed).
+        Only markers that face an eye in some state (cos above ``min_cos``, None:
+        ``marker_min_cos``) can be expected, so only those get the occlusion test (``parts``:
+        the states' :meth:`ToolModel.cylinders`, if computed).
         """
+        min_cos = self.cfg.marker_min_cos if min_cos is None else min_cos
         cosv = [self._facing(view, float(eye[0])) for eye in eyes]
-        candidates = np.logical_or.reduce([c > self.cfg.marker_min_cos for c in cosv]).any(axis=0)
+        candidates = np.logical_or.reduce([c > min_cos for c in cosv]).any(axis=0)
         hidden = self.model.hidden(view.points, view.T_c_nb, view.frames, eyes, parts, candidates)
         return cosv, hidden
 
@@ -606,7 +609,8 @@ class LumpedErrorTracker:
 
         Expected: facing the eye (cos above ``min_cos``), inside the image, and not hidden by a
         part of the tool (``hidden`` (N, M) and ``cosv`` (N, M) when already computed for this
-        eye).
+        eye). With ``merge_touching_markers``, markers whose discs touch in the image are
+        expected as the one blob the detector finds (:func:`merge_touching`).
         """
         min_cos = self.cfg.marker_min_cos if min_cos is None else min_cos
         eye = np.array([offset, 0.0, 0.0])
@@ -616,7 +620,18 @@ class LumpedErrorTracker:
         vis = (cosv > min_cos) & self.cam.in_image(uv, self.cfg.image_margin)
         if hidden is None:
             hidden = self.model.hidden(P, view.T_c_nb, view.frames, eye[None])[0]
-        return uv, vis & ~hidden
+        vis = vis & ~hidden
+        if self.cfg.merge_touching_markers:
+            uv, vis = merge_touching(
+                uv,
+                vis,
+                P - eye,
+                view.normals,
+                self.cfg.marker_radius,
+                self.cam.fx,
+                self.cfg.marker_merge_margin,
+            )
+        return uv, vis
 
     def log_likelihood(
         self, E: FloatArray, c: FloatArray, obs: Observation, q: FloatArray, jaw: float
@@ -717,6 +732,8 @@ class LumpedErrorTracker:
             scale = self.drift.noise_scale()
         sig_t, sig_r, sig_rcm, sig_c = self.random_walk_stds(dt, dq, scale)
         self._kf_walk = state_walk_stds(sig_t, sig_r, sig_rcm, sig_c)
+        if self.drift is None or not self.drift.active:  # the drift is all left to the walk
+            self._kf_walk[:6] *= cfg.output_filter_walk_scale
         if not cfg.motion_rotation_about_base:
             sig_r, sig_rcm = sig_r + sig_rcm, 0.0
         xi = self.rng.normal(size=(N, 6)) * np.array([sig_t] * 3 + [sig_r] * 3)
@@ -1092,7 +1109,7 @@ class LumpedErrorTracker:
             res, jac, norms = [], [], []
             n_points = 0
             parts = self.model.cylinders(T_c_nb, view.frames)
-            cosv, hidden = self._facing_and_hidden(view, eyes, parts)
+            cosv, hidden = self._facing_and_hidden(view, eyes, parts, cfg.fit_marker_min_cos)
             outline = None
             if use_sil:
                 outline, _ = jaw_outline(self.model, T_c_nb, view.frames, cfg.silhouette_fractions)
@@ -1106,7 +1123,9 @@ class LumpedErrorTracker:
                     (self.cam.baseline, obs.markers_right, obs.lines_right),
                 )
             ):
-                uv, vis = self.expected(view, offset, hidden=hidden[e], cosv=cosv[e])
+                uv, vis = self.expected(
+                    view, offset, cfg.fit_marker_min_cos, hidden=hidden[e], cosv=cosv[e]
+                )
                 if len(dets):
                     s = np.linalg.norm(uv[:1, :, None, :] - dets[None, None], axis=3)
                     s[~vis[:1]] = np.inf

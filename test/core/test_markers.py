@@ -117,3 +117,33 @@ def test_empty_scene_has_no_markers(setup):
     assert len(detect_marker_blobs(left, cfg)[0]) == 0
     tight = dataclasses.replace(cfg, line_max_count=0)
     assert detect_shaft_lines(left, tight).shape == (0, 2)
+
+
+def test_touching_discs_are_expected_as_the_one_blob_detected(setup):
+    """At the bench's start (t = 0.2 s) the roll_2 and pitch_1 front discs touch in both eyes:
+    the detector finds one blob, 3.9-4.3 px from either marker. Expected as merged, every
+    detection lies within 0.5 px of an expected marker; expected apart, one lies 3 px off."""
+    kin, cam, T_c_b, ren, cfg, bench = setup
+    from rcm_control.tracking.tracker import LumpedErrorTracker
+
+    q, jaw = true_joints(bench, 0.2)
+    left, right = ren.render(q, jaw, T_c_b, np.random.default_rng(0))
+    c = np.zeros((1, kin.n_in + 1))
+    for merge in (True, False):
+        trk = LumpedErrorTracker(
+            kin,
+            cam,
+            dataclasses.replace(cfg, merge_touching_markers=merge),
+            T_c_b,
+            np.random.default_rng(0),
+        )
+        view = trk.markers_in_camera(np.eye(4)[None], c, q, jaw)
+        for img, offset in ((left, 0.0), (right, cam.baseline)):
+            det, _ = detect_marker_blobs(img, cfg)
+            uv, vis = trk.expected(view, offset)
+            uv = uv[0][vis[0]]
+            nearest = np.linalg.norm(det[:, None] - uv[None], axis=2).min(axis=1)
+            if merge:
+                assert nearest.max() < 0.5, nearest
+            else:
+                assert nearest.max() > 3.0, nearest

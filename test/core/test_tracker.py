@@ -622,3 +622,52 @@ def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
         out = trk.step(*images, q_read, jaw_read, t)
         assert out.lost and np.all(np.isfinite(out.T_c_tip))
         np.testing.assert_allclose(np.diag(trk._kf[2])[:6], np.square(sigma0))
+
+
+def test_output_filter_walk_is_scaled_only_while_the_drift_model_predicts_nothing(world):
+    """``output_filter_walk_scale`` multiplies the filter's lumped random walk (not the
+    corrections') until the drift model is active, then the walk is the particles' again."""
+    from rcm_control.tracking.tracker import state_walk_stds
+
+    kin, _cam, T_c_b, _T, ren, bench, _e = world
+    scale = 6.0
+    trk = make_tracker(world, seed=1, output_filter=True, output_filter_walk_scale=scale)
+    rng = np.random.default_rng(1)
+    seen = set()
+    t_prev = q_prev = None
+    for k in range(45):
+        t = k / bench.rate
+        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+        # the prediction of this step uses the drift model as it is now (a fit may follow)
+        active, noise_scale = trk.drift.active, trk.drift.noise_scale()
+        trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+        if t_prev is not None:
+            dq = q_read[: kin.n_out] - q_prev[: kin.n_out]
+            base = state_walk_stds(*trk.random_walk_stds(t - t_prev, dq, noise_scale))
+            factor = 1.0 if active else scale
+            np.testing.assert_allclose(trk._kf_walk[:6], factor * base[:6], rtol=1e-12)
+            np.testing.assert_allclose(trk._kf_walk[6:], base[6:], rtol=1e-12)
+            seen.add(active)
+        t_prev, q_prev = t, q_read
+    assert seen == {False, True}  # both branches ran
+
+
+def test_fits_expect_the_markers_fit_marker_min_cos_admits(world):
+    """The Gauss-Newton fits match only markers facing the eye beyond ``fit_marker_min_cos``:
+    at 1 none is expected and the fit takes no step; at 0.25 and at 0.05 it stays at the true
+    state (within 0.5 deg and 0.5 mm) from there."""
+    kin, _cam, T_c_b, _T, ren, _bench, _e = world
+    q_true, jaw_true, q_read, jaw_read, E, c = truth(world, 2.0)
+    left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(2))
+    A = kin.nb_pose(q_read)
+    for min_cos in (1.0, 0.25, 0.05):
+        trk = make_tracker(world, fit_marker_min_cos=min_cos)
+        obs = trk.observe(left, right)
+        E_f, c_f, H = trk._gauss_newton(E, c, obs, q_read, jaw_read, c_prior=c)
+        if min_cos == 1.0:
+            assert H is None
+            continue
+        d = log6(inverse(E @ A) @ E_f @ A)
+        assert H is not None
+        assert np.linalg.norm(d[3:]) < np.radians(0.5) and np.linalg.norm(d[:3]) < 5e-4, d
+        assert np.abs(c_f - c).max() < np.radians(1.0), np.degrees(c_f - c)
