@@ -101,7 +101,7 @@ rcm_tracker:
     # Its start-up bias (docs/tracker, "What held the output filter back at the start") has three
     # switches: merge_touching_markers: true, output_filter_walk_scale: 6, fit_marker_min_cos: 0.05
     # (the "output-filter configuration": bench seeds 1-7 orientation 0.27-0.56 deg, converged in
-    # orientation after 0.27-1.43 s, sample-bag rotation 1.17 deg median; rate not yet measured)
+    # orientation after 0.27-1.43 s, sample-bag rotation 1.17 deg median; 35.6 Hz where the defaults ran 55.0 Hz)
     output_filter: false                 # [-] true: the filter's state is the estimate; false: the particles' weighted mean (off by default: it costs ~40 % of the rate, 47 against ~76 Hz, and the sample bag's rotation, 1.76 against 1.20 deg; make demo with it: 20/20 and 20/20 at 0.15 / 0.12 mm; figures in docs/tracker, "Output filter")
     output_filter_iterations: 3          # [-] Gauss-Newton steps per update
     output_filter_sigma_translation: 0.003  # [m] initial std of the link-n_b position (at each (re)start; 0.001 left a 6 mm initial error 3 mm off for 0.9 s on seed 6, 0.005: seed 3 converged in orientation after 1.63 s)
