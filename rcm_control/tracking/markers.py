@@ -118,6 +118,7 @@ def merge_touching(
     vis: npt.NDArray[np.bool_],
     points: FloatArray,
     normals: FloatArray,
+    cosv: FloatArray,
     radius: float,
     fx: float,
     margin: float,
@@ -136,6 +137,7 @@ def merge_touching(
         vis: (N, M) expected-visible mask.
         points: (N, M, 3) marker centres in the eye's frame [m].
         normals: (N, M, 3) their unit normals in the same frame.
+        cosv: (N, M) cos of the angle between each normal and the ray to the eye.
         radius: disc radius [m].
         fx: focal length [px].
         margin: [px] gap below which two ellipses merge (0: when they touch).
@@ -160,7 +162,7 @@ def merge_touching(
     # direction n (the renderer's), long semi-axis r
     m = np.unique(np.concatenate((iu[pairs], ju[pairs])))
     P, n, Zm = points[:, m], normals[:, m], Z[:, m, None]
-    a = r[:, m] * np.clip(-(n * P).sum(axis=2) / np.linalg.norm(P, axis=2), 0.0, 1.0)
+    a = r[:, m] * np.clip(cosv[:, m], 0.0, 1.0)
     n_img = n[..., :2] - n[..., 2:] * P[..., :2] / Zm
     n_img = n_img / np.maximum(np.linalg.norm(n_img, axis=2, keepdims=True), 1e-12)
     col = {k: i for i, k in enumerate(m.tolist())}

@@ -627,6 +627,7 @@ class LumpedErrorTracker:
                 vis,
                 P - eye,
                 view.normals,
+                cosv,
                 self.cfg.marker_radius,
                 self.cam.fx,
                 self.cfg.marker_merge_margin,
