@@ -15,7 +15,7 @@ from rcm_control.tracking.lines import detect_shaft_lines, normalise_lines
 from rcm_control.tracking.markers import check_image, detect_marker_blobs
 from rcm_control.tracking.model import ToolModel
 from rcm_control.tracking.render import StereoRenderer
-from rcm_control.tracking.tracker import shaft_lines
+from rcm_control.tracking.tracker import LumpedErrorTracker, shaft_lines
 
 
 @pytest.fixture(scope="module")
@@ -124,8 +124,6 @@ def test_touching_discs_are_expected_as_the_one_blob_detected(setup):
     the detector finds one blob, 3.9-4.3 px from either marker. Expected as merged, every
     detection lies within 0.5 px of an expected marker; expected apart, one lies 3 px off."""
     kin, cam, T_c_b, ren, cfg, bench = setup
-    from rcm_control.tracking.tracker import LumpedErrorTracker
-
     q, jaw = true_joints(bench, 0.2)
     left, right = ren.render(q, jaw, T_c_b, np.random.default_rng(0))
     c = np.zeros((1, kin.n_in + 1))

@@ -37,7 +37,7 @@ from rcm_control.tracking.particle_filter import (
 )
 from rcm_control.tracking.render import RenderConfig, StereoRenderer
 from rcm_control.tracking.silhouette import edge_map
-from rcm_control.tracking.tracker import LumpedErrorTracker, TrackerConfig
+from rcm_control.tracking.tracker import LumpedErrorTracker, TrackerConfig, state_walk_stds
 
 
 @pytest.fixture(scope="module")
@@ -627,8 +627,6 @@ def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
 def test_output_filter_walk_is_scaled_only_while_the_drift_model_predicts_nothing(world):
     """``output_filter_walk_scale`` multiplies the filter's lumped random walk (not the
     corrections') until the drift model is active, then the walk is the particles' again."""
-    from rcm_control.tracking.tracker import state_walk_stds
-
     kin, _cam, T_c_b, _T, ren, bench, _e = world
     scale = 6.0
     trk = make_tracker(world, seed=1, output_filter=True, output_filter_walk_scale=scale)
