@@ -51,6 +51,9 @@ rcm_tracker:
     # radius from either marker (measured: 4.3-4.5 px residuals at the bench's start, the roll_2
     # and pitch_1 front markers). The model then expects one marker at their area-weighted centroid.
     merge_touching_markers: false        # [-] true: touching discs are expected as one blob (off by default: the particles' orientation median on bench seeds 1-7 was 0.44-1.00 deg with it, 0.55-0.68 without; it is part of the output filter's configuration, docs/tracker "Output filter")
+    # A disc partly covered by another part is a sliver whose centroid lies off its centre (1.3-1.5
+    # px for the yaw_2 jaw marker at the bench's 0.93-1.0 s, blob area 6-10 of 24 px^2)
+    hide_partly_covered_markers: false   # [-] true: a marker is hidden when its centre or any of 4 rim points (marker_radius from it in the disc's plane) is hidden; false: its centre only
     marker_radius: 0.0008                # [m] radius of the painted discs (the tracker's tool model; the renderer draws config/camera.yaml's)
     marker_merge_margin: 0.5             # [px] two discs' image ellipses closer than this along the line between them merge (0: touching; over the bench sequence, noise-free, detections >1.5 px from every expected marker: 13 unmerged, 8 at 0, 4 at 0.5, 9 at 0.75)
     use_lines: true                      # [-] add the shaft-line likelihood

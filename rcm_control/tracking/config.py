@@ -72,6 +72,7 @@ class TrackerConfig:
     marker_min_cos: float = param("[-] visibility threshold of a model marker", 0.0, 1.0)
     image_margin: float = param("[px] expected markers lie this far inside the image", 0.0, 1e3)
     merge_touching_markers: bool = param("[-] expect touching marker discs as one blob")
+    hide_partly_covered_markers: bool = param("[-] a disc with a covered rim point is hidden")
     marker_radius: float = param("[m] radius of the painted marker discs", 1e-5, 0.01)
     marker_merge_margin: float = param(
         "[px] gap below which two marker discs merge", -100.0, 100.0

@@ -26,6 +26,8 @@ IntArray = npt.NDArray[np.intp]
 
 #: Joint placements shorter than this [m] have no direction (the body axis is then z).
 _AXIS_EPS = 1e-9
+#: A disc whose normal has a z component beyond this takes its in-plane axes from x, not z.
+_DISC_AXIS_SWITCH = 0.9
 #: Visible shape of the LND beyond the tool file (all [m]): the metal clevis at the end of the
 #: shaft (same radius) reaches this far beyond the shaft's stop, past the roll markers at z = 0;
 CLEVIS_OVERHANG = 0.0015
@@ -210,6 +212,45 @@ class ToolModel:
             out[:, :, cols] = hidden_by_cylinders(
                 P_c[None, :, cols] - e, p0[None] - e, p1[None] - e, radii
             )
+        return out
+
+    def disc_hidden(
+        self,
+        P_c: FloatArray,
+        normals: FloatArray,
+        radius: float,
+        T_c_nb: FloatArray,
+        frames: dict[int, FloatArray],
+        eyes: FloatArray,
+        parts: list[tuple[FloatArray, FloatArray, float]] | None = None,
+        candidates: npt.NDArray[np.bool_] | None = None,
+    ) -> npt.NDArray[np.bool_]:
+        """:meth:`hidden` for the marker discs: the centre or any of 4 rim points hidden.
+
+        A partly covered disc is a sliver whose centroid lies off its centre (1.3-1.5 px on
+        the bench), so it is counted hidden. The rim points lie ``radius`` [m] from the
+        centre along two orthogonal directions in the disc's plane (``normals`` (N, M, 3)).
+
+        Returns:
+            (E, N, M) boolean.
+        """
+        if parts is None:
+            parts = self.cylinders(T_c_nb, frames)
+        out = self.hidden(P_c, T_c_nb, frames, eyes, parts, candidates)
+        ref = np.zeros_like(normals)
+        along_z = np.abs(normals[..., 2]) > _DISC_AXIS_SWITCH
+        ref[..., 2] = ~along_z  # any direction not along the normal
+        ref[..., 0] = along_z
+        u = np.cross(normals, ref)
+        u /= np.linalg.norm(u, axis=-1, keepdims=True)
+        v = np.cross(normals, u)
+        for d in (u, -u, v, -v):
+            todo = ~out.all(axis=(0, 1))
+            if candidates is not None:
+                todo &= candidates
+            if not todo.any():
+                break
+            out |= self.hidden(P_c + radius * d, T_c_nb, frames, eyes, parts, todo)
         return out
 
     def markers_in_nb(self, q_in: FloatArray, jaw: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -594,7 +594,21 @@ class LumpedErrorTracker:
         min_cos = self.cfg.marker_min_cos if min_cos is None else min_cos
         cosv = [self._facing(view, float(eye[0])) for eye in eyes]
         candidates = np.logical_or.reduce([c > min_cos for c in cosv]).any(axis=0)
-        hidden = self.model.hidden(view.points, view.T_c_nb, view.frames, eyes, parts, candidates)
+        if self.cfg.hide_partly_covered_markers:
+            hidden = self.model.disc_hidden(
+                view.points,
+                view.normals,
+                self.cfg.marker_radius,
+                view.T_c_nb,
+                view.frames,
+                eyes,
+                parts,
+                candidates,
+            )
+        else:
+            hidden = self.model.hidden(
+                view.points, view.T_c_nb, view.frames, eyes, parts, candidates
+            )
         return cosv, hidden
 
     def expected(
@@ -609,18 +623,20 @@ class LumpedErrorTracker:
 
         Expected: facing the eye (cos above ``min_cos``), inside the image, and not hidden by a
         part of the tool (``hidden`` (N, M) and ``cosv`` (N, M) when already computed for this
-        eye). With ``merge_touching_markers``, markers whose discs touch in the image are
-        expected as the one blob the detector finds (:func:`merge_touching`).
+        eye; else :meth:`_facing_and_hidden`, which with ``hide_partly_covered_markers`` also
+        hides a marker whose disc rim is covered). With ``merge_touching_markers``, markers
+        whose discs touch in the image are expected as the one blob the detector finds
+        (:func:`merge_touching`).
         """
         min_cos = self.cfg.marker_min_cos if min_cos is None else min_cos
         eye = np.array([offset, 0.0, 0.0])
         P = view.points
+        if hidden is None:
+            cosv_e, hidden_e = self._facing_and_hidden(view, eye[None], min_cos=min_cos)
+            cosv, hidden = cosv_e[0], hidden_e[0]
         cosv = self._facing(view, offset) if cosv is None else cosv
         uv = self.cam.project_eye(P, offset)
-        vis = (cosv > min_cos) & self.cam.in_image(uv, self.cfg.image_margin)
-        if hidden is None:
-            hidden = self.model.hidden(P, view.T_c_nb, view.frames, eye[None])[0]
-        vis = vis & ~hidden
+        vis = (cosv > min_cos) & self.cam.in_image(uv, self.cfg.image_margin) & ~hidden
         if self.cfg.merge_touching_markers:
             uv, vis = merge_touching(
                 uv,

@@ -145,3 +145,30 @@ def test_touching_discs_are_expected_as_the_one_blob_detected(setup):
                 assert nearest.max() < 0.5, nearest
             else:
                 assert nearest.max() > 3.0, nearest
+
+
+def test_partly_covered_discs_are_not_expected(setup):
+    """At 0.93 s of the bench the yaw_2 jaw marker's centre is still in view of the right eye,
+    but its rim is covered: the blob is a sliver (6 of 24 px^2) 1.5 px off its centre. With
+    ``hide_partly_covered_markers`` it is not expected; without, it is, and its nearest
+    detection lies more than 1 px from it."""
+    kin, cam, T_c_b, ren, cfg, bench = setup
+    t = 28.0 / 30.0
+    q, jaw = true_joints(bench, t)
+    _, right = ren.render(q, jaw, T_c_b, np.random.default_rng(0))
+    det, _ = detect_marker_blobs(right, cfg)
+    c = np.zeros((1, kin.n_in + 1))
+    yaw_2 = [m.name for m in kin.markers].index("yaw_2")
+    for hide in (True, False):
+        trk = LumpedErrorTracker(
+            kin,
+            cam,
+            dataclasses.replace(cfg, hide_partly_covered_markers=hide),
+            T_c_b,
+            np.random.default_rng(0),
+        )
+        view = trk.markers_in_camera(np.eye(4)[None], c, q, jaw)
+        uv, vis = trk.expected(view, cam.baseline)
+        assert vis[0, yaw_2] != hide
+        if not hide:
+            assert np.linalg.norm(det - uv[0, yaw_2], axis=1).min() > 1.0
