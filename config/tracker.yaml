@@ -45,15 +45,15 @@ rcm_tracker:
     point_gamma: 0.3                     # [1/px] gamma of exp(-gamma * distance)
     point_gate: 15.0                     # [px] tau: pairs at or beyond this distance are unmatched
     marker_min_cos: 0.25                 # [-] a model marker is expected when cos(normal, view) > this
-    fit_marker_min_cos: 0.25             # [-] the same in the Gauss-Newton fits (reset fit, output filter, initialisation), where an expected marker that is not seen costs nothing: lower, a marker turning into view is matched while the estimate still has it facing away
+    fit_marker_min_cos: 0.05             # [-] the same in the Gauss-Newton fits (reset fit, output filter, initialisation), where an expected marker that is not seen costs nothing: lower, a marker turning into view is matched while the estimate still has it facing away
     image_margin: 2.0                    # [px] expected markers must project this far inside the image
     # Two discs that touch in the image are one blob to the detector, its centroid up to a disc
     # radius from either marker (measured: 4.3-4.5 px residuals at the bench's start, the roll_2
     # and pitch_1 front markers). The model then expects one marker at their area-weighted centroid.
-    merge_touching_markers: false        # [-] true: touching discs are expected as one blob (off by default: the particles' orientation median on bench seeds 1-7 was 0.44-1.00 deg with it, 0.55-0.68 without; it is part of the output filter's configuration, docs/tracker "Output filter")
+    merge_touching_markers: true         # [-] false: every marker expected on its own (the particles alone did worse with it: orientation median on bench seeds 1-7 0.44-1.00 deg against 0.55-0.68; with the output filter it is part of the default, docs/tracker "Output filter")
     # A disc partly covered by another part is a sliver whose centroid lies off its centre (1.3-1.5
     # px for the yaw_2 jaw marker at the bench's 0.93-1.0 s, blob area 6-10 of 24 px^2)
-    hide_partly_covered_markers: false   # [-] true: a marker is hidden when its centre or any of 4 rim points (marker_radius from it in the disc's plane) is hidden; false: its centre only
+    hide_partly_covered_markers: true    # [-] true: a marker is hidden when its centre or any of 4 rim points (marker_radius from it in the disc's plane) is hidden; false: its centre only
     marker_radius: 0.0008                # [m] radius of the painted discs (the tracker's tool model; the renderer draws config/camera.yaml's)
     marker_merge_margin: 0.5             # [px] two discs' image ellipses closer than this along the line between them merge (0: touching; over the bench sequence, noise-free, detections >1.5 px from every expected marker: 13 unmerged, 8 at 0, 4 at 0.5, 9 at 0.75)
     use_lines: true                      # [-] add the shaft-line likelihood
@@ -101,11 +101,12 @@ rcm_tracker:
     # prior; it predicts with the particles' drift and random walk. It takes a newly seen
     # feature in at once, where the particles need 2-8 frames. Its state is the estimate while
     # the particles' mean lies within output_filter_gate of it; else it restarts from that mean.
-    # Its start-up bias (docs/tracker, "What held the output filter back at the start") has three
-    # switches: merge_touching_markers: true, output_filter_walk_scale: 6, fit_marker_min_cos: 0.05
-    # (the "output-filter configuration": bench seeds 1-7 orientation 0.27-0.56 deg, converged in
-    # orientation after 0.27-1.43 s, sample-bag rotation 1.17 deg median; 35.6 Hz where the defaults ran 55.0 Hz)
-    output_filter: false                 # [-] true: the filter's state is the estimate; false: the particles' weighted mean (off by default: it costs ~40 % of the rate, 47 against ~76 Hz, and the sample bag's rotation, 1.76 against 1.20 deg; make demo with it: 20/20 and 20/20 at 0.15 / 0.12 mm; figures in docs/tracker, "Output filter")
+    # Its start-up bias (docs/tracker, "What held the output filter back at the start") is
+    # handled by merge_touching_markers, hide_partly_covered_markers, fit_marker_min_cos and
+    # output_filter_walk_scale. With them (the defaults since session 9) bench seeds 1-7:
+    # orientation 0.27-0.59 deg, converged in orientation within 1 s on 5 of 7; 33.2 Hz where
+    # the particles alone ran 55.0 Hz. output_filter: false gives the particles' mean.
+    output_filter: true                  # [-] true: the filter's state is the estimate; false: the particles' weighted mean (figures of both in docs/tracker, "Output filter")
     output_filter_iterations: 3          # [-] Gauss-Newton steps per update
     output_filter_sigma_translation: 0.003  # [m] initial std of the link-n_b position (at each (re)start; 0.001 left a 6 mm initial error 3 mm off for 0.9 s on seed 6, 0.005: seed 3 converged in orientation after 1.63 s)
     output_filter_sigma_rotation: 0.1    # [rad] initial std of its rotation (the roll about the shaft is what the first frames hardly show)
@@ -113,7 +114,7 @@ rcm_tracker:
     output_filter_outline_sigma: 2.4     # [px] std of a jaw-outline point's offset to the metal boundary in the update (2.4 = the likelihood's weight point_gamma * 16 points / silhouette_gamma; 1.0 converged later on seeds 1-7, 1.23-1.93 s)
     output_filter_huber: 1.0             # [px] Huber threshold of the update's residuals (3.0: start-ups did not converge within 2.5 s on 5 of 7 seeds)
     output_filter_gate: 30.0             # [-] squared Mahalanobis distance of the particles' mean (filter + particle covariance) beyond which the filter restarts from it
-    output_filter_walk_scale: 1.0        # [-] the filter's random walk of the lumped transform is this times the particles' while the drift model predicts nothing (its first ~1 s: the bench's E drifts 0.1 deg and 0.25 mm per frame then, the particles' walk is 0.05 deg)
+    output_filter_walk_scale: 8.0        # [-] the filter's random walk of the lumped transform is this times the particles' while the drift model predicts nothing (its first ~1 s: the bench's E drifts 0.1 deg and 0.25 mm per frame then, the particles' walk is 0.05 deg; bench starts within 1 s, seeds 1-7: 1 = 2 of 7, 6 = 5, 8 = 5, 12 = 5; position converged after up to 0.83 s at 6, 1.00 s at 8)
     output_filter_cover_margin: 1.0      # [px] in its fit an outline point is covered by another part only this far inside it (an emerging jaw is seen a frame earlier)
     # Drift model (an addition to Richter's filter, rcm_control/tracking/drift.py): E(q) =
     # H A(q + e) A(q)^-1 with constant hand-eye error H and out-of-view joint errors e. H and e are

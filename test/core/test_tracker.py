@@ -521,6 +521,18 @@ def test_jaw_silhouettes_separate_the_wrist_yaw_from_the_jaw(runs):
     assert _pooled(runs, True, 2) < 0.5 * _pooled(runs, False, 2)
 
 
+def _session8_marker_model():
+    """Overrides for the marker model and output-filter walk under which the start-up tests
+    below were measured (session 8): each marker tested at its centre, touching discs apart,
+    the fits' visibility threshold the likelihood's, no wider walk before the drift model."""
+    return {
+        "merge_touching_markers": False,
+        "hide_partly_covered_markers": False,
+        "fit_marker_min_cos": TrackerConfig.from_yaml().marker_min_cos,
+        "output_filter_walk_scale": 1.0,
+    }
+
+
 def _late_start_up_medians(tcfg):
     """Cold starts at 10, 16 and 18 s of the bench trajectory (seeds 1-3), 1.5 s each: medians
     over the 9 runs of each run's median over 1.0-1.5 s, (orientation, yaw, jaw) [rad]."""
@@ -546,7 +558,9 @@ def test_start_up_corrections_leave_the_prior_as_the_jaws_show():
     Measured (:func:`_late_start_up_medians`, orientation / yaw / jaw): exploration 1.39 / 0.68
     / 1.66 deg; both 1.19 / 0.29 / 0.78 deg; neither 1.85 / 1.13 / 2.64 deg; the outline fit
     alone 1.19 / 0.80 / 1.12 deg (not checked)."""
-    tcfg = dataclasses.replace(TrackerConfig.from_yaml(), output_filter=False)  # the particles'
+    tcfg = dataclasses.replace(  # the particles'
+        TrackerConfig.from_yaml(), output_filter=False, **_session8_marker_model()
+    )
     assert not tcfg.silhouette_refine and tcfg.explore_sigma_joint > 0.0
     neither = _late_start_up_medians(dataclasses.replace(tcfg, explore_sigma_joint=0.0))
     default = _late_start_up_medians(tcfg)
@@ -563,7 +577,7 @@ def test_start_up_corrections_leave_the_prior_as_the_jaws_show():
 def _start_up_orientation(world, output_filter, seed):
     """Tip orientation errors [rad] (48,) of a cold start at the bench's start (1.6 s)."""
     kin, _cam, T_c_b, _T, ren, _bench, _e = world
-    trk = make_tracker(world, seed=seed, output_filter=output_filter)
+    trk = make_tracker(world, seed=seed, output_filter=output_filter, **_session8_marker_model())
     rng = np.random.default_rng(seed)
     ori = []
     for k in range(48):
