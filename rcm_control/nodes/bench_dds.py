@@ -15,7 +15,7 @@ from sensor_msgs.msg import JointState
 from rcm_control.camera import load_hand_eye
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.nodes import conversions as cv
-from rcm_control.nodes.launch import NodeProcess, fresh_domain_id
+from rcm_control.nodes.launch import NodeProcess, fresh_domain_id, use_loopback_discovery
 
 #: Seconds per measurement window, seconds between reading flips.
 WINDOW_S, FLIP_S = 6.0, 0.1
@@ -142,6 +142,7 @@ def tracker_rate(domain_id: int) -> dict[str, str]:
 
 def run_dds_benchmarks() -> None:
     domain_id = fresh_domain_id()
+    use_loopback_discovery(domain_id)  # this process's own participants too
     print(f"\nacross processes (DDS on loopback, domain {domain_id}):")
     print(
         f"  {'controller rate':16s} {'latency p50':>12s} {'latency p99':>12s} {'servo_jv rate':>14s}"

@@ -26,6 +26,16 @@ def fresh_domain_id() -> int:
     return random.randint(*DOMAIN_ID_RANGE)
 
 
+def use_loopback_discovery(domain_id: int) -> None:
+    """Make this process's own DDS participants loopback-only, on ``domain_id``.
+
+    For a script that calls ``rclpy.init`` itself besides the node processes it starts (those
+    get :func:`ros_env`).
+    """
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ["ROS_DOMAIN_ID"] = str(domain_id)
+
+
 def ros_env(domain_id: int, extra: dict[str, str] | None = None) -> dict[str, str]:
     """A copy of the environment with loopback-only discovery and ``domain_id``."""
     env = dict(os.environ)

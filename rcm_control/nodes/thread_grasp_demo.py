@@ -9,7 +9,6 @@ points, scores every grasp from the mock's ground truth, and stops the nodes wit
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 
@@ -34,7 +33,7 @@ from rcm_control.demo.thread_trial import (
 )
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.nodes import conversions as cv
-from rcm_control.nodes.launch import NodeProcess, fresh_domain_id
+from rcm_control.nodes.launch import NodeProcess, fresh_domain_id, use_loopback_discovery
 
 NODES = {
     "mock_psm": "rcm_control.nodes.mock_psm_node",
@@ -254,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = dataclasses.replace(cfg, n_goals=args.goals)
     controllers = tuple(args.controllers.split(",")) if args.controllers else cfg.controllers
     domain_id = fresh_domain_id()
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    use_loopback_discovery(domain_id)
     kin = PsmKinematics.from_config()
     T_c_b_true, _ = load_hand_eye()
     goals = make_goals(

@@ -4,6 +4,7 @@ Also: SIGINT shuts every node down cleanly (exit code 0), and an out-of-range pa
 start-up with exit code 2 and a message naming the parameter.
 """
 
+import os
 import subprocess
 import sys
 
@@ -18,7 +19,7 @@ from rcm_control.kinematics import PsmKinematics
 from rcm_control.mock_psm import MockPsmConfig
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import EXIT_BAD_CONFIG
-from rcm_control.nodes.launch import NodeProcess, ros_env
+from rcm_control.nodes.launch import NodeProcess, ros_env, use_loopback_discovery
 from rcm_control.nodes.params import shipped_defaults
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -98,3 +99,13 @@ def test_out_of_range_parameter_fails_startup(domain_id):
     )
     assert out.returncode == EXIT_BAD_CONFIG
     assert "rate_hz" in out.stderr and "invalid configuration" in out.stderr
+
+
+def test_scripts_own_participants_are_loopback_only(monkeypatch):
+    """A script that calls rclpy.init itself (the demo, the node benchmark) first sets both
+    variables in its own environment, not only in its children's."""
+    monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
+    monkeypatch.setenv("ROS_DOMAIN_ID", "1")
+    use_loopback_discovery(57)
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert os.environ["ROS_DOMAIN_ID"] == "57"
