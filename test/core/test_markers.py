@@ -119,23 +119,25 @@ def test_empty_scene_has_no_markers(setup):
     assert detect_shaft_lines(left, tight).shape == (0, 2)
 
 
+def _true_view(setup, q, jaw, **overrides):
+    """A tracker with ``overrides`` and its view of the true state (exact hand-eye, no
+    corrections) at true joints ``q``, ``jaw``."""
+    kin, cam, T_c_b, _ren, cfg, _bench = setup
+    trk = LumpedErrorTracker(
+        kin, cam, dataclasses.replace(cfg, **overrides), T_c_b, np.random.default_rng(0)
+    )
+    return trk, trk.markers_in_camera(np.eye(4)[None], np.zeros((1, kin.n_in + 1)), q, jaw)
+
+
 def test_touching_discs_are_expected_as_the_one_blob_detected(setup):
     """At the bench's start (t = 0.2 s) the roll_2 and pitch_1 front discs touch in both eyes:
     the detector finds one blob, 3.9-4.3 px from either marker. Expected as merged, every
     detection lies within 0.5 px of an expected marker; expected apart, one lies 3 px off."""
-    kin, cam, T_c_b, ren, cfg, bench = setup
+    _kin, cam, T_c_b, ren, cfg, bench = setup
     q, jaw = true_joints(bench, 0.2)
     left, right = ren.render(q, jaw, T_c_b, np.random.default_rng(0))
-    c = np.zeros((1, kin.n_in + 1))
     for merge in (True, False):
-        trk = LumpedErrorTracker(
-            kin,
-            cam,
-            dataclasses.replace(cfg, merge_touching_markers=merge),
-            T_c_b,
-            np.random.default_rng(0),
-        )
-        view = trk.markers_in_camera(np.eye(4)[None], c, q, jaw)
+        trk, view = _true_view(setup, q, jaw, merge_touching_markers=merge)
         for img, offset in ((left, 0.0), (right, cam.baseline)):
             det, _ = detect_marker_blobs(img, cfg)
             uv, vis = trk.expected(view, offset)
@@ -157,17 +159,9 @@ def test_partly_covered_discs_are_not_expected(setup):
     q, jaw = true_joints(bench, t)
     _, right = ren.render(q, jaw, T_c_b, np.random.default_rng(0))
     det, _ = detect_marker_blobs(right, cfg)
-    c = np.zeros((1, kin.n_in + 1))
     yaw_2 = [m.name for m in kin.markers].index("yaw_2")
     for hide in (True, False):
-        trk = LumpedErrorTracker(
-            kin,
-            cam,
-            dataclasses.replace(cfg, hide_partly_covered_markers=hide),
-            T_c_b,
-            np.random.default_rng(0),
-        )
-        view = trk.markers_in_camera(np.eye(4)[None], c, q, jaw)
+        trk, view = _true_view(setup, q, jaw, hide_partly_covered_markers=hide)
         uv, vis = trk.expected(view, cam.baseline)
         assert vis[0, yaw_2] != hide
         if not hide:
