@@ -36,13 +36,6 @@ methods:
   ik_hold: {controller: ik, on_failure: hold, label: "IK (hold on failure)"}
   rr: {controller: rr, label: "Ours(RR)"}
 
-oracle:                        # exact tracker in this study (rcm_control.sim.oracle.OracleConfig)
-  position_noise_m: 0.0        # [m]
-  rotation_noise_rad: 0.0      # [rad]
-  in_view_noise_rad: 0.0       # [rad]
-  latency_s: 0.0               # [s]
-  rate_hz: 0.0                 # [Hz] 0 = every step
-
 # The paper's Tables I and II (median, IQR/2) at 0, 33, 66, 83.3, 100 %, for the summary.
 paper:
   out_of_view:

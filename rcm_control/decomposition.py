@@ -83,8 +83,3 @@ def S_matrix(q: FloatArray) -> FloatArray:
 def QW(q: FloatArray) -> FloatArray:
     """The product Q W (4, 4) used by the out-of-view control law (eq. 13)."""
     return Q_matrix(q) @ W_matrix(q)
-
-
-def linear_roll(twist: FloatArray) -> FloatArray:
-    """Project a 6-D twist ``[v; w]`` (or a 6 x k matrix) onto ``[v; w_z]`` (P_{p,w3} of eq. 12)."""
-    return np.asarray(twist)[list(LINEAR_ROLL_ROWS)]

@@ -87,22 +87,6 @@ def interpolate(T_start: FloatArray, T_end: FloatArray, s: float) -> FloatArray:
     return make_transform(R, p)
 
 
-def damped_pinv(J: FloatArray, damping: float = 0.0) -> FloatArray:
-    r"""Pseudo-inverse of ``J`` (m x n), damped least squares when ``damping`` > 0.
-
-    .. math:: J^{\dagger} = J^T (J J^T + \lambda^2 I)^{-1}
-
-    With ``damping == 0`` the SVD pseudo-inverse with cut-off :data:`PINV_RCOND`.
-    """
-    if damping <= 0.0:
-        return np.linalg.pinv(J, rcond=PINV_RCOND)
-    m, n = J.shape
-    lam2 = damping * damping
-    if m <= n:
-        return J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(m), np.eye(m))
-    return np.linalg.solve(J.T @ J + lam2 * np.eye(n), J.T)
-
-
 def mean_rotation(Rs: FloatArray, weights: FloatArray, iterations: int = 8) -> FloatArray:
     r"""Weighted Karcher mean on SO(3) of rotations ``Rs`` (N, 3, 3) with ``weights`` (N,).
 

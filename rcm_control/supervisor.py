@@ -24,7 +24,7 @@ from rcm_control.controllers import Controller
 from rcm_control.exceptions import OutOfOrderError, WorkspaceError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import inverse
-from rcm_control.lumped_error import LumpedEstimate, imaginary_poses
+from rcm_control.lumped_error import LumpedEstimate
 from rcm_control.safety import SafetyLimits, make_safe
 from rcm_control.validation import as_transform
 
@@ -228,15 +228,6 @@ class ControlSupervisor:
         )
         self.T_c_goal = T
         self.divergence.reset()
-
-    def clear_goal(self) -> None:
-        self.T_c_goal = None
-
-    def estimated_tip(self) -> FloatArray | None:
-        """Current estimated tool pose in the camera frame (imaginary chain), if inputs exist."""
-        if self.q_read is None or self.estimate is None:
-            return None
-        return imaginary_poses(self.kin, self.q_read, self.estimate, self.T_c_bminus)[1]
 
     # the step ----------------------------------------------------------------
     def step(self, now_s: float, dt_s: float) -> SupervisedCommand:

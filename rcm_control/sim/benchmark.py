@@ -10,7 +10,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
-import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -609,13 +608,3 @@ def plot_error_vs_level(rows: list[dict[str, Any]], proto: ProtocolConfig, path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def default_jobs() -> int:
-    """Worker count when none is given: the CPUs this process may use."""
-    return max(
-        1,
-        len(os.sched_getaffinity(0))
-        if hasattr(os, "sched_getaffinity")
-        else (os.cpu_count() or 1),
-    )

@@ -58,11 +58,6 @@ class OracleConfig:
         ):
             require_range(f"oracle.{key}", getattr(self, key), 0.0)
 
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> OracleConfig:
-        """Build from the ``oracle`` section of ``config/benchmark.yaml``."""
-        return cls(**{k: require_range(f"oracle.{k}", v) for k, v in data.items()})
-
 
 def exact_lumped_batch(
     chain: BatchChain, q_read: FloatArray, q_true: FloatArray, T_bminus_b: FloatArray
