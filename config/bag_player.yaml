@@ -1,8 +1,8 @@
-# Online bag player (rcm-replay BAG --rate R): republishes a bag's topics, paced, with /clock, for
+# Online bag player (rcm_bag_player BAG --rate R): republishes a bag's topics, paced, with /clock, for
 # nodes running with use_sim_time:=true. Units in brackets.
 rcm_bag_player:
   ros__parameters:
-    bag: "bags/sample"            # bag directory or .mcap file (rcm-replay's BAG argument)
+    bag: "bags/sample"            # bag directory or .mcap file (rcm_bag_player's BAG argument)
     rate: 1.0                     # [-] playback speed, multiple of real time (> 0)
     all_topics: true              # true = republish every topic of the bag (topics is then ignored)
     topics:                       # topics to republish when all_topics is false
@@ -39,7 +39,7 @@ rcm_bag_benchmark:
     tracker_camera_rate_hz: 30.0  # [Hz] stereo frames
     tracker_qdot: [0.05, 0.0, 0.0, 0.2, 0.0, 0.0]   # [rad/s, rad/s, m/s, rad/s, rad/s, rad/s] servo_jv
 
-# Offline tracking (rcm-replay BAG, no --rate). Topics, synchronisation, seed and the camera and
+# Offline tracking (rcm-replay BAG, no DDS). Topics, synchronisation, seed and the camera and
 # filter configs come from config/tracker_node.yaml (the live tracker's parameters); these add:
 rcm_replay_offline:
   ros__parameters:

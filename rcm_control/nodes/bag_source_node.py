@@ -1,4 +1,4 @@
-"""rcm_bag_source (``rcm-bag-source``): the mock PSM's replay mode, serving a recorded session.
+"""rcm_bag_source (``rcm_bag_source``): the mock PSM's replay mode, serving a recorded session.
 
 Stands in for the mock PSM node (and a dVRK with its endoscope): it publishes, from a bag, the
 stereo images and joint states on the mock PSM's topics (``config/mock_psm.yaml``), so the live
@@ -11,12 +11,13 @@ stereo images and joint states on the mock PSM's topics (``config/mock_psm.yaml`
 - ``measured_js``, ``setpoint_js``, ``jaw/measured_js``, ``measured_cp``, ``local/measured_cp``
   and (``serve_ground_truth``) the ground-truth topics, whichever the bag holds.
 
-Pacing: messages are due at ``rate`` times real time on the steady clock
-(:class:`rcm_control.bag.replay.PlaybackSchedule`). Stamps: ``stamps: wall`` maps every header
-stamp affinely onto the node clock (``t_start + (stamp - bag_start) / rate``: left/right pairs and
-image/joint offsets are kept, and nodes on the wall clock accept the data as fresh); ``stamps:
-bag`` keeps the recorded stamps and publishes ``/clock`` for nodes with ``use_sim_time:=true``.
-The arm does not react to commands: servo_jv sent to it is ignored (recorded motion).
+Start, pacing at ``rate`` times real time on the steady clock, finish and ``/clock``:
+:class:`rcm_control.nodes.playback.PlaybackNode` (ready topics: both image topics). Stamps:
+``stamps: wall`` maps every header stamp affinely onto the node clock
+(``t_start + (stamp - bag_start) / rate``: left/right pairs and image/joint offsets are kept, and
+nodes on the wall clock accept the data as fresh); ``stamps: bag`` keeps the recorded stamps and
+publishes ``/clock`` for nodes with ``use_sim_time:=true``. The arm does not react to commands:
+servo_jv sent to it is ignored (recorded motion).
 
 Parameters: ``config/bag_source.yaml`` (``rcm_bag_source: ros__parameters:``).
 """
@@ -26,31 +27,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import rclpy
 from builtin_interfaces.msg import Time
-from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
-from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
-from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from rcm_control.bag.images import COMPRESSED_IMAGE_MSGTYPE, compressed_topic, decode_compressed
-from rcm_control.bag.reader import IMAGE_MSGTYPE, BagMessage, BagReader
-from rcm_control.bag.replay import PlaybackSchedule, ReplayWindow, iter_window
+from rcm_control.bag.reader import IMAGE_MSGTYPE, BagMessage
 from rcm_control.camera import StereoCamera
 from rcm_control.config import load_yaml, param, require
 from rcm_control.exceptions import BagError, ConfigError, RcmError
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import report_dropped, run
 from rcm_control.nodes.params import declare_config, shipped_defaults
+from rcm_control.nodes.playback import NS_PER_S, PlaybackNode, PlaybackParams, stamp_msg
 from rcm_control.nodes.recorder_node import msg_class
 
 NODE_NAME = "rcm_bag_source"
-_NS_PER_S = 1_000_000_000
-#: Wall time given to reliable publishers to deliver their last messages before shutdown [s].
-_ACK_TIMEOUT_S = 2.0
 STAMP_MODES = ("wall", "bag")
 EYES = ("left", "right")
 #: mock_psm parameters naming the non-image topics served when the bag has them.
@@ -69,26 +61,12 @@ GROUND_TRUTH_TOPIC_KEYS = (
 
 
 @dataclass(frozen=True)
-class BagSourceParams:
-    """Parameters of the bag source (config/bag_source.yaml)."""
+class BagSourceParams(PlaybackParams):
+    """Parameters of the bag source (config/bag_source.yaml); /clock only with stamps 'bag'."""
 
-    bag: str = param("bag directory or .mcap file")
-    rate: float = param("playback speed, multiple of real time", 1e-3, 1e3)
     stamps: str = param("'wall': restamp onto the node clock; 'bag': recorded stamps + /clock")
     mock_psm_config: str = param("config file with the mock PSM's topics and camera config")
     serve_ground_truth: bool = param("also serve the ground-truth topics")
-    start_offset_s: float = param("skip this much bag time [s]", 0.0, 1e9)
-    duration_s: float = param("serve this much bag time [s]; 0 = to the end", 0.0, 1e9)
-    loop: bool = param("restart when done")
-    clock_rate_hz: float = param("/clock rate with stamps 'bag' [Hz]; 0 = none", 0.0, 1e4)
-    clock_topic: str = param("clock topic")
-    tick_period_s: float = param("pacing timer period [s]", 1e-4, 1.0)
-    qos_depth: int = param("publisher KEEP_LAST depth [messages]", 1, 100000)
-    wait_for_subscribers_s: float = param(
-        "wait this long for a subscriber on both image topics [s]", 0.0, 600.0
-    )
-    exit_when_done: bool = param("shut down after the last message (unless loop)")
-    strict: bool = param("refuse truncated or damaged bags")
 
     def __post_init__(self) -> None:
         if self.stamps not in STAMP_MODES:
@@ -105,34 +83,27 @@ class _Route:
     eye: str = ""
 
 
-def _stamp(t_ns: int) -> Time:
-    sec, nanosec = divmod(int(t_ns), _NS_PER_S)
-    return Time(sec=sec, nanosec=nanosec)
-
-
 def _stamp_ns(stamp: Time) -> int:
-    return int(stamp.sec) * _NS_PER_S + int(stamp.nanosec)
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
-class BagSourceNode(Node):
+class BagSourceNode(PlaybackNode):
     """Serves a bag's images and joint states on the mock PSM's topics."""
+
+    params: BagSourceParams
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        p = self.params = declare_config(
-            self, BagSourceParams, shipped_defaults("bag_source", NODE_NAME)
-        )
+        p = declare_config(self, BagSourceParams, shipped_defaults("bag_source", NODE_NAME))
         where = f"{p.mock_psm_config}.mock_psm"
         mock = load_yaml(p.mock_psm_config, node="mock_psm")
         self.cam = StereoCamera.from_config(str(require(mock, "camera_config", where)))
-        self.window = ReplayWindow(p.start_offset_s, p.duration_s)
-        self.reader = BagReader(p.bag, strict=p.strict).open()
+        self.open_bag(p)
         try:
             self.routes = self._routes(mock, where)
         except BaseException:
             self.reader.close()
             raise
-        qos = QoSProfile(depth=p.qos_depth, reliability=ReliabilityPolicy.RELIABLE)
         outs = {r.out_topic: Image if r.decode_jpeg else r.cls for r in self.routes.values()}
         rig = str(require(mock, "stereo_rig", where)).rstrip("/")
         self.info_topics = {e: f"{rig}/{e}/camera_info" for e in EYES}
@@ -140,25 +111,10 @@ class BagSourceNode(Node):
         for e, t in self.info_topics.items():
             if self.make_info[e]:
                 outs[t] = CameraInfo
-        self.pubs = {t: self.create_publisher(cls, t, qos) for t, cls in outs.items()}
-        self.image_pubs = [self.pubs[f"{rig}/{e}/image_raw"] for e in EYES]
-        self.clock_pub = (
-            self.create_publisher(ClockMsg, p.clock_topic, 10)
-            if p.stamps == "bag" and p.clock_rate_hz > 0
-            else None
-        )
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.created_ns = self.steady.now().nanoseconds
-        self.counts: dict[str, int] = dict.fromkeys(self.pubs, 0)
-        self.loops = 0
-        self.done = False
-        self._schedule: PlaybackSchedule | None = None
-        self._node_start_ns = 0
-        self._it: Any = None
-        self._pending: BagMessage | None = None
-        self.create_timer(p.tick_period_s, self._tick, clock=self.steady)
-        if self.clock_pub is not None:
-            self.create_timer(1.0 / p.clock_rate_hz, self._publish_clock, clock=self.steady)
+        qos = self.reliable_qos()
+        pubs = {t: self.create_publisher(cls, t, qos) for t, cls in outs.items()}
+        images = [f"{rig}/{e}/image_raw" for e in EYES]
+        self.start_playback(pubs, list(self.routes), ready=images, clock=p.stamps == "bag")
         served = ", ".join(f"{b} -> {r.out_topic}" for b, r in self.routes.items())
         self.get_logger().info(f"serving {p.bag} at rate {p.rate}, stamps {p.stamps}: {served}")
 
@@ -190,49 +146,19 @@ class BagSourceNode(Node):
             raise BagError(p.bag, f"no {measured} topic (joint states)")
         return routes
 
-    # -- pacing -------------------------------------------------------------------------------
-    def _ready(self, now_ns: int) -> bool:
-        if now_ns - self.created_ns >= self.params.wait_for_subscribers_s * _NS_PER_S:
-            return True
-        return all(pub.get_subscription_count() > 0 for pub in self.image_pubs)
-
-    def _start(self, now_ns: int) -> None:
-        start_ns, _ = self.window.bounds_ns(self.reader.start_ns)
-        self._it = iter_window(self.reader, list(self.routes), self.window, decode=False)
-        self._pending = next(self._it, None)
-        self._schedule = PlaybackSchedule(start_ns, now_ns, self.params.rate)
-        self._node_start_ns = self.get_clock().now().nanoseconds
-
-    def _tick(self) -> None:
-        if self.done:
-            return
-        now = self.steady.now().nanoseconds
-        if self._schedule is None:
-            if not self._ready(now):
-                return
-            self._start(now)
-        sched = self._schedule
-        if sched is None:
-            return
-        while self._pending is not None and sched.due_wall_ns(self._pending.t_ns) <= now:
-            self._serve(self._pending)
-            self._pending = next(self._it, None)
-        if self._pending is None:
-            self._finish(now)
-
     def out_stamp_ns(self, stamp_ns: int) -> int:
         """The published stamp of a recorded stamp [ns] (identity with stamps 'bag')."""
-        sched = self._schedule
+        sched = self.schedule
         if self.params.stamps == "bag" or sched is None:
             return stamp_ns
-        return self._node_start_ns + round((stamp_ns - sched.bag_start_ns) / sched.rate)
+        return self.started_node_ns + round((stamp_ns - sched.bag_start_ns) / sched.rate)
 
     # -- serving ------------------------------------------------------------------------------
-    def _serve(self, m: BagMessage) -> None:
+    def serve(self, m: BagMessage) -> None:
         route = self.routes[m.topic]
         try:
             msg = deserialize_message(bytes(m.msg), route.cls)
-            stamp = _stamp(self.out_stamp_ns(_stamp_ns(msg.header.stamp)))
+            stamp = stamp_msg(self.out_stamp_ns(_stamp_ns(msg.header.stamp)))
             if route.decode_jpeg:
                 img = decode_compressed(msg, m.topic, self.params.bag)
                 frame = msg.header.frame_id
@@ -241,8 +167,7 @@ class BagSourceNode(Node):
         except (RcmError, ValueError, TypeError, RuntimeError) as err:  # RMWError: bad CDR
             report_dropped(self, m.topic, err)
             return
-        self.pubs[route.out_topic].publish(msg)
-        self.counts[route.out_topic] += 1
+        self.publish(route.out_topic, msg)
         if route.eye and self.make_info[route.eye]:
             self._publish_info(route.eye, msg.header)
 
@@ -250,34 +175,7 @@ class BagSourceNode(Node):
         c = self.cam
         info = cv.camera_info(0.0, header.frame_id, c.width, c.height, c.K, c.P(eye), c.D, c.R)
         info.header.stamp = header.stamp
-        topic = self.info_topics[eye]
-        self.pubs[topic].publish(info)
-        self.counts[topic] += 1
-
-    def _finish(self, now_ns: int) -> None:
-        if self.params.loop:
-            self.loops += 1
-            self._start(now_ns)
-            return
-        self.done = True
-        self.get_logger().info(f"done: {sum(self.counts.values())} messages served")
-        if self.params.exit_when_done:
-            for pub in self.pubs.values():
-                pub.wait_for_all_acked(Duration(seconds=_ACK_TIMEOUT_S))
-            rclpy.try_shutdown(context=self.context)
-
-    def _publish_clock(self) -> None:
-        if self._schedule is None:
-            t_ns, _ = self.window.bounds_ns(self.reader.start_ns)
-        else:
-            t_ns = self._schedule.bag_time_ns(self.steady.now().nanoseconds)
-        msg = ClockMsg()
-        msg.clock = _stamp(t_ns)
-        self.clock_pub.publish(msg)  # type: ignore[union-attr]
-
-    def close(self) -> None:
-        """Close the bag (called by the node runner on shutdown)."""
-        self.reader.close()
+        self.publish(self.info_topics[eye], info)
 
 
 def main(args: list[str] | None = None) -> int:

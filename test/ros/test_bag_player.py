@@ -12,9 +12,9 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, JointState
 
+from rcm_control.bag.replay_cli import main as replay_main
 from rcm_control.bag.writer import BagWriter, BagWriterConfig, default_typestore
 from rcm_control.nodes.bag_player_node import BagPlayerNode
-from rcm_control.nodes.bag_player_node import main as replay_main
 from rcm_control.nodes.launch import ros_env
 
 pytestmark = pytest.mark.ros

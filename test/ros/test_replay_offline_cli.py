@@ -6,12 +6,12 @@ import yaml
 
 from rcm_control.bag.offline import REPORT_FILE, OfflineSettings
 from rcm_control.bag.reader import BagReader
+from rcm_control.bag.replay_cli import main as replay_main
 from rcm_control.bag.synthetic import SessionSpec, record_mock_session
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.config import from_mapping, load_yaml
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.mock_psm import MockPsm, MockPsmConfig
-from rcm_control.nodes.bag_player_node import main as replay_main
 from rcm_control.tracking.render import RenderConfig, StereoRenderer
 
 pytestmark = pytest.mark.ros

@@ -1,0 +1,134 @@
+"""``rcm-replay BAG``: offline replay of a bag, deterministic and without DDS.
+
+The tracker of ``config/tracker_node.yaml`` runs over the bag
+(:func:`rcm_control.bag.offline.track_bag`); its outputs go to a new bag ``BAG_replay`` with a
+report against the ground truth and the recorded tracker outputs. ``--controller`` also runs the
+controller node's supervised controller open loop on the recorded goals
+(:mod:`rcm_control.bag.open_loop`). ``--check`` only decodes the bag and prints counts and
+throughput. The online replay with ``/clock`` is the ``rcm_bag_player`` node.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+from rcm_control.bag.offline import (
+    REPORT_FILE,
+    ErrorStats,
+    OfflineSettings,
+    build_tracker,
+    track_bag,
+)
+from rcm_control.bag.open_loop import build_open_loop
+from rcm_control.bag.replay import ReplayWindow, replay
+from rcm_control.exceptions import RcmError
+
+PROG = "rcm-replay"
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog=PROG,
+        description="Replay a bag offline: the tracker (and controller) over it, or --check.",
+    )
+    ap.add_argument("bag", help="bag directory or .mcap file")
+    ap.add_argument("--lenient", action="store_true", help="read truncated/damaged bags")
+    ap.add_argument("--check", action="store_true", help="decode only, no tracker")
+    ap.add_argument("--topics", nargs="+", help="--check: topics to decode (default: all)")
+    ap.add_argument("--start", type=float, help="--check: skip this much bag time [s]")
+    ap.add_argument("--duration", type=float, help="--check: decode this much bag time [s]")
+    ap.add_argument("--output", help="output bag (default BAG_replay)")
+    ap.add_argument("--tracker-config", default="tracker_node", help="tracker node config file")
+    ap.add_argument("--controller", action="store_true", help="also run the controller, open loop")
+    ap.add_argument(
+        "--controller-config", default="controller_node", help="controller node config file"
+    )
+    return ap
+
+
+def check(args: argparse.Namespace) -> int:
+    """Decode every selected message without the tracker; print counts and speed."""
+    window = ReplayWindow.from_yaml()
+    if args.start is not None or args.duration is not None:
+        window = ReplayWindow(args.start or 0.0, args.duration or 0.0)
+    handlers = dict.fromkeys(args.topics, lambda m: None) if args.topics else {}
+    t0 = time.perf_counter()
+    try:
+        stats = replay(
+            args.bag,
+            handlers,
+            default=None if args.topics else (lambda m: None),
+            window=window,
+            strict=not args.lenient,
+        )
+    except RcmError as err:
+        print(f"{PROG}: {err}", file=sys.stderr)
+        return 1
+    wall = time.perf_counter() - t0
+    for topic, n in sorted(stats.counts.items()):
+        print(f"{topic:45s} {n:8d}")
+    speed = stats.duration_s / wall if wall > 0 else float("inf")
+    print(f"{stats.messages} messages, {stats.duration_s:.3f} s of bag time in {wall:.3f} s")
+    print(f"({stats.messages / wall:.0f} msg/s, {speed:.1f}x real time)")
+    for p in stats.problems:
+        print(f"problem: {p}", file=sys.stderr)
+    return 0
+
+
+def _print_errors(label: str, e: ErrorStats | None) -> None:
+    if e is None:
+        print(f"{label}: no reference in the bag")
+        return
+    print(
+        f"{label} ({e.matched} poses): position mean {e.position_mean_m * 1e3:.2f} mm, "
+        f"median {e.position_median_m * 1e3:.2f} mm, p95 {e.position_p95_m * 1e3:.2f} mm; "
+        f"rotation mean {math.degrees(e.rotation_mean_rad):.2f} deg, "
+        f"p95 {math.degrees(e.rotation_p95_rad):.2f} deg"
+    )
+
+
+def track(args: argparse.Namespace) -> int:
+    """Run the tracker over the bag, write the output bag and the report."""
+    out = Path(args.output) if args.output else Path(str(Path(args.bag)).rstrip("/") + "_replay")
+    t0 = time.perf_counter()
+    try:
+        kin, tracker, frame = build_tracker(args.tracker_config)
+        settings = OfflineSettings.from_config(args.tracker_config)
+        ctl = build_open_loop(kin, args.controller_config) if args.controller else None
+        rep = track_bag(
+            args.bag, out, kin, tracker, settings, frame, strict=not args.lenient, controller=ctl
+        )
+    except RcmError as err:
+        print(f"{PROG}: {err}", file=sys.stderr)
+        return 1
+    wall = time.perf_counter() - t0
+    span = (rep.last_ns - rep.first_ns) / 1e9
+    print(f"{out}: {rep.tracked} tracked, {rep.lost} lost of {rep.frames} stereo pairs")
+    print(f"skipped (no fresh measured_js): {rep.skipped_no_joint_state}, errors: {rep.errors}")
+    _print_errors("vs ground truth", rep.vs_ground_truth)
+    _print_errors("vs recorded tracker", rep.vs_recorded)
+    if ctl is not None:
+        status = ", ".join(f"{k} {v}" for k, v in sorted(rep.command_status.items()))
+        print(f"open-loop commands: {rep.commands} ({status})")
+        vs = rep.vs_recorded_commands
+        if vs is not None:
+            print(f"  vs recorded servo_jv ({vs.matched}): rms {vs.rms:.4g}, max {vs.max:.4g}")
+    speed = span / wall if wall > 0 else float("inf")
+    print(f"{span:.2f} s of bag time in {wall:.2f} s ({speed:.2f}x real time)")
+    print(f"report: {out / REPORT_FILE}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``argv`` includes the program name (``sys.argv`` by default)."""
+    argv = list(sys.argv if argv is None else argv)
+    args = _parser().parse_args(argv[1:])
+    return check(args) if args.check else track(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
