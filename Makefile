@@ -41,11 +41,11 @@ kinematics-demo: venv
 
 # The paper's simulation study (Tables I, II and the figure) into out/benchmark/.
 benchmark: venv
-	$(VENV)/bin/rcm-benchmark --study both --jobs 2 --out out/benchmark
+	$(PY) -m rcm_control.bench.study --study both --jobs 2 --out out/benchmark
 
 bench: venv
-	$(PY) -m rcm_control.examples.kinematics_bench
-	$(PY) -m rcm_control.examples.nodes_bench
+	$(PY) -m rcm_control.bench.kinematics
+	$(PY) -m rcm_control.bench.nodes
 
 clean:
 	rm -rf build install log .pytest_cache .ruff_cache out

@@ -50,8 +50,8 @@ setup(
     entry_points={
         "console_scripts": [
             "rcm-kinematics-demo = rcm_control.examples.lumped_error_demo:main",
-            "rcm-kinematics-bench = rcm_control.examples.kinematics_bench:main",
-            "rcm-benchmark = rcm_control.sim.cli:main",
+            "rcm-bench-kinematics = rcm_control.bench.kinematics:main",
+            "rcm-bench-study = rcm_control.bench.study:main",
             "rcm-recorder = rcm_control.nodes.recorder_node:main",
             "rcm-replay = rcm_control.bag.replay_cli:main",
             "rcm_bag_player = rcm_control.nodes.bag_player_node:main",
@@ -64,7 +64,8 @@ setup(
             "rcm_controller = rcm_control.nodes.controller_node:main",
             "servo_jv_bridge = rcm_control.nodes.servo_jv_bridge_node:main",
             "rcm-demo = rcm_control.nodes.thread_grasp_demo:main",
-            "rcm-nodes-bench = rcm_control.examples.nodes_bench:main",
+            "rcm-bench-nodes = rcm_control.bench.nodes:main",
+            "rcm-bench-bags = rcm_control.bench.bags:main",
         ],
     },
 )

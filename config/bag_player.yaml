@@ -23,7 +23,7 @@ rcm_bag_player:
     exit_when_done: true          # shut the node down after the last message (unless loop)
     strict: true                  # false = also play truncated bags (what could be read)
 
-# Offline replay benchmark (python -m rcm_control.bag.benchmark): a generated bag of dVRK-like
+# Offline replay benchmark (rcm-bench-bags): a generated bag of dVRK-like
 # traffic, replayed raw and decoded.
 rcm_bag_benchmark:
   ros__parameters:

@@ -1,4 +1,4 @@
-"""Kinematics and lumped-error demonstration (no ROS): what `make demo` shows before the ROS loop.
+"""``rcm-kinematics-demo``: kinematics and lumped-error demonstration (no ROS).
 
 Prints the stability bound tau from the pitch limits, then builds a true chain with out-of-view
 joint errors and a hand-eye error, and shows that the lumped transform makes the tool pose exact

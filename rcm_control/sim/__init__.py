@@ -1,1 +1,1 @@
-"""Kinematic simulator of paper Section V-A: plant, oracle tracker, protocol and benchmark."""
+"""Kinematic simulator of paper Section V-A: plant, oracle tracker, protocol, batched runner, report."""

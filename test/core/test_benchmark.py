@@ -2,19 +2,18 @@
 
 import pytest
 
-from rcm_control.sim import cli
-from rcm_control.sim.benchmark import (
+from rcm_control.bench import study as cli
+from rcm_control.sim.batch import plan, run_benchmark
+from rcm_control.sim.protocol import ProtocolConfig
+from rcm_control.sim.report import (
     CSV_FIELDS,
     ReportConfig,
     claims,
     converged_median,
-    plan,
     read_csv,
-    run_benchmark,
     stats,
     write_csv,
 )
-from rcm_control.sim.protocol import ProtocolConfig
 
 LEVELS = (0.0, 33.3, 50.0, 66.7, 100.0)  # five levels, four below the 83.3 % threshold
 BELOW = LEVELS[:4]

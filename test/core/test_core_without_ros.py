@@ -7,10 +7,12 @@ from pathlib import Path
 
 import rcm_control
 
+#: The rclpy-using modules outside rcm_control.nodes (ROS tools, not core).
+ROS_MODULES = {"rcm_control.bench.nodes"}
 CORE = sorted(
     m.name
     for m in pkgutil.walk_packages([str(Path(rcm_control.__file__).parent)], "rcm_control.")
-    if not m.name.startswith("rcm_control.nodes")
+    if not m.name.startswith("rcm_control.nodes") and m.name not in ROS_MODULES
 )
 
 

@@ -1,6 +1,6 @@
 """Offline replay throughput: messages/s and multiple of real time on a generated bag.
 
-Run: ``python -m rcm_control.bag.benchmark [--duration S] [--keep DIR]``. Settings in
+Run: ``rcm-bench-bags [--duration S] [--keep DIR] [--tracker]``. Settings in
 ``config/bag_player.yaml`` (section ``rcm_bag_benchmark``). A benchmark, not a test: it prints figures.
 """
 
@@ -134,7 +134,7 @@ def tracker_pass(settings: dict[str, Any], tmp: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     settings = dict(load_yaml("bag_player", node="rcm_bag_benchmark"))
-    ap = argparse.ArgumentParser(prog="python -m rcm_control.bag.benchmark")
+    ap = argparse.ArgumentParser(prog="rcm-bench-bags")
     ap.add_argument("--duration", type=float, help="bag time to generate [s]")
     ap.add_argument("--keep", help="write the bag here (kept) instead of a temporary dir")
     ap.add_argument("--tracker", action="store_true", help="also time offline tracking")

@@ -1,4 +1,4 @@
-"""Benchmark: microseconds per call of FK, Jacobians and lumped-error evaluation (prints figures)."""
+"""``rcm-bench-kinematics``: microseconds per call of FK, Jacobians and lumped-error evaluation."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ def per_call_us(fn, number: int) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(prog="rcm-bench-kinematics", description=__doc__)
     ap.add_argument("--number", type=int, default=20000, help="calls per timing repeat")
     args = ap.parse_args(argv)
     kin = PsmKinematics.from_config()

@@ -1,7 +1,7 @@
-"""``rcm-benchmark``: run the Section V-A simulation study and write its report.
+"""``rcm-bench-study``: run the paper's Section V-A simulation study and write its report.
 
-Example: ``rcm-benchmark --study both --jobs 2 --out bench`` writes ``bench/results.csv``,
-``bench/summary.md`` and ``bench/error_vs_level.png``; ``--quick`` runs a small version.
+Example: ``rcm-bench-study --study both --jobs 2 --out out/study`` writes ``out/study/results.csv``,
+``out/study/summary.md`` and ``out/study/error_vs_level.png``; ``--quick`` runs a small version.
 """
 
 from __future__ import annotations
@@ -15,16 +15,15 @@ from pathlib import Path
 from tqdm import tqdm
 
 from rcm_control.exceptions import RcmError
-from rcm_control.sim.benchmark import (
+from rcm_control.sim.batch import plan, run_benchmark
+from rcm_control.sim.protocol import STUDIES, ProtocolConfig
+from rcm_control.sim.report import (
     ReportConfig,
-    plan,
     plot_error_vs_level,
     read_csv,
-    run_benchmark,
     write_csv,
     write_summary,
 )
-from rcm_control.sim.protocol import STUDIES, ProtocolConfig
 
 
 def parse_levels(text: str) -> list[float]:
@@ -43,7 +42,7 @@ def parse_levels(text: str) -> list[float]:
 def build_parser(proto: ProtocolConfig) -> argparse.ArgumentParser:
     """The command-line interface."""
     names = [m.name for m in proto.methods]
-    p = argparse.ArgumentParser(prog="rcm-benchmark", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="rcm-bench-study", description=__doc__.splitlines()[0])
     p.add_argument("--study", choices=[*STUDIES, "both"], default="both")
     p.add_argument(
         "--controllers", default=",".join(names), help=f"comma-separated subset of {names}"
@@ -65,7 +64,7 @@ def build_parser(proto: ProtocolConfig) -> argparse.ArgumentParser:
         default=None,
         help="tool config (config/tool/<name>.yaml), default from kinematics.yaml",
     )
-    p.add_argument("--out", type=Path, default=Path("benchmark_out"))
+    p.add_argument("--out", type=Path, default=Path("out/study"))
     p.add_argument("--no-progress", action="store_true")
     p.add_argument(
         "--report-only",
@@ -83,12 +82,12 @@ def write_report(out: Path, proto: ProtocolConfig, rep: ReportConfig, header: li
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``rcm-benchmark``."""
+    """Entry point of ``rcm-bench-study``."""
     try:
         proto = ProtocolConfig.from_yaml()
         rep = ReportConfig.from_yaml()
     except RcmError as err:
-        print(f"rcm-benchmark: {err}", file=sys.stderr)
+        print(f"rcm-bench-study: {err}", file=sys.stderr)
         return 2
     args = build_parser(proto).parse_args(argv)
     if args.report_only:
@@ -97,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
             write_report(args.out, proto, rep, header)
         except (OSError, KeyError, ValueError) as err:
             print(
-                f"rcm-benchmark: cannot rebuild the report from {args.out}: {err}", file=sys.stderr
+                f"rcm-bench-study: cannot rebuild the report from {args.out}: {err}",
+                file=sys.stderr,
             )
             return 2
         print(f"report rewritten -> {args.out}/summary.md")
@@ -106,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [m for m in methods if m not in {x.name for x in proto.methods}]
     if unknown or not methods:
         print(
-            f"rcm-benchmark: unknown --controllers {unknown or args.controllers}", file=sys.stderr
+            f"rcm-bench-study: unknown --controllers {unknown or args.controllers}",
+            file=sys.stderr,
         )
         return 2
     studies = list(STUDIES) if args.study == "both" else [args.study]
@@ -119,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         list(rep.quick_levels_percent) if args.quick else list(proto.grid_levels_percent())
     )
     if episodes < 1 or args.jobs < 1:
-        print("rcm-benchmark: --episodes and --jobs must be >= 1", file=sys.stderr)
+        print("rcm-bench-study: --episodes and --jobs must be >= 1", file=sys.stderr)
         return 2
     items = plan(
         studies,
@@ -132,17 +133,17 @@ def main(argv: list[str] | None = None) -> int:
         tool=args.tool,
     )
     total = len(studies) * len(methods) * len(levels) * episodes
-    bar = tqdm(total=total, unit="ep", disable=args.no_progress, desc="rcm-benchmark")
+    bar = tqdm(total=total, unit="ep", disable=args.no_progress, desc="rcm-bench-study")
     try:
         result = run_benchmark(items, args.jobs, progress=bar.update)
     except RcmError as err:
-        print(f"rcm-benchmark: {err}", file=sys.stderr)
+        print(f"rcm-bench-study: {err}", file=sys.stderr)
         return 2
     finally:
         bar.close()
     args.out.mkdir(parents=True, exist_ok=True)
     write_csv(result.rows, args.out / "results.csv")
-    command = "rcm-benchmark " + " ".join(
+    command = "rcm-bench-study " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
     )
     header = [
