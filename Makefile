@@ -34,7 +34,7 @@ test: lint
 # The main job: mock PSM, tracker, controller and recorder as separate processes on loopback, a
 # simulated thread-grasp trial per controller; report in out/demo/.
 demo: venv
-	$(PY) -m rcm_control.nodes.thread_grasp_demo --out out/demo
+	$(PY) -m rcm_control.demo.runner --out out/demo
 
 kinematics-demo: venv
 	$(PY) -m rcm_control.examples.lumped_error_demo

@@ -63,7 +63,7 @@ setup(
             "rcm_tracker = rcm_control.nodes.tracker_node:main",
             "rcm_controller = rcm_control.nodes.controller_node:main",
             "servo_jv_bridge = rcm_control.nodes.servo_jv_bridge_node:main",
-            "rcm-demo = rcm_control.nodes.thread_grasp_demo:main",
+            "rcm-demo = rcm_control.demo.runner:main",
             "rcm-bench-nodes = rcm_control.bench.nodes:main",
             "rcm-bench-bags = rcm_control.bench.bags:main",
         ],

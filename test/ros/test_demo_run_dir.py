@@ -1,6 +1,6 @@
 """The demo records every run into a new directory (the recorder never overwrites a bag)."""
 
-from rcm_control.nodes.thread_grasp_demo import fresh_run_dir
+from rcm_control.demo.runner import fresh_run_dir
 
 
 def test_each_run_gets_a_new_bag_directory(tmp_path):

@@ -1,4 +1,4 @@
-"""The main job: mock PSM, tracker and controller as separate processes, a thread-grasp trial.
+"""``rcm-demo``, the main job: mock PSM, tracker and controller as processes, a thread-grasp trial.
 
 For each controller of ``config/demo.yaml`` the three nodes are started on localhost (DDS on
 loopback, one domain id for the run), this process sends the approach and grasp goals of 20 thread
@@ -9,7 +9,9 @@ points, scores every grasp from the mock's ground truth, and stops the nodes wit
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +23,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 
+from rcm_control.bag.reader import BagReader
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.config import load_yaml, resolve
 from rcm_control.demo.thread_trial import (
@@ -215,10 +218,6 @@ def fresh_run_dir(parent: Path) -> Path:
 
 def bag_summary(bag_dir: Path, controllers: tuple[str, ...]) -> list[str]:
     """One line per recorded bag, read back with the bag reader: messages per topic."""
-    from collections import Counter
-
-    from rcm_control.bag.reader import BagReader
-
     lines = []
     for name in controllers:
         path = bag_dir / name
@@ -240,7 +239,7 @@ def bag_summary(bag_dir: Path, controllers: tuple[str, ...]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(prog="rcm-demo", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/demo"))
     ap.add_argument("--goals", type=int, default=None, help="override n_goals (quick runs)")
     ap.add_argument("--controllers", default=None, help="comma list, e.g. rr,ik")
@@ -248,8 +247,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     cfg = ThreadTrialConfig.from_yaml()
     if args.goals is not None:
-        import dataclasses
-
         cfg = dataclasses.replace(cfg, n_goals=args.goals)
     controllers = tuple(args.controllers.split(",")) if args.controllers else cfg.controllers
     domain_id = fresh_domain_id()
