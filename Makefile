@@ -13,7 +13,7 @@ export ROS_DOMAIN_ID
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export PYTHONUNBUFFERED := 1
 
-.PHONY: venv test lint demo kinematics-demo benchmark bench clean
+.PHONY: venv lint test test-fast demo kinematics-demo study bench docs-tables clean
 
 $(VENV)/.installed: setup.py constraints.txt
 	$(PYTHON3) -m venv $(VENV)
@@ -31,6 +31,10 @@ test: lint
 	@echo "ROS_AUTOMATIC_DISCOVERY_RANGE=$$ROS_AUTOMATIC_DISCOVERY_RANGE ROS_DOMAIN_ID=$$ROS_DOMAIN_ID"
 	$(PY) -m pytest
 
+# The core tests without the ROS and the slow ones (under a minute).
+test-fast: venv
+	$(PY) -m pytest -m "not ros and not slow" test/core
+
 # The main job: mock PSM, tracker, controller and recorder as separate processes on loopback, a
 # simulated thread-grasp trial per controller; report in out/demo/.
 demo: venv
@@ -39,13 +43,18 @@ demo: venv
 kinematics-demo: venv
 	$(PY) -m rcm_control.examples.lumped_error_demo
 
-# The paper's simulation study (Tables I, II and the figure) into out/benchmark/.
-benchmark: venv
-	$(PY) -m rcm_control.bench.study --study both --jobs 2 --out out/benchmark
+# The paper's simulation study (Tables I, II and the figure) into out/study/.
+study: venv
+	$(PY) -m rcm_control.bench.study --study both --jobs 2 --out out/study
 
+# Kinematics call times and the nodes' tick times, latency and rates.
 bench: venv
 	$(PY) -m rcm_control.bench.kinematics
 	$(PY) -m rcm_control.bench.nodes
+
+# The tables of docs/ regenerated from the committed benchmark JSON.
+docs-tables: venv
+	$(PY) -m rcm_control.bench.tables
 
 clean:
 	rm -rf build install log .pytest_cache .ruff_cache out

@@ -49,23 +49,26 @@ setup(
     license="MIT",
     entry_points={
         "console_scripts": [
-            "rcm-kinematics-demo = rcm_control.examples.lumped_error_demo:main",
-            "rcm-bench-kinematics = rcm_control.bench.kinematics:main",
-            "rcm-bench-study = rcm_control.bench.study:main",
-            "rcm-recorder = rcm_control.nodes.recorder_node:main",
-            "rcm-replay = rcm_control.bag.replay_cli:main",
-            "rcm_bag_player = rcm_control.nodes.bag_player_node:main",
-            "rcm-bag = rcm_control.bag.cli:main",
-            "rcm-make-sample-bag = rcm_control.bag.make_sample:main",
-            "rcm-bag-source = rcm_control.nodes.bag_source_node:main",
-            "rcm-tracker-bench = rcm_control.tracking.bench:main",
+            # ROS 2 nodes: the executable is the node's name
             "mock_psm = rcm_control.nodes.mock_psm_node:main",
             "rcm_tracker = rcm_control.nodes.tracker_node:main",
             "rcm_controller = rcm_control.nodes.controller_node:main",
             "servo_jv_bridge = rcm_control.nodes.servo_jv_bridge_node:main",
+            "rcm_recorder = rcm_control.nodes.recorder_node:main",
+            "rcm_bag_player = rcm_control.nodes.bag_player_node:main",
+            "rcm_bag_source = rcm_control.nodes.bag_source_node:main",
+            # tools: rcm-<what>
             "rcm-demo = rcm_control.demo.runner:main",
+            "rcm-bag = rcm_control.bag.cli:main",
+            "rcm-replay = rcm_control.bag.replay_cli:main",
+            "rcm-kinematics-demo = rcm_control.examples.lumped_error_demo:main",
+            # benchmarks: rcm-bench-<what>, all in rcm_control/bench/
+            "rcm-bench-study = rcm_control.bench.study:main",
+            "rcm-bench-tracker = rcm_control.bench.tracker:main",
+            "rcm-bench-kinematics = rcm_control.bench.kinematics:main",
             "rcm-bench-nodes = rcm_control.bench.nodes:main",
             "rcm-bench-bags = rcm_control.bench.bags:main",
+            "rcm-bench-tables = rcm_control.bench.tables:main",
         ],
     },
 )

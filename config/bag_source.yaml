@@ -1,7 +1,7 @@
-# rcm_bag_source (rcm-bag-source): the mock PSM's replay mode. Serves a bag's stereo images
+# rcm_bag_source: the mock PSM's replay mode. Serves a bag's stereo images
 # (decoded to sensor_msgs/Image bgr8) + camera_info and joint states on the mock PSM's topics, so
 # the live rcm_tracker and rcm_controller run on recorded data. Units in brackets.
-# Run: rcm-bag-source --ros-args --params-file config/bag_source.yaml -p bag:=bags/sample
+# Run: rcm_bag_source --ros-args --params-file config/bag_source.yaml -p bag:=bags/sample
 rcm_bag_source:
   ros__parameters:
     bag: "bags/sample"            # bag directory or .mcap file (relative to cwd)

@@ -1,4 +1,4 @@
-# Simulation study of paper Section V-A (rcm_control.sim.protocol / rcm-benchmark).
+# Simulation study of paper Section V-A (rcm_control.sim.protocol / rcm-bench-study).
 protocol:
   episodes: 50                 # [1] random start/end configurations per error level
   levels: 51                   # [1] test i = 1..levels applies e = +-(i-1)/(levels-1) * e_max
@@ -71,7 +71,7 @@ paper:
       track_pos_mm: [[13.5, 4.7], [11.7, 5.6], [11.9, 7.9], [26.3, 15.9], [60.0, 38.1]]
       track_ori_deg: [[11.1, 4.0], [10.1, 3.8], [11.0, 4.3], [15.4, 8.1], [27.6, 56.3]]
 
-quick:                         # rcm-benchmark --quick
+quick:                         # rcm-bench-study --quick
   episodes: 10                 # [1] episodes per level
   levels_percent: [0.0, 33.3, 66.7, 83.3, 100.0]  # [%]
 

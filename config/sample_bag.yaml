@@ -1,4 +1,4 @@
-# The shipped sample bag bags/sample (rcm-make-sample-bag): a synthetic recording of the mock PSM
+# The shipped sample bag bags/sample (rcm-bag make-sample): a synthetic recording of the mock PSM
 # node (config/mock_psm.yaml: arm, hidden joint errors, camera, topics) under an oscillating
 # servo_jv, with JPEG-compressed stereo images. Deterministic per seed. Units in brackets.
 rcm_sample_bag:

@@ -1,8 +1,10 @@
-"""``rcm-bag``: inspect and repair MCAP bags without ROS (no ``ros2 bag`` in the wheels).
+"""``rcm-bag``: inspect, repair and generate MCAP bags without ROS (no ``ros2 bag`` in the wheels).
 
 ``rcm-bag info BAG`` prints files, topics, counts and time span (``--lenient`` also for crashed
 bags); ``rcm-bag repair BAG [-o OUT]`` makes a crashed bag complete again (in place, keeping the
-truncated originals as ``*.mcap.truncated``, or as a new bag ``OUT``).
+truncated originals as ``*.mcap.truncated``, or as a new bag ``OUT``); ``rcm-bag make-sample``
+writes the sample bag (:mod:`rcm_control.bag.make_sample`; only when asked, never over an
+existing bag without ``--force``).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ def info(path: str, lenient: bool) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
-        prog="rcm-bag", description="Inspect and repair MCAP bags without ROS."
+        prog="rcm-bag", description="Inspect, repair and generate MCAP bags without ROS."
     )
     sub = ap.add_subparsers(dest="cmd", required=True)
     p_info = sub.add_parser("info", help="files, topics, counts, time span")
@@ -41,7 +43,17 @@ def main(argv: list[str] | None = None) -> int:
     p_rep = sub.add_parser("repair", help="rewrite truncated files of a crashed bag")
     p_rep.add_argument("bag")
     p_rep.add_argument("-o", "--output", help="write a new bag here instead of in place")
+    p_make = sub.add_parser("make-sample", help="write the sample bag (config/sample_bag.yaml)")
+    p_make.add_argument("-o", "--output", help="bag directory (default: the config's output)")
+    p_make.add_argument("--seed", type=int, help="renderer noise seed")
+    p_make.add_argument("--duration", type=float, help="bag time [s]")
+    p_make.add_argument("--config", default="sample_bag", help="config file name in config/")
+    p_make.add_argument("--force", action="store_true", help="replace an existing bag")
     args = ap.parse_args(argv)
+    if args.cmd == "make-sample":
+        from rcm_control.bag import make_sample  # pulls in the tracker: only for this command
+
+        return make_sample.run(args)
     try:
         if args.cmd == "info":
             return info(args.bag, args.lenient)

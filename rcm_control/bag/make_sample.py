@@ -1,4 +1,4 @@
-"""``rcm-make-sample-bag``: write the shipped sample bag ``bags/sample`` (deterministic per seed).
+"""``rcm-bag make-sample``: write the shipped sample bag ``bags/sample`` (deterministic per seed).
 
 The sample is what the recorder would write from the mock PSM node (``config/mock_psm.yaml``:
 kinematics, hidden joint-reading errors, calibrated and true hand-eye, topic names): the arm
@@ -9,8 +9,11 @@ truth (true joints, true tool pose in the camera). Settings: ``config/sample_bag
 
 Run::
 
-    rcm-make-sample-bag                  # writes bags/sample (refuses to overwrite)
-    rcm-make-sample-bag -o /tmp/s --seed 4 --duration 2 --force
+    rcm-bag make-sample                  # writes bags/sample (refuses to overwrite)
+    rcm-bag make-sample -o /tmp/s --seed 4 --duration 2 --force
+
+The same seed and settings give the same bytes, so a regenerated bag is a new version in git only
+when its content changed; nothing runs this but a user asking for it.
 """
 
 from __future__ import annotations
@@ -168,7 +171,7 @@ def make_sample_bag(
         BagWriterConfig.from_yaml(), max_file_size_bytes=0, max_file_duration_s=0.0
     )
     custom = {
-        "generator": "rcm-make-sample-bag (rcm_control.bag.make_sample)",
+        "generator": "rcm-bag make-sample (rcm_control.bag.make_sample)",
         "seed": str(cfg.seed),
         "mock_psm_config": cfg.mock_psm_config,
         "qdot": str(list(cfg.qdot)),
@@ -198,16 +201,8 @@ def make_sample_bag(
     return SampleSummary(path, size, duration, len(uncorrected), uncorrected)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="rcm-make-sample-bag", description="Write the sample bag (config/sample_bag.yaml)."
-    )
-    ap.add_argument("-o", "--output", help="bag directory (default: the config's output)")
-    ap.add_argument("--seed", type=int, help="renderer noise seed")
-    ap.add_argument("--duration", type=float, help="bag time [s]")
-    ap.add_argument("--config", default="sample_bag", help="config file name in config/")
-    ap.add_argument("--force", action="store_true", help="replace an existing bag")
-    args = ap.parse_args(argv)
+def run(args: argparse.Namespace) -> int:
+    """``rcm-bag make-sample`` (options in :mod:`rcm_control.bag.cli`): write, print size and error."""
     try:
         cfg = SampleBagConfig.from_yaml(args.config)
         changes: dict[str, object] = {}
@@ -218,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = dataclasses.replace(cfg, **changes)
         out = make_sample_bag(cfg, args.output, force=args.force)
     except RcmError as err:
-        print(f"rcm-make-sample-bag: {err}", file=sys.stderr)
+        print(f"rcm-bag make-sample: {err}", file=sys.stderr)
         return 1
     unc = out.uncorrected
     print(
@@ -230,7 +225,3 @@ def main(argv: list[str] | None = None) -> int:
         f"{math.degrees(float(np.median(unc[:, 1]))):.2f} deg"
     )
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

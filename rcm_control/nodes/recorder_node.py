@@ -6,7 +6,7 @@ A timer re-scans the graph, so topics that appear later are picked up. Messages 
 the node clock at reception (sim time with ``use_sim_time``), as ``ros2 bag record`` does, and
 written through :class:`rcm_control.bag.writer.BagWriter` (splitting, 1 s crash safety).
 
-Run: ``rcm-recorder --ros-args --params-file config/recorder.yaml -p bag_name:=run1``.
+Run: ``rcm_recorder --ros-args --params-file config/recorder.yaml -p bag_name:=run1``.
 SIGINT/SIGTERM close the bag (footer and final metadata.yaml).
 """
 
