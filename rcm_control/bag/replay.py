@@ -5,8 +5,9 @@ write order) to a handler per topic, without DDS and without any clock; the same
 same calls in the same order every time. The handler receives the :class:`BagMessage`, whose
 ``t_ns`` is the explicit time a core component (tracker, controller) should step with.
 
-Online (:class:`PlaybackSchedule`): the arithmetic the bag player node uses to republish at
-``rate`` times real time and to publish ``/clock``; pure, with wall times passed in.
+Online (:class:`PlaybackSchedule`): the arithmetic the playback nodes
+(:mod:`rcm_control.nodes.playback`) use to publish at ``rate`` times real time and to publish
+``/clock``; pure, with wall times passed in.
 """
 
 from __future__ import annotations

@@ -42,6 +42,8 @@ class PlayerParams(PlaybackParams):
 class BagPlayerNode(PlaybackNode):
     """Republishes a bag's messages at ``rate`` with ``/clock``."""
 
+    params: PlayerParams
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         p = declare_config(self, PlayerParams, shipped_defaults("bag_player", NODE_NAME))
