@@ -5,7 +5,8 @@ The tracker of ``config/tracker_node.yaml`` runs over the bag
 report against the ground truth and the recorded tracker outputs. ``--controller`` also runs the
 controller node's supervised controller open loop on the recorded goals
 (:mod:`rcm_control.bag.open_loop`). ``--check`` only decodes the bag and prints counts and
-throughput. The online replay with ``/clock`` is the ``rcm_bag_player`` node.
+throughput. ``--json PATH`` also writes the figures printed, with the command and the machine
+(:mod:`rcm_control.bench.record`). The online replay with ``/clock`` is the ``rcm_bag_player`` node.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from rcm_control.bag.offline import (
 )
 from rcm_control.bag.open_loop import build_open_loop
 from rcm_control.bag.replay import ReplayWindow, replay
+from rcm_control.bench.record import write_json
 from rcm_control.exceptions import RcmError
 
 PROG = "rcm-replay"
@@ -47,10 +49,11 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--controller-config", default="controller_node", help="controller node config file"
     )
+    ap.add_argument("--json", metavar="PATH", help="also write the figures to this JSON file")
     return ap
 
 
-def check(args: argparse.Namespace) -> int:
+def check(args: argparse.Namespace, argv: list[str]) -> int:
     """Decode every selected message without the tracker; print counts and speed."""
     window = ReplayWindow.from_yaml()
     if args.start is not None or args.duration is not None:
@@ -76,6 +79,25 @@ def check(args: argparse.Namespace) -> int:
     print(f"({stats.messages / wall:.0f} msg/s, {speed:.1f}x real time)")
     for p in stats.problems:
         print(f"problem: {p}", file=sys.stderr)
+    if args.json:
+        settings = {
+            "bag": args.bag,
+            "mode": "check",
+            "topics": args.topics,
+            "window_start_offset_s": window.start_offset_s,
+            "window_duration_s": window.duration_s,
+            "lenient": args.lenient,
+        }
+        figures = {
+            "counts": dict(sorted(stats.counts.items())),
+            "messages": stats.messages,
+            "bag_time_s": stats.duration_s,
+            "wall_s": wall,
+            "msg_per_s": stats.messages / wall if wall > 0 else None,
+            "real_time_x": speed,
+            "problems": list(stats.problems),
+        }
+        write_json(args.json, PROG, argv, settings, figures)
     return 0
 
 
@@ -91,7 +113,7 @@ def _print_errors(label: str, e: ErrorStats | None) -> None:
     )
 
 
-def track(args: argparse.Namespace) -> int:
+def track(args: argparse.Namespace, argv: list[str]) -> int:
     """Run the tracker over the bag, write the output bag and the report."""
     out = Path(args.output) if args.output else Path(str(Path(args.bag)).rstrip("/") + "_replay")
     t0 = time.perf_counter()
@@ -120,6 +142,19 @@ def track(args: argparse.Namespace) -> int:
     speed = span / wall if wall > 0 else float("inf")
     print(f"{span:.2f} s of bag time in {wall:.2f} s ({speed:.2f}x real time)")
     print(f"report: {out / REPORT_FILE}")
+    if args.json:
+        figures = rep.as_dict()
+        settings = {
+            "bag": figures.pop("bag"),
+            "output": figures.pop("output"),
+            "mode": "tracker + controller" if ctl is not None else "tracker",
+            "tracker_config": args.tracker_config,
+            "controller_config": args.controller_config if ctl is not None else None,
+            "lenient": args.lenient,
+            "image_topics": figures.pop("image_topics"),
+        }
+        figures.update({"bag_time_s": span, "wall_s": wall, "real_time_x": speed})
+        write_json(args.json, PROG, argv, settings, figures)
     return 0
 
 
@@ -127,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     """``argv`` includes the program name (``sys.argv`` by default)."""
     argv = list(sys.argv if argv is None else argv)
     args = _parser().parse_args(argv[1:])
-    return check(args) if args.check else track(args)
+    return check(args, argv[1:]) if args.check else track(args, argv[1:])
 
 
 if __name__ == "__main__":

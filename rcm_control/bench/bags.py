@@ -1,7 +1,8 @@
 """Offline replay throughput: messages/s and multiple of real time on a generated bag.
 
-Run: ``rcm-bench-bags [--duration S] [--keep DIR] [--tracker]``. Settings in
-``config/bag_player.yaml`` (section ``rcm_bag_benchmark``). A benchmark, not a test: it prints figures.
+Run: ``rcm-bench-bags [--duration S] [--keep DIR] [--tracker [--tracker-duration S]] [--json PATH]``.
+Settings in ``config/bag_player.yaml`` (section ``rcm_bag_benchmark``). A benchmark, not a test: it
+prints figures (and writes them to ``--json PATH``, :mod:`rcm_control.bench.record`).
 """
 
 from __future__ import annotations
@@ -17,8 +18,10 @@ import numpy as np
 from rcm_control.bag.reader import BagMessage, image_array
 from rcm_control.bag.replay import replay
 from rcm_control.bag.writer import BagWriter, BagWriterConfig, default_typestore
+from rcm_control.bench.record import write_json
 from rcm_control.config import load_yaml
 
+PROG = "rcm-bench-bags"
 _NS_PER_S = 1_000_000_000
 TOPICS = {
     "/endoscope/left/image_raw": "sensor_msgs/msg/Image",
@@ -83,8 +86,8 @@ def _use(m: BagMessage) -> None:
         np.asarray(m.msg.position, dtype=np.float64)
 
 
-def tracker_pass(settings: dict[str, Any], tmp: Path) -> None:
-    """Render a mock PSM session, track it offline, print speed and accuracy."""
+def tracker_pass(settings: dict[str, Any], tmp: Path) -> dict[str, Any]:
+    """Render a mock PSM session, track it offline, print and return speed and accuracy."""
     from rcm_control.bag.offline import OfflineSettings, build_tracker, track_bag
     from rcm_control.bag.synthetic import SessionSpec, record_mock_session
     from rcm_control.camera import StereoCamera, load_hand_eye
@@ -112,7 +115,8 @@ def tracker_pass(settings: dict[str, Any], tmp: Path) -> None:
     rng = np.random.default_rng(int(settings["seed"]))
     t = time.perf_counter()
     unc = record_mock_session(tmp / "session", arm, renderer, cam, T_c_bminus, s, spec, rng)
-    print(f"tracker bag: {len(unc)} stereo frames rendered in {time.perf_counter() - t:.2f} s")
+    t_render = time.perf_counter() - t
+    print(f"tracker bag: {len(unc)} stereo frames rendered in {t_render:.2f} s")
     kin2, tracker, frame = build_tracker()
     t = time.perf_counter()
     rep = track_bag(tmp / "session", tmp / "tracked", kin2, tracker, s, frame)
@@ -130,17 +134,40 @@ def tracker_pass(settings: dict[str, Any], tmp: Path) -> None:
             f"{np.degrees(gt.rotation_median_rad):.2f} deg "
             f"(uncorrected {np.degrees(np.median(unc[:, 1])):.2f} deg)"
         )
+    return {
+        "stereo_frames_rendered": len(unc),
+        "render_s": t_render,
+        "frames_per_s": rep.frames / wall,
+        "real_time_x": dur / wall,
+        "tracked": rep.tracked,
+        "frames": rep.frames,
+        "tip_position_median_mm": None if gt is None else gt.position_median_m * 1e3,
+        "tip_position_median_uncorrected_mm": float(np.median(unc[:, 0]) * 1e3),
+        "tip_rotation_median_deg": None if gt is None else np.degrees(gt.rotation_median_rad),
+        "tip_rotation_median_uncorrected_deg": float(np.degrees(np.median(unc[:, 1]))),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
     settings = dict(load_yaml("bag_player", node="rcm_bag_benchmark"))
-    ap = argparse.ArgumentParser(prog="rcm-bench-bags")
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, help="bag time to generate [s]")
     ap.add_argument("--keep", help="write the bag here (kept) instead of a temporary dir")
     ap.add_argument("--tracker", action="store_true", help="also time offline tracking")
+    ap.add_argument("--tracker-duration", type=float, help="--tracker: bag time to render [s]")
+    ap.add_argument("--json", metavar="PATH", help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
+    for name, value in (
+        ("--duration", args.duration),
+        ("--tracker-duration", args.tracker_duration),
+    ):
+        if value is not None and value <= 0.0:
+            ap.error(f"{name} must be positive, got {value}")
     if args.duration is not None:
         settings["duration_s"] = args.duration
+    if args.tracker_duration is not None:
+        settings["tracker_duration_s"] = args.tracker_duration
+    figures: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(args.keep) if args.keep else Path(tmp) / "bench"
         t = time.perf_counter()
@@ -149,7 +176,11 @@ def main(argv: list[str] | None = None) -> int:
         size = sum(f.stat().st_size for f in path.glob("*.mcap")) / 2**20
         dur = float(settings["duration_s"])
         print(f"bag: {n} messages, {dur:.1f} s, {size:.0f} MiB (written in {t_gen:.2f} s)")
-        for label, decode in (("raw CDR", False), ("decoded + arrays", True)):
+        figures["bag"] = {"messages": n, "duration_s": dur, "size_mib": size, "write_s": t_gen}
+        for key, label, decode in (
+            ("raw_cdr", "raw CDR", False),
+            ("decoded", "decoded + arrays", True),
+        ):
             best = float("inf")
             for _ in range(int(settings["repeats"])):
                 t = time.perf_counter()
@@ -161,8 +192,15 @@ def main(argv: list[str] | None = None) -> int:
                 f"{label:18s}: {stats.messages / best:9.0f} msg/s, {size / best:7.0f} MiB/s, "
                 f"{dur / best:6.1f}x real time"
             )
+            figures[key] = {
+                "msg_per_s": stats.messages / best,
+                "mib_per_s": size / best,
+                "real_time_x": dur / best,
+            }
         if args.tracker:
-            tracker_pass(settings, Path(tmp))
+            figures["tracker"] = tracker_pass(settings, Path(tmp))
+    if args.json:
+        write_json(args.json, PROG, argv, {**settings, "tracker": args.tracker}, figures)
     return 0
 
 

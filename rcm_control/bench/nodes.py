@@ -7,7 +7,8 @@
 3. Sustained servo_jv rate of the controller process at 200 Hz and 1 kHz.
 4. Tracker node rate with live 30 Hz stereo images from the mock PSM (its diagnostics).
 
-2-4 run real processes with DDS on loopback (``--skip-dds`` leaves them out).
+2-4 run real processes with DDS on loopback (``--skip-dds`` leaves them out). ``--json PATH`` also
+writes the figures (:mod:`rcm_control.bench.record`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import time
+from typing import Any
 
 import numpy as np
 import rclpy
@@ -24,6 +26,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
+from rcm_control.bench.record import write_json
 from rcm_control.camera import load_hand_eye
 from rcm_control.config import load_yaml
 from rcm_control.controllers import ControllerConfig, make_controller
@@ -36,8 +39,13 @@ from rcm_control.nodes.launch import NodeProcess, fresh_domain_id, use_loopback_
 from rcm_control.safety import SafetyLimits
 from rcm_control.supervisor import ControlSupervisor, SupervisorConfig
 
+PROG = "rcm-bench-nodes"
 #: Seconds per measurement window, seconds between reading flips.
 WINDOW_S, FLIP_S = 6.0, 0.1
+#: Controller ticks left out of the tick-time percentiles (caches, first allocations).
+WARMUP_TICKS = 50
+#: The control laws timed in-process.
+CONTROLLERS = ("rr", "rr_out_of_view", "ik", "baseline")
 
 
 def tick_times(name: str, ticks: int) -> tuple[float, float]:
@@ -79,7 +87,7 @@ def tick_times(name: str, ticks: int) -> tuple[float, float]:
         arm.servo_jv(cmd.qdot, t)
         t += dt
         arm.step(t, dt)
-    a = np.array(out_us[50:])
+    a = np.array(out_us[WARMUP_TICKS:])
     return float(np.percentile(a, 50)), float(np.percentile(a, 99))
 
 
@@ -91,7 +99,9 @@ def _spin(ex: SingleThreadedExecutor, seconds: float, tick=None) -> None:
             tick()
 
 
-def controller_latency_and_rate(rate_hz: float, domain_id: int) -> tuple[float, float, float]:
+def controller_latency_and_rate(
+    rate_hz: float, domain_id: int, window_s: float = WINDOW_S
+) -> tuple[float, float, float]:
     """(latency p50 [ms], latency p99 [ms], sustained servo_jv rate [Hz]) of a controller process."""
     kin = PsmKinematics.from_config()
     _, T_c_bminus = load_hand_eye()
@@ -162,7 +172,7 @@ def controller_latency_and_rate(rate_hz: float, domain_id: int) -> tuple[float, 
         state["lat"].clear()
         state["n"] = 0
         t0 = time.monotonic()
-        _spin(ex, WINDOW_S, tick)
+        _spin(ex, window_s, tick)
         rate = state["n"] / (time.monotonic() - t0)
     finally:
         proc.stop()
@@ -173,7 +183,7 @@ def controller_latency_and_rate(rate_hz: float, domain_id: int) -> tuple[float, 
     return float(np.percentile(lat, 50)), float(np.percentile(lat, 99)), rate
 
 
-def tracker_rate(domain_id: int) -> dict[str, str]:
+def tracker_rate(domain_id: int, window_s: float = WINDOW_S) -> dict[str, str]:
     """The tracker node's own diagnostics after a window of live 30 Hz images from the mock."""
     procs = [
         NodeProcess(f"rcm_control.nodes.{m}", domain_id).start()
@@ -194,7 +204,7 @@ def tracker_rate(domain_id: int) -> dict[str, str]:
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     try:
-        _spin(ex, 5.0 + 2 * WINDOW_S)
+        _spin(ex, 5.0 + 2 * window_s)
     finally:
         for p in procs:
             p.stop()
@@ -202,36 +212,84 @@ def tracker_rate(domain_id: int) -> dict[str, str]:
     return diag
 
 
-def run_dds_benchmarks() -> None:
+def run_dds_benchmarks(window_s: float = WINDOW_S) -> dict[str, Any]:
+    """Print and return the figures across processes (controller at 200 Hz and 1 kHz, tracker)."""
     domain_id = fresh_domain_id()
     use_loopback_discovery(domain_id)  # this process's own participants too
     print(f"\nacross processes (DDS on loopback, domain {domain_id}):")
     print(
         f"  {'controller rate':16s} {'latency p50':>12s} {'latency p99':>12s} {'servo_jv rate':>14s}"
     )
+    processes: dict[str, dict[str, float]] = {}
     for rate in (200.0, 1000.0):
-        p50, p99, got = controller_latency_and_rate(rate, domain_id)
+        p50, p99, got = controller_latency_and_rate(rate, domain_id, window_s)
         print(f"  {rate:13.0f} Hz {p50:9.2f} ms {p99:9.2f} ms {got:11.1f} Hz", flush=True)
-    d = tracker_rate(domain_id)
+        processes[f"{rate:.0f}_hz"] = {
+            "latency_p50_ms": p50,
+            "latency_p99_ms": p99,
+            "servo_jv_rate_hz": got,
+        }
+    d = tracker_rate(domain_id, window_s)
     print(
         f"\ntracker node with live 30 Hz stereo images: {d.get('rate_hz', 'n/a')} Hz over "
         f"{d.get('frames', '0')} frames, features {d.get('features', 'n/a')}, "
         f"lost {d.get('lost', 'n/a')}"
     )
+    return {"controller_process": processes, "tracker_node": tracker_figures(d)}
+
+
+def tracker_figures(diag: dict[str, str]) -> dict[str, Any]:
+    """The tracker's diagnostics as numbers (``None`` where it published none)."""
+
+    def num(key: str, kind: type) -> Any:
+        try:
+            return kind(diag[key])
+        except (KeyError, ValueError):
+            return None
+
+    lost = diag.get("lost")
+    return {
+        "rate_hz": num("rate_hz", float),
+        "frames": num("frames", int),
+        "features": num("features", int),
+        "confidence": num("confidence", float),
+        "lost": None if lost is None else lost == "True",
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="rcm-bench-nodes", description=__doc__.splitlines()[0])
-    ap.add_argument("--ticks", type=int, default=3000)
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap.add_argument("--ticks", type=int, default=3000, help="controller ticks timed per law")
     ap.add_argument("--skip-dds", action="store_true", help="only the in-process tick times")
+    ap.add_argument(
+        "--window", type=float, default=WINDOW_S, help="seconds per measurement window (DDS part)"
+    )
+    ap.add_argument("--json", metavar="PATH", help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
+    if args.ticks <= WARMUP_TICKS:
+        ap.error(f"--ticks must exceed the {WARMUP_TICKS} warm-up ticks, got {args.ticks}")
+    if args.window <= 0.0:
+        ap.error(f"--window must be positive, got {args.window}")
     print("controller tick time (supervisor + controller + safety), in-process:")
     print(f"  {'controller':16s} {'p50 [us]':>9s} {'p99 [us]':>9s}")
-    for name in ("rr", "rr_out_of_view", "ik", "baseline"):
+    ticks: dict[str, dict[str, float]] = {}
+    for name in CONTROLLERS:
         p50, p99 = tick_times(name, args.ticks)
         print(f"  {name:16s} {p50:9.1f} {p99:9.1f}", flush=True)
+        ticks[name] = {"p50_us": p50, "p99_us": p99}
+    figures: dict[str, Any] = {"controller_tick": ticks}
     if not args.skip_dds:
-        run_dds_benchmarks()
+        figures.update(run_dds_benchmarks(args.window))
+    if args.json:
+        settings = {
+            "ticks": args.ticks,
+            "warmup_ticks": WARMUP_TICKS,
+            "dds": not args.skip_dds,
+            "window_s": args.window,
+            "flip_s": FLIP_S,
+            "rmw": rclpy.get_rmw_implementation_identifier(),
+        }
+        write_json(args.json, PROG, argv, settings, figures)
     return 0
 
 
