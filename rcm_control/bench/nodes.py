@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 import time
 from typing import Any
 
@@ -42,6 +43,8 @@ from rcm_control.supervisor import ControlSupervisor, SupervisorConfig
 PROG = "rcm-bench-nodes"
 #: Seconds per measurement window, seconds between reading flips.
 WINDOW_S, FLIP_S = 6.0, 0.1
+#: Seconds a started node may take to be ready (ticking and matched, or tracking its first frame).
+STARTUP_TIMEOUT_S = 60.0
 #: Controller ticks left out of the tick-time percentiles (caches, first allocations).
 WARMUP_TICKS = 50
 #: The control laws timed in-process.
@@ -91,12 +94,20 @@ def tick_times(name: str, ticks: int) -> tuple[float, float]:
     return float(np.percentile(a, 50)), float(np.percentile(a, 99))
 
 
-def _spin(ex: SingleThreadedExecutor, seconds: float, tick=None) -> None:
+def _spin(ex: SingleThreadedExecutor, seconds: float, tick=None, until=None) -> bool:
+    """Spin for ``seconds``, or until ``until()`` holds (then True); ``tick()`` after each spin."""
     end = time.monotonic() + seconds
     while time.monotonic() < end:
+        if until is not None and until():
+            return True
         ex.spin_once(timeout_sec=0.001)
         if tick is not None:
             tick()
+    return until is not None and bool(until())
+
+
+def _not_ready(what: str) -> None:
+    print(f"{PROG}: {what} not ready after {STARTUP_TIMEOUT_S:g} s: no figures", file=sys.stderr)
 
 
 def controller_latency_and_rate(
@@ -164,7 +175,16 @@ def controller_latency_and_rate(
             state["flip_t"] = time.monotonic()
 
     try:
-        _spin(ex, 3.0, publish_state)  # discovery
+        # the controller ticks and has matched the goal publisher: the one goal message arrives
+        ready = _spin(
+            ex,
+            STARTUP_TIMEOUT_S,
+            publish_state,
+            until=lambda: state["n"] > 0 and pub_g.get_subscription_count() > 0,
+        )
+        if not ready:
+            _not_ready(f"controller at {rate_hz:g} Hz")
+            return float("nan"), float("nan"), float("nan")
         pub_g.publish(
             cv.pose_stamped(now(), "endoscope_left_optical", T_c_bminus @ kin.tip_pose(q_mid))
         )
@@ -204,7 +224,10 @@ def tracker_rate(domain_id: int, window_s: float = WINDOW_S) -> dict[str, str]:
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     try:
-        _spin(ex, 5.0 + 2 * window_s)
+        if _spin(ex, STARTUP_TIMEOUT_S, until=lambda: int(diag.get("frames", "0")) > 0):
+            _spin(ex, 2 * window_s)  # the node's rate counts from its first frame
+        else:
+            _not_ready("tracker node")
     finally:
         for p in procs:
             p.stop()
