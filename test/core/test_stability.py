@@ -24,23 +24,36 @@ def kin():
 
 def test_tau_about_75_deg_for_classic_limits(kin):
     tau = tau_for(kin)
-    assert math.degrees(tau) == pytest.approx(75.0, abs=1.0)
+    assert math.degrees(tau) == pytest.approx(75.0, abs=1.0)  # the paper's figure, rounded
+    # the closed form with the Classic pitch limit of 53 deg: tan tau = 2 sqrt(r) / (1 - r),
+    # r = cos 53 deg = 0.60182 -> tau = 75.606 deg
     assert math.degrees(tau) == pytest.approx(75.606, abs=1e-3)
 
 
 def test_tau_matches_brute_force_search_over_H():
-    """Numerically search the worst (q2, q2~) pair with the Hessian itself, not the closed form."""
+    """Numerically search the worst (q2, q2~) pair with the Hessian itself, not the closed form.
+
+    The pitch grid includes both limits (where the closed form puts the worst pair). Along e_4
+    in [60, 90] deg the leading minors 2a cos e_4 and 4ac cos^2 e_4 - (c - a)^2 sin^2 e_4 only
+    fall, and from 90 deg on 2a cos e_4 <= 0: each pair's first unstable e_4 in [60, 91] deg is
+    found by bisection (to 31 / 2^14 = 0.002 deg).
+    """
     lo, hi = -0.925025, 0.925025
-    grid = np.linspace(lo, hi, 41)
-    e_grid = np.radians(np.linspace(60, 90, 3001))
+    grid = np.linspace(lo, hi, 31)
     worst = math.pi
     for q2 in grid:
         for q2r in grid:
-            ok = [in_stable_set([0, q2, 0.1, e], [0, q2r, 0.12, 0.0]) for e in e_grid[::10]]
-            first_bad = next((e for e, k in zip(e_grid[::10], ok, strict=True) if not k), None)
-            if first_bad is not None:
-                worst = min(worst, first_bad)
-    assert math.degrees(worst) == pytest.approx(math.degrees(roll_error_bound(lo, hi)), abs=0.15)
+
+            def stable(e, q2=q2, q2r=q2r):
+                return in_stable_set([0, q2, 0.1, e], [0, q2r, 0.12, 0.0])
+
+            a, b = math.radians(60), math.radians(91)
+            assert stable(a) and not stable(b)
+            for _ in range(14):
+                a, b = (0.5 * (a + b), b) if stable(0.5 * (a + b)) else (a, 0.5 * (a + b))
+            worst = min(worst, b)
+    bound = math.degrees(roll_error_bound(lo, hi))
+    assert math.degrees(worst) == pytest.approx(bound, abs=0.005)
 
 
 def test_positive_definite_below_tau_and_not_above_at_sampled_pairs(kin):
