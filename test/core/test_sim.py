@@ -108,6 +108,8 @@ def test_oracle_latency_rate_and_seeded_noise(kin):
     exact = OracleTracker(kin, np.eye(4), np.eye(4)).measure(q1, r1)
     np.testing.assert_array_equal(n1.T_bminus_bplus, n2.T_bminus_bplus)
     d = L.position_orientation_error(n1.T_bminus_bplus, exact.T_bminus_bplus)
+    # noisy, and by the noise's size: 1e-2 is ten times the per-axis standard deviation (1e-3);
+    # the norm over three axes averages 1.6e-3 with a spread of 0.7e-3
     assert 0.0 < d[0] < 1e-2 and 0.0 < d[1] < 1e-2
     with pytest.raises(ConfigError):
         OracleConfig(latency_s=-1.0)
@@ -144,9 +146,10 @@ def test_episode_sampling_is_seeded_and_independent_of_the_level_list(kin, proto
         make_episodes(kin, proto, "wrist", [0.0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("study", ["out_of_view", "full"])
 def test_rollout_at_zero_error_converges_and_reports_metrics(kin, proto, study):
-    eps = make_episodes(kin, proto, study, [0.0], episodes=6)
+    eps = make_episodes(kin, proto, study, [0.0], episodes=12)
     res = rollout(
         kin,
         study,
@@ -156,7 +159,13 @@ def test_rollout_at_zero_error_converges_and_reports_metrics(kin, proto, study):
         ControllerConfig.from_yaml(),
         SafetyLimits.from_yaml(kin),
     )
-    assert res.converged.mean() >= 0.5
+    # With exact readings RR converges wherever the joints can follow the goal. Start and end
+    # rolls are sampled over +-180 deg each, and the slerped goal turns the shaft the short way:
+    # for rolls more than 180 deg apart that way may run into the roll limit (one such episode
+    # per study does not converge: it stops 4 deg and 21 deg off). Rolls less than 180 deg apart
+    # (9 of the 12 episodes in the out-of-view study, 8 in the full one) must all converge.
+    direct = np.abs(eps.q_end[:, 3] - eps.q_start[:, 3]) < np.pi
+    assert direct.sum() >= 6 and res.converged[direct].all()
     c = res.converged
     assert np.all(res.final_pos_mm[c] < 1.0) and np.all(res.final_ori_deg[c] < 0.5)
     assert np.all(res.steps[c] > proto.goal_steps) and np.all(res.steps <= proto.steps)
