@@ -164,18 +164,28 @@ def closed_loop(kin, name, cfg, q0, q_goal, bias, steps, dt=DT, frame=None):
 
 @pytest.mark.parametrize("name", CONTROLLER_NAMES)
 def test_every_controller_converges_from_zero_error(kin, cfg, name):
-    rng = np.random.default_rng(5)
-    q0 = sample_q(kin, rng)[0]
-    q_goal = q0 + rng.uniform(-0.1, 0.1, kin.n) * np.array([1, 1, 0.2, 1, 1, 1])
-    p, r = closed_loop(kin, name, cfg, q0, q_goal, np.zeros(4), 120)
-    assert p < 1e-5 and r < 1e-4
+    """Exact readings: the resolved-rate laws remove alpha of the error per step, (1 - alpha)^120
+    = 3e-10 of a start error of at most a few cm and 0.5 rad, i.e. ~1e-11 m and ~2e-10 rad; the
+    bounds leave a factor 50-100 for the non-linear first steps. IK moves towards solutions
+    that meet its solver tolerances, so it ends within those."""
+    tight = name != "ik"
+    p_max = 1e-9 if tight else cfg.ik.position_tolerance_m
+    r_max = 1e-8 if tight else cfg.ik.rotation_tolerance_rad
+    for seed in (5, 6, 7):
+        rng = np.random.default_rng(seed)
+        q0 = sample_q(kin, rng)[0]
+        q_goal = q0 + rng.uniform(-0.1, 0.1, kin.n) * np.array([1, 1, 0.2, 1, 1, 1])
+        p, r = closed_loop(kin, name, cfg, q0, q_goal, np.zeros(4), 120)
+        assert p < p_max and r < r_max, (seed, p, r)
 
 
 def test_out_of_view_law_converges_under_tau_and_lyapunov_decreases(kin, cfg):
     """Roll error 0.95 tau plus pitch/insertion errors: V = |v_nb|^2 / 2 falls every step.
 
     Small alpha (near continuous time) and pitch near 0, where the neglected S term
-    (q1-dot sin q2, Assumption 1) vanishes, as the proof assumes.
+    (q1-dot sin q2, Assumption 1) vanishes, as the proof assumes. V falls by 2 % or more per
+    step here (alpha = 0.02), far above its rounding (1e-16 relative), and over 300 steps to
+    2e-5 of its start, so both checks have wide margins.
     """
     tau = tau_for(kin)
     rng = np.random.default_rng(6)
@@ -186,7 +196,7 @@ def test_out_of_view_law_converges_under_tau_and_lyapunov_decreases(kin, cfg):
         sign = rng.choice([-1.0, 1.0], size=3)
         bias = np.array([0.0, 0.4 * sign[0], 0.05 * sign[1], 0.95 * tau * sign[2]])
         q_goal = q_true + np.array([0.1, 0.0, 0.02, 0.3, 0, 0])
-        V = lyapunov_trace(kin, small, q_true, q_goal, bias, 800)
+        V = lyapunov_trace(kin, small, q_true, q_goal, bias, 300)
         assert np.all(np.diff(V) < 0.0), f"trial {trial}: V rose"
         assert V[-1] < 1e-2 * V[0]
 
@@ -208,14 +218,19 @@ def lyapunov_trace(kin, cfg, q0, q_goal, bias, steps):
 
 
 def test_out_of_view_law_fails_where_the_hessian_is_indefinite(kin, cfg):
-    """|e_4| > 90 deg makes cos e_4 < 0: the lateral error is driven away (theory: unstable)."""
-    rng = np.random.default_rng(7)
-    q_true = sample_q(kin, rng)[0]
-    q_true[2] = 0.18
-    bias = np.array([0.0, 0.0, 0.0, 2.6])
-    q_goal = q_true + np.array([0.05, 0.05, 0.0, 0.0, 0, 0])
-    V = lyapunov_trace(kin, dataclasses.replace(cfg, alpha=0.02), q_true, q_goal, bias, 60)
-    assert V[-1] > V[0]
+    """|e_4| > 90 deg makes cos e_4 < 0: the lateral error is driven away (theory: unstable).
+
+    After a short dip V grows without bound: by 150 steps it is 30-350 times its start for
+    these seeds, so "more than ten times" holds with a margin of three or more.
+    """
+    for seed in (7, 17, 27):
+        rng = np.random.default_rng(seed)
+        q_true = sample_q(kin, rng)[0]
+        q_true[2] = 0.18
+        bias = np.array([0.0, 0.0, 0.0, 2.6])
+        q_goal = q_true + np.array([0.05, 0.05, 0.0, 0.0, 0, 0])
+        V = lyapunov_trace(kin, dataclasses.replace(cfg, alpha=0.02), q_true, q_goal, bias, 150)
+        assert V[-1] > 10.0 * V[0], seed
 
 
 def test_bilevel_converges_with_a_biased_out_of_view_chain(kin, cfg):
@@ -223,19 +238,23 @@ def test_bilevel_converges_with_a_biased_out_of_view_chain(kin, cfg):
     q0 = sample_q(kin, rng)[0]
     q_goal = q0 + np.array([0.2, -0.15, 0.02, 0.4, 0.3, -0.2])
     bias = np.array([0.0, 0.3, 0.05, 0.6])
-    p, r = closed_loop(kin, "rr", cfg, q0 + np.r_[bias, 0, 0] * 0, q_goal, bias, 300)
-    assert p < 1e-4 and r < 1e-3
+    p, r = closed_loop(kin, "rr", cfg, q0, q_goal, bias, 300)
+    # the exact lumped estimate makes the biased chain's law converge like the unbiased one:
+    # (1 - alpha)^300 ~ 1e-24, so it ends at the rounding floor (~1e-16); the bounds sit far
+    # above that floor and far below any real miss
+    assert p < 1e-9 and r < 1e-8
 
 
+@pytest.mark.slow
 def test_five_dof_tool_runs_with_the_bilevel_controller(kin5, cfg):
     rng = np.random.default_rng(9)
     q0 = sample_q(kin5, rng)[0]
     q_goal = q0 + np.array([0.15, -0.1, 0.02, 0.3, 0.3])
     for bias in (np.zeros(4), np.array([0.0, 0.2, 0.03, 0.5])):
         p, r = closed_loop(kin5, "rr", cfg, q0, q_goal, bias, 300)
-        assert p < 1e-4 and r < 1e-3
+        assert p < 1e-9 and r < 1e-8  # as for the 6-DoF tool: the rounding floor is ~1e-16
     p, r = closed_loop(kin5, "ik", cfg, q0, q_goal, np.zeros(4), 200)
-    assert p < 1e-4 and r < 1e-3
+    assert p < cfg.ik.position_tolerance_m and r < cfg.ik.rotation_tolerance_rad
 
 
 def test_baseline_ignores_estimates_after_reset(kin, cfg):
