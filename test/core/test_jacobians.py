@@ -8,6 +8,9 @@ from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import inverse, log6
 
 H = 1e-6
+# Central differences with step H err by ~H^2 |J''| ~ 1e-12 plus rounding ~eps / H ~ 2e-10; a
+# wrong Jacobian entry is off by the size of a lever arm or a unit axis (1e-2 to 1): TOL lies
+# well between the two.
 TOL = 1e-6
 
 

@@ -77,7 +77,9 @@ def test_moves_towards_goal_then_reports_reached():
         sup.on_joints(q, t)
         sup.on_estimate(LumpedEstimate.identity(KIN), t)
     assert out.status is Status.GOAL_REACHED
-    assert out.error_pos_m < 5e-4
+    # reached after ~20 steps; the remaining 380 remove 1/6 of the error each (exact estimate):
+    # the reported error is at the rounding floor, far below the 5e-4 m goal tolerance
+    assert out.error_pos_m < 1e-9
 
 
 def test_stale_inputs_give_zero_velocity():
