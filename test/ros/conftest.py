@@ -1,15 +1,34 @@
-"""ROS test fixtures: a fresh rclpy Context per test module on this run's loopback-only domain."""
+"""ROS test fixtures: a fresh rclpy Context per test module on this run's loopback-only domain.
+
+Both discovery variables are set here, at import, before rclpy is imported and before any test
+starts a process: the rclpy Contexts of this process and every child (they inherit the
+environment, and :func:`rcm_control.nodes.launch.ros_env` sets both again) stay on loopback and
+on one domain. Every test collected under test/ros carries the ``ros`` marker.
+"""
 
 import os
 import time
+from pathlib import Path
 
 import pytest
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # before rclpy is imported
+from rcm_control.nodes.launch import fresh_domain_id
 
-rclpy = pytest.importorskip("rclpy")
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ["ROS_DOMAIN_ID"] = str(fresh_domain_id())  # $ROS_DOMAIN_ID if set, else a random one
+
+# a missing rclpy is a collection error here, not a skipped directory
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+
+_HERE = Path(__file__).resolve().parent
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if _HERE in Path(item.fspath).resolve().parents:
+            item.add_marker(pytest.mark.ros)
 
 
 @pytest.fixture(scope="module")
