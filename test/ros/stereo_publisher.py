@@ -1,7 +1,7 @@
 """Test helper process: publishes stereo bgr8 images and JointState at fixed rates, prints counts.
 
 Usage: python stereo_publisher.py DURATION_S IMAGE_HZ JS_HZ WIDTH HEIGHT [--forever]
-Waits until every publisher has a subscriber (exit 3 after 15 s), publishes for DURATION_S
+Waits until every publisher has a subscriber (exit 3 after 60 s), publishes for DURATION_S
 (or until SIGINT with --forever), waits for all acks, then prints a JSON dict topic -> count.
 """
 
@@ -43,7 +43,7 @@ def main() -> int:
         m.data = rng.integers(0, 256, height * width * 3, dtype=np.uint8).tobytes()
         images[topic] = m
     try:
-        deadline = time.monotonic() + 15.0
+        deadline = time.monotonic() + 60.0
         while any(p.get_subscription_count() == 0 for p in pubs.values()):
             if time.monotonic() > deadline:
                 return 3

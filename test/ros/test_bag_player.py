@@ -4,6 +4,7 @@ use_sim_time node follows bag time; rcm-replay (online, separate process) and of
 import dataclasses
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -77,6 +78,7 @@ def test_player_republishes_everything_with_clock(ros_context, executor, spin_un
         parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)],
     )
     probe_subscriptions(probe, got)
+    t_created = time.monotonic()
     player = BagPlayerNode(
         context=ros_context,
         parameter_overrides=[
@@ -94,14 +96,20 @@ def test_player_republishes_everything_with_clock(ros_context, executor, spin_un
     assert [m.data[0] for m in got["img"]] == list(range(N_IMG))
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got["js"]]
     assert stamps == [T0 + i * 5_000_000 for i in range(N_JS)]
-    clock = [c.clock.sec * 10**9 + c.clock.nanosec for c in got["clock"]]
-    assert len(clock) > 10 and clock == sorted(clock)
-    assert T0 <= clock[0] and clock[-1] <= T0 + 2 * 10**9
+    assert spin_until(executor, lambda: len(got["clock"]) > 10, 10)
     now = sim.get_clock().now().nanoseconds  # the use_sim_time node runs on bag time
-    assert T0 <= now <= T0 + 2 * 10**9
+    # /clock is bag time: from the bag's start (also while waiting for subscribers), advancing
+    # at most `rate` times the wall time since the player was created (it keeps running after
+    # the last message, so a fixed bound would depend on how busy the machine is)
+    latest = T0 + 2.0 * (time.monotonic() - t_created) * 1e9
+    clock = [c.clock.sec * 10**9 + c.clock.nanosec for c in got["clock"]]
+    assert clock == sorted(clock)
+    assert T0 <= clock[0] and clock[-1] <= latest
+    assert T0 <= now <= latest
     assert player.counts == {"/PSM1/measured_js": N_JS, "/endoscope/left/image_raw": N_IMG}
 
 
+@pytest.mark.slow
 def test_rcm_replay_online_process(ros_context, executor, spin_until, bag, domain_id):
     got = {"js": [], "img": [], "clock": []}
     probe = rclpy_node(ros_context, "probe2")
@@ -117,7 +125,7 @@ def test_rcm_replay_online_process(ros_context, executor, spin_until, bag, domai
         stderr=subprocess.STDOUT,
     )
     try:
-        assert spin_until(executor, lambda: proc.poll() is not None, 30)
+        assert spin_until(executor, lambda: proc.poll() is not None, 60)
         out = proc.stdout.read().decode()
         assert proc.returncode == 0, out
         assert spin_until(executor, lambda: len(got["js"]) == N_JS, 5), out

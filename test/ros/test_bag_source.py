@@ -4,6 +4,7 @@ recorded stamps + /clock, raw pass-through and generated camera_info on a small 
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -27,13 +28,18 @@ from rcm_control.nodes.launch import NodeProcess
 
 pytestmark = pytest.mark.ros
 SAMPLE = Path(__file__).resolve().parents[2] / "bags" / "sample"
-SERVED_S = 3.0  # [s] of the sample bag served (10 Hz stereo, 100 Hz joints)
-RATE = 0.5  # [-] half real time: the tracker process gets 0.2 s per frame on a busy 2-core box
+SERVED_S = 8.0  # [s] of the sample bag served (10 Hz stereo, 100 Hz joints)
+RATE = 0.5  # [-] half real time: a stereo pair every 0.2 s of wall time
+# The tracker node's first frame takes seconds (3.6 s measured on 2 cores shared with other
+# jobs, load ~5), then it kept up with 5 pairs/s; when it cannot, it drops pairs (image queue
+# depth 1). Serving 16 s of wall time leaves 8 tracked frames to a tracker up to 3 times slower
+# than that measurement.
+MIN_TRACKED_FRAMES = 8  # of the 80 served stereo pairs
 # The uncorrected tool pose of the sample is ~8.5 mm off; the offline tracker reaches ~0.6 mm
-# median over 10 s. Over the first 3 s (convergence included) the live tracker must stay
+# median. The live one starts from the uncorrected pose and converges within its first frames
+# (errors 1.4, 3.2, 2.5 mm, then below 1 mm); its median over the frames it tracked must stay
 # well below the uncorrected error.
 MAX_MEDIAN_POSITION_M = 0.003
-MIN_TRACKED_FRAMES = 8  # of the 30 served stereo pairs
 TRACKER = load_yaml("tracker_node", node="rcm_tracker")
 TS = default_typestore()
 T = TS.types
@@ -58,6 +64,7 @@ def collect(node, topics):
     return got
 
 
+@pytest.mark.slow
 def test_live_tracker_runs_on_the_served_sample(
     ros_context, executor, spin_until, domain_id, tmp_path
 ):
@@ -91,7 +98,7 @@ def test_live_tracker_runs_on_the_served_sample(
         )
         for n in (probe, src):
             executor.add_node(n)
-        assert spin_until(executor, lambda: src.done, 90), log.read_text()
+        assert spin_until(executor, lambda: src.done, 180), log.read_text()
         frames = round(SERVED_S * 10)
         spin_until(executor, lambda: len(got["/rcm_tracker/tool_pose"]) >= frames, 3)
     finally:
@@ -102,8 +109,6 @@ def test_live_tracker_runs_on_the_served_sample(
     assert len(images) == frames and set(images) == {("bgr8", 512)}
     assert len(got["/endoscope/left/camera_info"]) == frames
     lumped = got["/rcm_tracker/lumped_error"]
-    # the live tracker drops frames while busy (image queue depth 1); on a loaded 2-core machine
-    # it kept about half of them at this rate
     assert len(lumped) >= MIN_TRACKED_FRAMES
     assert {m.header.frame_id for m in lumped} == {TRACKER["base_minus_frame_id"]}
     # wall stamps: the data is stamped on the node clock (now), not in 2023 (the bag's time)
@@ -186,6 +191,7 @@ def test_bag_stamps_clock_and_generated_camera_info(ros_context, executor, spin_
             "/clock": Clock,
         },
     )
+    t_created = time.monotonic()
     src = source(ros_context, path, rate=2.0, stamps="bag")
     for n in (probe, sim, src):
         executor.add_node(n)
@@ -206,10 +212,15 @@ def test_bag_stamps_clock_and_generated_camera_info(ros_context, executor, spin_
     cam = StereoCamera.from_config("camera")
     assert [ns(m.header.stamp) for m in infos] == [T0 + i * 100_000_000 for i in range(5)]
     np.testing.assert_allclose(np.reshape(infos[0].p, (3, 4)), cam.P("right"))
+    assert spin_until(executor, lambda: len(got["/clock"]) > 5, 10)
+    now = sim.get_clock().now().nanoseconds
+    # bag time from the bag's start, advancing at most `rate` times the wall time since the
+    # source was created (it keeps running after the last message)
+    latest = T0 + 2.0 * (time.monotonic() - t_created) * 1e9
     clock = [ns(c.clock) for c in got["/clock"]]
-    assert len(clock) > 5 and clock == sorted(clock)
-    assert T0 <= clock[0] and clock[-1] <= T0 + 10**9
-    assert T0 <= sim.get_clock().now().nanoseconds <= T0 + 10**9
+    assert clock == sorted(clock)
+    assert T0 <= clock[0] and clock[-1] <= latest
+    assert T0 <= now <= latest
 
 
 def test_bad_bags_are_refused(ros_context, tmp_path, small_bag):

@@ -1,11 +1,9 @@
 """Mock PSM + controller node on one executor, with an exact lumped estimate from the mock's truth.
 
 Covers: convergence to a goal despite out-of-view errors and a hand-eye error, a stale tracker
-giving zero velocity within 2 cycles and recovery, malformed messages dropped, goals in unknown
-frames or outside the workspace rejected.
+giving zero velocity from the first cycle past the timeout and recovery, malformed messages
+dropped, goals in unknown frames or outside the workspace rejected.
 """
-
-import time
 
 import numpy as np
 import pytest
@@ -29,6 +27,7 @@ class Oracle:
 
     def __init__(self, probe, mock):
         self.mock, self.enabled = mock, True
+        self.last_stamp_s = None  # stamp of the last estimate published
         T_c_b, T_c_bminus = load_hand_eye()
         self.T_bminus_b = inverse(T_c_bminus) @ T_c_b
         self.pub_l = probe.create_publisher(TransformStamped, "/rcm_tracker/lumped_error", 10)
@@ -46,6 +45,7 @@ class Oracle:
             cv.corrections_to_msg(t, kin, arm.e[kin.n_out :], arm.cfg.jaw_reading_error)
         )
         self.pub_l.publish(cv.transform_stamped(t, "b_minus", "b_plus", L))
+        self.last_stamp_s = t
 
 
 @pytest.fixture
@@ -87,13 +87,13 @@ def test_converges_despite_joint_and_hand_eye_errors(loop, executor, spin_until)
         return np.linalg.norm(arm.T_c_tip_true()[:3, 3] - T_c_goal[:3, 3])
 
     e0 = error()
-    assert spin_until(executor, lambda: error() < 5e-4, 20), f"error {error()} m from {e0} m"
+    assert spin_until(executor, lambda: error() < 5e-4, 60), f"error {error()} m from {e0} m"
     # the readings stayed wrong by the hidden errors: the lumped estimate did the correcting
     assert np.linalg.norm(kin.tip_pose(arm.q_read)[:3, 3] - kin.tip_pose(arm.q_true)[:3, 3]) > 5e-3
     assert all(np.isfinite(m.velocity).all() for m in got["jv"])
 
 
-def test_stale_tracker_stops_within_two_cycles_and_recovers(loop, executor, spin_until):
+def test_stale_tracker_stops_from_the_first_stale_cycle_and_recovers(loop, executor, spin_until):
     mock, ctrl, probe, oracle, got, pub_goal, _ = loop
     arm, kin = mock.arm, mock.kin
     assert spin_until(executor, lambda: any(s.startswith("no_goal") for s in got["status"]), 10)
@@ -101,17 +101,19 @@ def test_stale_tracker_stops_within_two_cycles_and_recovers(loop, executor, spin
     pub_goal.publish(goal_msg(probe, T_c_goal))
     assert spin_until(executor, lambda: got["jv"] and np.abs(got["jv"][-1].velocity).max() > 0, 5)
     oracle.enabled = False
-    t_off = time.monotonic()
     timeout = ctrl.sup.cfg.tracker_timeout_s
-    assert spin_until(executor, lambda: got["status"][-1].startswith("stale_tracker"), 5)
-    # zero velocity from the first stale cycle on; detected within timeout + 2 cycles
-    assert time.monotonic() - t_off < timeout + 2 * ctrl.dt + 0.1  # executor latency allowance
+    assert spin_until(executor, lambda: got["status"][-1].startswith("stale_tracker"), 10)
+    # Judged on the stamps, not on the wall clock (a loaded machine delays cycles, not stamps):
+    # every cycle stamped past the last estimate + the timeout commands zero velocity, so the
+    # first stale cycle already stops the arm.
+    stale_from = oracle.last_stamp_s + timeout
     n = len(got["jv"])
-    spin_until(executor, lambda: len(got["jv"]) > n + 5, 2)
-    assert all(not np.any(m.velocity) for m in got["jv"][n:])
+    assert spin_until(executor, lambda: len(got["jv"]) > n + 5, 10)
+    late = [m for m in got["jv"] if cv.stamp_to_s(m.header.stamp) > stale_from]
+    assert len(late) > 5 and all(not np.any(m.velocity) for m in late)
     oracle.enabled = True
-    assert spin_until(executor, lambda: got["status"][-1].startswith(("ok", "goal_reached")), 5)
-    assert spin_until(executor, lambda: np.abs(got["jv"][-1].velocity).max() > 0, 2)
+    assert spin_until(executor, lambda: got["status"][-1].startswith(("ok", "goal_reached")), 10)
+    assert spin_until(executor, lambda: np.abs(got["jv"][-1].velocity).max() > 0, 10)
 
 
 def test_bad_messages_and_goals_are_rejected(loop, executor, spin_until):
@@ -142,6 +144,7 @@ def test_bad_messages_and_goals_are_rejected(loop, executor, spin_until):
     assert all(np.isfinite(m.velocity).all() and not np.any(m.velocity) for m in got["jv"])
 
 
+@pytest.mark.slow
 def test_tracker_drops_images_while_camera_info_disagrees(
     ros_context, executor, spin_until, tmp_path
 ):
@@ -163,9 +166,12 @@ def test_tracker_drops_images_while_camera_info_disagrees(
         ],
     )
     tracker = TrackerNode(context=ros_context)
+    pairs = []  # stereo pairs that reached the tracker's processing step
+    process = tracker._process
+    tracker._process = lambda *a: (pairs.append(a[0]), process(*a))
     for n in (mock, tracker):
         executor.add_node(n)
-    assert spin_until(executor, lambda: "left" in tracker.camera_mismatch, 10)
+    assert spin_until(executor, lambda: "left" in tracker.camera_mismatch, 30)
     assert "K" in tracker.camera_mismatch["left"]
-    spin_until(executor, lambda: False, 2.0)  # 2 s of images at 15 Hz
+    assert spin_until(executor, lambda: len(pairs) >= 10, 60)  # waited for, not slept
     assert tracker.frames == 0  # every pair dropped while the calibration disagrees

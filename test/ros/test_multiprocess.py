@@ -75,7 +75,11 @@ def test_tracker_in_the_loop_reaches_goal_then_sigint_stops_all(
     def err():
         return np.linalg.norm(truth["T"][:3, 3] - T_c_goal[:3, 3]) if "T" in truth else np.inf
 
-    ok = spin_until(executor, lambda: err() < 2e-3 and status[-1].startswith("goal_reached"), 30)
+    # true error = the controller's estimated error (goal reached below 0.5 mm) plus the
+    # tracker's error (0.1-0.6 mm median on the mock's images): 2 mm leaves a factor 2 or more,
+    # and stays far below the uncorrected ~8.5 mm
+
+    ok = spin_until(executor, lambda: err() < 2e-3 and status[-1].startswith("goal_reached"), 90)
     assert ok, f"true error {err() * 1e3:.2f} mm, status {status[-1]}"
     assert all(p.running() for p in processes)
     codes = [p.stop(10.0) for p in processes]

@@ -14,7 +14,7 @@ from rcm_control.mock_psm import MockPsm, MockPsmConfig
 from rcm_control.nodes.bag_player_node import main as replay_main
 from rcm_control.tracking.render import RenderConfig, StereoRenderer
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 SPEC = SessionSpec(1_700_000_000 * 10**9, 100, 10_000_000, 5, (0.05, 0.0, 0.0, 0.2, 0.0, 0.0))
 
 

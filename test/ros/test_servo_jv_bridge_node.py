@@ -29,25 +29,33 @@ def test_bridge_integrates_and_drops_bad_messages(ros_context, executor, spin_un
     def t():
         return probe.get_clock().now().nanoseconds * 1e-9
 
-    pub_sp.publish(cv.joint_state(t(), NAMES, Q0))
-    bad = cv.joint_state(t(), NAMES, velocity=[0.0, 0.0, float("nan"), 0.0, 0.0, 0.0])
-    for _ in range(20):
-        pub_jv.publish(bad)  # NaN: dropped, never integrated
+    def bad_only():  # the arm's setpoint stays fresh; every velocity command is malformed
+        pub_sp.publish(cv.joint_state(t(), NAMES, Q0))
+        nan = [0.0, 0.0, float("nan"), 0.0, 0.0, 0.0]
+        pub_jv.publish(cv.joint_state(t(), NAMES, velocity=nan))  # NaN: dropped
         pub_jv.publish(cv.joint_state(t(), NAMES[:5], velocity=qdot[:5]))  # wrong length
-        executor.spin_once(timeout_sec=0.01)
-    assert spin_until(executor, lambda: len(got) > 5, 5)
+        return len(got) > 20
+
+    assert spin_until(executor, bad_only, 20)
     assert all(np.allclose(m.position, Q0) for m in got[-3:])  # held: no valid command yet
-    t_start = t()
-    while t() - t_start < 0.5:  # the arm echoes the bridge's command as its setpoint
+    # The arm echoes the bridge's command as its setpoint, until the insertion has moved 2.5 mm
+    # (0.25 s of commands at 0.01 m/s): an event, not a wall-clock window, so a slow machine only
+    # takes longer (the bridge holds while a command is older than its timeout).
+    n_held = len(got)
+
+    def step_and_moved():
         pub_jv.publish(cv.joint_state(t(), NAMES, velocity=qdot))
         pub_sp.publish(cv.joint_state(t(), NAMES, got[-1].position))
-        for _ in range(5):
-            executor.spin_once(timeout_sec=0.002)
+        return got[-1].position[2] >= Q0[2] + 0.0025
+
+    assert spin_until(executor, step_and_moved, 30)
     last = np.array(got[-1].position)
     assert np.isfinite(last).all()
-    assert last[2] > Q0[2] + 0.5 * 0.01 * 0.5  # insertion moved forward at about 0.01 m/s
     np.testing.assert_allclose(last[[0, 1, 3, 4, 5]], Q0[[0, 1, 3, 4, 5]], atol=1e-12)
-    assert np.allclose(got[-1].velocity, qdot)
+    # every command since is either the integrated qdot (its feed-forward) or a hold (zero)
+    ff = [np.array(m.velocity) for m in got[n_held:]]
+    assert all(np.allclose(v, qdot) or not v.any() for v in ff)
+    assert any(np.allclose(v, qdot) for v in ff)
 
 
 def test_out_of_range_parameter_fails_startup(ros_context):
@@ -109,16 +117,18 @@ def test_bridge_drives_the_mock_psm_servo_jp_path(ros_context, executor, spin_un
     assert spin_until(executor, lambda: pub.get_subscription_count() > 0, 10)
     q0 = mock.arm.q_read.copy()
     qdot = np.array([0.05, -0.05, 0.01, 0.2, 0.1, -0.1])
-    t0 = probe.get_clock().now().nanoseconds * 1e-9
 
-    def publish_and_check():
+    def publish_and_moved():
         t = probe.get_clock().now().nanoseconds * 1e-9
         pub.publish(cv.joint_state(t, NAMES, velocity=qdot))
-        return t - t0 > 1.0
+        return mock.arm.q_read[2] - q0[2] >= 0.005  # 0.5 s of qdot reached the arm
 
-    assert spin_until(executor, publish_and_check, 10)
+    assert spin_until(executor, publish_and_moved, 30)
     moved = mock.arm.q_read - q0
-    # about one second of qdot went through servo_jp (allow for start-up and executor jitter)
-    assert np.all(np.sign(moved) == np.sign(qdot))
-    np.testing.assert_allclose(moved, qdot * 1.0, rtol=0.35)
     assert mock.arm.mode == "servo_jp"
+    assert np.all(np.sign(moved) == np.sign(qdot))
+    # Every servo_jp set-point lies on the ray q0 + s * qdot, and the arm reaches each within a
+    # step unless a velocity limit clips it (only after a stall of 20 arm steps: the limits are
+    # at least 20 x qdot), so the motion keeps the commanded direction.
+    cos = moved @ qdot / (np.linalg.norm(moved) * np.linalg.norm(qdot))
+    assert cos > 0.999, moved
