@@ -76,7 +76,7 @@ def test_propagation_folds_joint_errors_into_a_left_factor(kin):
 
 
 def test_propagation_includes_the_first_joint(kin):
-    """Only a yaw error: the factor must be a rotation about the yaw axis (the port's idx>1 bug)."""
+    """Only a yaw error: the factor must be a rotation about the yaw axis, not the identity."""
     q = np.array([0.3, 0.2, 0.12, 0.1, 0.0, 0.0])
     X = propagate_joint_errors(kin, q, np.array([0.1, 0.0, 0.0, 0.0]))
     assert not np.allclose(X, np.eye(4))
