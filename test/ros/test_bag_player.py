@@ -117,7 +117,9 @@ def test_rcm_replay_online_process(ros_context, executor, spin_until, bag, domai
     executor.add_node(probe)
     code = "from rcm_control.nodes.bag_player_node import main; raise SystemExit(main())"
     cli = [str(bag), "--rate", "4", "--topics", "/PSM1/measured_js"]
-    ros = ["--ros-args", "--params-file", CONFIG, "-p", "wait_for_subscribers_s:=10.0"]
+    # the player starts once the probe has matched (30 s is only the cap for a slow discovery;
+    # messages published before the match would be lost)
+    ros = ["--ros-args", "--params-file", CONFIG, "-p", "wait_for_subscribers_s:=30.0"]
     proc = subprocess.Popen(
         [sys.executable, "-c", code, *cli, *ros],
         env=ros_env(domain_id),
