@@ -1,5 +1,5 @@
-# Parameters of the MCAP bag recorder node (rcm-recorder) and of rcm_control.bag.writer.BagWriter.
-# Load with: rcm-recorder --ros-args --params-file config/recorder.yaml
+# Parameters of the MCAP bag recorder node (rcm_recorder) and of rcm_control.bag.writer.BagWriter.
+# Load with: rcm_recorder --ros-args --params-file config/recorder.yaml
 rcm_recorder:
   ros__parameters:
     output_dir: "bags"            # directory in which new bag directories are created (relative to cwd)
