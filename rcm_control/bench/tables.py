@@ -492,7 +492,9 @@ def _flatten(value: Any, prefix: str = "") -> list[tuple[str, Any]]:
 
 
 def _value(v: Any) -> str:
-    if isinstance(v, bool) or v is None:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
         return str(v)
     if isinstance(v, int):
         return f"{v}"
@@ -503,14 +505,30 @@ def _value(v: Any) -> str:
     return f"`{v}`".replace("|", "\\|")
 
 
-def flat_table(name: str) -> Callable[[dict[str, Source]], str]:
-    """A two-column table of every value of a flat benchmark JSON (names carry their units)."""
+def bench_table(name: str) -> Callable[[dict[str, Source]], str]:
+    """The table of a benchmark's ``--json`` file (``command``, ``machine``, ``figures``, ``labels``).
+
+    One row per figure (nested figures flattened to dotted keys; the key's last part is the unit),
+    labelled with ``labels`` where the file has them, then the command and the machine.
+    """
 
     def render(s: dict[str, Source]) -> str:
         src = s[name]
-        if not isinstance(src.data, Mapping) or not src.data:
-            raise TableSourceError(src.path, None, "must be a non-empty JSON object")
-        return _table(["figure", "value"], [[f"`{k}`", _value(v)] for k, v in _flatten(src.data)])
+        figures = src.get("figures")
+        if not isinstance(figures, Mapping) or not figures:
+            raise TableSourceError(src.path, "figures", "must be a non-empty JSON object")
+        labels = src.data.get("labels") or {}
+        rows = []
+        for key, v in _flatten(figures):
+            if isinstance(v, list | Mapping) and not v:
+                continue
+            label = labels.get(key) if isinstance(labels, Mapping) else None
+            rows.append([f"{label} (`{key}`)" if label else f"`{key}`", _value(v)])
+        rows.append(["command", _value(src.get("command"))])
+        machine = src.data.get("machine")
+        if isinstance(machine, Mapping):
+            rows.append(["machine", ", ".join(f"{k} {_value(v)}" for k, v in machine.items())])
+        return _table(["figure", "value"], rows)
 
     return render
 
@@ -540,10 +558,10 @@ TABLES: dict[str, Table] = {
     "tracker-seeds": Table(("tracker_seeds",), table_tracker_seeds),
     "demo": Table(("demo",), table_demo),
     "demo-sample": Table(("demo",), table_demo_sample),
-    "kinematics": Table(("kinematics",), flat_table("kinematics")),
-    "nodes": Table(("nodes",), flat_table("nodes")),
-    "bags": Table(("bags",), flat_table("bags")),
-    "sample-replay": Table(("sample_replay",), flat_table("sample_replay")),
+    "kinematics": Table(("kinematics",), bench_table("kinematics")),
+    "nodes": Table(("nodes",), bench_table("nodes")),
+    "bags": Table(("bags",), bench_table("bags")),
+    "sample-replay": Table(("sample_replay",), bench_table("sample_replay")),
 }
 
 

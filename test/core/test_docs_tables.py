@@ -137,14 +137,28 @@ def test_missing_optional_file_only_warns(tmp_path, capsys) -> None:
     assert "warning: table nodes left as it is" in err
 
 
-def test_flat_benchmark_json_becomes_a_table(tmp_path) -> None:
+def test_benchmark_json_becomes_a_table(tmp_path) -> None:
     root = _copy_docs(tmp_path)
     path = root / tables.SOURCES["kinematics"]
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"command": "rcm-bench-kinematics", "fk_tool_tip_us": 4.71}))
+    bench = {
+        "command": "rcm-bench-kinematics --json docs/bench/kinematics.json",
+        "machine": {"cpu_count": 2},
+        "figures": {"fk_tool_tip_us": 4.71, "tick": {"rr": {"p50_us": 615.0}}, "lost": None},
+        "labels": {"fk_tool_tip_us": "FK tool tip"},
+    }
+    path.write_text(json.dumps(bench))
     md = tables.render("kinematics", root)
-    assert "| `fk_tool_tip_us` | 4.71 |" in md
-    assert "| `command` | `rcm-bench-kinematics` |" in md
+    assert "| FK tool tip (`fk_tool_tip_us`) | 4.71 |" in md
+    assert "| `tick.rr.p50_us` | 615 |" in md
+    assert "| `lost` | - |" in md
+    assert "| command | `rcm-bench-kinematics --json docs/bench/kinematics.json` |" in md
+    assert "| machine | cpu_count 2 |" in md
+    bench.pop("figures")
+    path.write_text(json.dumps(bench))
+    with pytest.raises(TableSourceError) as e:
+        tables.render("kinematics", root)
+    assert e.value.key == "figures"
 
 
 def test_marker_without_end_and_unknown_table(tmp_path) -> None:
