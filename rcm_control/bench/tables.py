@@ -55,6 +55,7 @@ STUDY_NAMES = {"out_of_view": "out-of-view chain", "full": "full chain"}
 _MARKER = re.compile(
     r"<!-- table:(?P<name>[A-Za-z0-9_-]+) -->\n(?P<body>.*?)<!-- /table:(?P=name) -->", re.DOTALL
 )
+MISSING = "file missing"
 _START = re.compile(r"<!-- table:([A-Za-z0-9_-]+) -->")
 _RUN_LINE = re.compile(r"in (?P<wall>[0-9.]+) s on (?P<jobs>[0-9]+) process")
 _WALL_TIME = re.compile(r"wall time ([0-9.]+) s")
@@ -151,7 +152,7 @@ def load_source(name: str, root: Path = REPO) -> Source:
     rel = SOURCES[name]
     path = root / rel
     if not path.is_file():
-        raise TableSourceError(rel, None, "file missing")
+        raise TableSourceError(rel, None, MISSING)
     try:
         return Source(rel, json.loads(path.read_text()), file=path)
     except json.JSONDecodeError as e:
@@ -598,7 +599,7 @@ def update(root: Path = REPO, write: bool = True) -> Outcome:
 
     Raises:
         MarkerError: a marker without its end or with an unknown table name.
-        TableSourceError: a present result file lacks a value.
+        TableSourceError: a present result file is not JSON or lacks a value.
     """
     out = Outcome([], [], [])
     cache: dict[str, str | None] = {}
@@ -609,7 +610,7 @@ def update(root: Path = REPO, write: bool = True) -> Outcome:
         blocks = list(_MARKER.finditer(text))
         if len(starts) != len(blocks):
             closed = {m.group("name") for m in blocks}
-            bad = next(n for n in starts if n not in closed or starts.count(n) > 1)
+            bad = next((n for n in starts if n not in closed or starts.count(n) > 1), starts[0])
             raise MarkerError(rel, bad, "start marker without its end marker")
 
         def replace(m: re.Match[str], rel: str = rel) -> str:
@@ -620,7 +621,7 @@ def update(root: Path = REPO, write: bool = True) -> Outcome:
                 try:
                     cache[name] = render(name, root)
                 except TableSourceError as e:
-                    if e.key is not None:
+                    if e.key is not None or e.reason != MISSING:
                         raise
                     optional = all(src in OPTIONAL_SOURCES for src in TABLES[name].sources)
                     (out.skipped if optional else out.missing).append((name, str(e)))

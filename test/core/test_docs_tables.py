@@ -135,6 +135,12 @@ def test_missing_optional_file_only_warns(tmp_path, capsys) -> None:
     err = capsys.readouterr().err
     assert "warning: table kinematics left as it is" in err
     assert "warning: table nodes left as it is" in err
+    # a file that is there but broken is an error, optional or not
+    broken = root / tables.SOURCES["kinematics"]
+    broken.parent.mkdir(parents=True, exist_ok=True)
+    broken.write_text("{not json")
+    assert tables.main(["--check", "--root", str(root)]) == 1
+    assert "docs/bench/kinematics.json: not JSON" in capsys.readouterr().err
 
 
 def test_benchmark_json_becomes_a_table(tmp_path) -> None:
