@@ -648,7 +648,7 @@ def condense_study(out_dir: Path, root: Path = REPO) -> Path:
     Raises:
         TableSourceError: a file of the run is missing or its header lacks the run's figures.
     """
-    from rcm_control.sim.benchmark import cell, read_csv, stats
+    from rcm_control.sim.report import cell, read_csv, stats
     from rcm_control.sim.protocol import ProtocolConfig
 
     for name in ("results.csv", "run.json"):

@@ -12,7 +12,7 @@ import pytest
 
 from rcm_control.bench import tables
 from rcm_control.bench.tables import REPO, MarkerError, TableSourceError
-from rcm_control.sim.benchmark import CSV_FIELDS
+from rcm_control.sim.report import CSV_FIELDS
 
 
 def _copy_docs(tmp_path: Path) -> Path:
