@@ -648,8 +648,8 @@ def condense_study(out_dir: Path, root: Path = REPO) -> Path:
     Raises:
         TableSourceError: a file of the run is missing or its header lacks the run's figures.
     """
-    from rcm_control.sim.report import cell, read_csv, stats
     from rcm_control.sim.protocol import ProtocolConfig
+    from rcm_control.sim.report import cell, read_csv, stats
 
     for name in ("results.csv", "run.json"):
         if not (out_dir / name).is_file():
