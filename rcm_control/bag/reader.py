@@ -1,10 +1,14 @@
-"""Read ROS 2 bags (MCAP storage) as a time-ordered stream of decoded messages, and repair them.
+"""Read ROS 1 and ROS 2 bags as one time-ordered stream of decoded ROS 2 messages; repair them.
 
-A bag is a rosbag2 directory (``metadata.yaml`` plus ``*.mcap`` files, as
-:class:`rcm_control.bag.writer.BagWriter` or ``ros2 bag record`` write it) or a single ``.mcap``
-file. Complete storage files are read through rosbags. A file that ends without its footer (a
-crash while recording) is scanned record by record instead: everything up to the last complete
-top-level record is kept (with :class:`BagWriter`, all but the last flush period).
+A bag is a rosbag2 directory (``metadata.yaml`` plus ``*.mcap`` or ``*.db3`` files, as
+:class:`rcm_control.bag.writer.BagWriter` or ``ros2 bag record`` write it), a single ``.mcap``
+or ``.db3`` file, or a ROS 1 ``.bag`` file. Complete storage files are read through rosbags'
+``AnyReader`` with the message definitions the bag carries. Messages of a ROS 1 bag are turned
+into ROS 2 CDR on reading (``std_msgs/Header`` loses ``seq``; renamed types such as
+``tf/tfMessage`` get their ROS 2 names), so every consumer sees ROS 2 messages whatever the
+format. An MCAP file that ends without its footer (a crash while recording) is scanned record by
+record instead: everything up to the last complete top-level record is kept (with
+:class:`BagWriter`, all but the last flush period).
 
 Errors are typed (:mod:`rcm_control.exceptions`): :class:`BagNotFoundError`,
 :class:`BagTruncatedError`, :class:`BagTopicError`, :class:`BagMessageTypeError`,
@@ -24,7 +28,7 @@ import heapq
 import os
 import re
 import shutil
-from collections.abc import Collection, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -38,8 +42,8 @@ from mcap.records import Channel as McapChannel
 from mcap.records import Message as McapMessage
 from mcap.records import Schema as McapSchema
 from mcap.stream_reader import StreamReader
-from rosbags.rosbag2 import Reader as RosbagsReader
-from rosbags.rosbag2 import ReaderError
+from rosbags.convert.converter import STATIC_MSGTYPE_RENAMES, is_same_wireformat, migrate_bytes
+from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.typesys import get_types_from_msg
 from rosbags.typesys.store import Typestore
 
@@ -80,7 +84,14 @@ IMAGE_CHANNELS: dict[str, tuple[int, type[np.generic]]] = {
 IMAGE_MSGTYPE = "sensor_msgs/msg/Image"
 #: Suffix given by :func:`repair` to a truncated file it replaced.
 TRUNCATED_SUFFIX = ".truncated"
-_SPLIT_INDEX = re.compile(r"_(\d+)\.mcap$")
+_SPLIT_INDEX = re.compile(r"_(\d+)\.(?:mcap|db3)$")
+#: Storage file suffixes read: MCAP and sqlite3 (ROS 2), rosbag1 (ROS 1).
+DB3_SUFFIX = ".db3"
+ROS1_SUFFIX = ".bag"
+STORAGE_SUFFIXES = (MCAP_SUFFIX, DB3_SUFFIX, ROS1_SUFFIX)
+#: rosbag2 ``storage_identifier`` -> suffix of its files.
+_STORAGE_IDS = {"mcap": MCAP_SUFFIX, "sqlite3": DB3_SUFFIX}
+Converter = Callable[[bytes | memoryview], bytes | memoryview]
 
 
 class BagMessage(NamedTuple):
@@ -128,13 +139,15 @@ def _natural_key(p: Path) -> tuple[int, str]:
 
 
 def storage_files(path: Path, problems: list[BagError] | None = None) -> list[Path]:
-    """Return the ``.mcap`` files of a bag directory (or ``[path]`` for a single file).
+    """Return the storage files of a bag directory (or ``[path]`` for a single file).
 
-    Files named in ``metadata.yaml`` come first, in its order; other ``.mcap`` files in the
-    directory (a crashed split) follow in split order.
+    Files named in ``metadata.yaml`` come first, in its order; other storage files of the same
+    format in the directory (a crashed split) follow in split order. A single file must be
+    ``.mcap``, ``.db3`` or a ROS 1 ``.bag``.
 
     Raises:
-        BagNotFoundError: the path does not exist or holds no ``.mcap`` file.
+        BagNotFoundError: the path does not exist, is a file of another kind, or is a directory
+            holding no storage file.
         BagError: ``metadata.yaml`` is unreadable or names a missing file (only when
             ``problems`` is None; otherwise the problem is appended there).
     """
@@ -147,10 +160,12 @@ def storage_files(path: Path, problems: list[BagError] | None = None) -> list[Pa
     if not path.exists():
         raise BagNotFoundError(str(path))
     if path.is_file():
-        if path.suffix != MCAP_SUFFIX:
-            raise BagNotFoundError(str(path), f"not an MCAP file (suffix {path.suffix!r})")
+        if path.suffix not in STORAGE_SUFFIXES:
+            kinds = ", ".join(STORAGE_SUFFIXES)
+            raise BagNotFoundError(str(path), f"not a bag file (suffix {path.suffix!r}; {kinds})")
         return [path]
     listed: list[Path] = []
+    suffixes: tuple[str, ...] = (MCAP_SUFFIX, DB3_SUFFIX)
     meta = path / METADATA_FILE
     if meta.is_file():
         try:
@@ -160,16 +175,25 @@ def storage_files(path: Path, problems: list[BagError] | None = None) -> list[Pa
         except (yaml.YAMLError, KeyError, TypeError, AttributeError) as err:
             problem(BagError(str(meta), f"unreadable metadata ({err!r})"))
         else:
-            if storage != "mcap":
-                problem(BagError(str(path), f"storage {storage!r} is not mcap"))
+            if storage in _STORAGE_IDS:
+                suffixes = (_STORAGE_IDS[storage],)
+            else:
+                known = sorted(_STORAGE_IDS)
+                problem(BagError(str(path), f"storage {storage!r} is not one of {known}"))
         for p in listed:
             if not p.is_file():
                 problem(BagError(str(p), "listed in metadata.yaml but missing"))
     present = [p for p in listed if p.is_file()]
-    extra = sorted((p for p in path.glob(f"*{MCAP_SUFFIX}") if p not in present), key=_natural_key)
+    if present:
+        suffixes = (present[0].suffix,)
+    found = (p for sfx in suffixes for p in path.glob(f"*{sfx}"))
+    extra = sorted((p for p in found if p not in present), key=_natural_key)
     files = present + extra
     if not files:
-        raise BagNotFoundError(str(path), "no .mcap storage file in the directory")
+        raise BagNotFoundError(str(path), "no .mcap or .db3 storage file in the directory")
+    if len({p.suffix for p in files}) > 1:
+        problem(BagError(str(path), "the directory mixes .mcap and .db3 files"))
+        files = [p for p in files if p.suffix == files[0].suffix]
     return files
 
 
@@ -265,17 +289,84 @@ def _scan_file(path: Path) -> _FileSource:
     )
 
 
-def _open_file(path: Path) -> tuple[_FileSource, RosbagsReader | None]:
-    """Open one storage file with rosbags, or scan it when it is truncated."""
+@dataclass
+class _Storage:
+    """An open storage file: rosbags' reader and, per message type, the bytes -> CDR step."""
+
+    reader: AnyReader
+    converters: dict[str, Converter]
+    msgtypes: dict[str, str]  # bag type name -> ROS 2 type name
+
+    def close(self) -> None:
+        self.reader.close()
+
+
+def _ros1_converters(reader: AnyReader, ts: Typestore, path: Path) -> dict[str, Converter]:
+    """ROS 1 bytes -> ROS 2 CDR per bag type, registering types ``ts`` lacks from the bag."""
+    out: dict[str, Converter] = {}
+    cache: dict[str, object] = {}
+    for c in reader.connections:
+        src = c.msgtype
+        if src in out:
+            continue
+        dst = STATIC_MSGTYPE_RENAMES.get(src, src)
+        try:
+            if dst not in ts.fielddefs:
+                text, _ = reader.typestore.generate_msgdef(src, ros_version=2)
+                types = get_types_from_msg(text, dst)
+                types.pop("std_msgs/msg/Header", None)
+                ts.register(types)
+            if is_same_wireformat(reader.typestore, ts, src, dst):
+                out[src] = lambda raw, dst=dst: ts.ros1_to_cdr(raw, dst)
+            else:
+                out[src] = lambda raw, src=src, dst=dst: migrate_bytes(
+                    reader.typestore, ts, src, dst, cache, raw, src_is2=False, dst_is2=True
+                )
+        except Exception as err:  # rosbags' parser and type store raise several types
+            raise BagMessageTypeError(
+                str(path), c.topic, src, f"no ROS 2 equivalent ({err})"
+            ) from err
+    return out
+
+
+def _open_file(path: Path, ts: Typestore) -> tuple[_FileSource, _Storage | None]:
+    """Open one storage file with rosbags' AnyReader, or scan an MCAP file that is truncated.
+
+    Raises:
+        BagError: a ``.db3`` or ``.bag`` file rosbags cannot read.
+        BagMessageTypeError: a ROS 1 type that has no ROS 2 form.
+    """
     try:
-        reader = RosbagsReader(path)
+        reader = AnyReader([path])
         reader.open()
-    except ReaderError:
-        return _scan_file(path), None
-    topics = {
-        c.topic: TopicInfo(c.topic, c.msgtype, c.msgcount, c.msgdef.data, c.digest)
-        for c in reader.connections
-    }
+    except AnyReaderError as err:
+        if path.suffix == MCAP_SUFFIX:
+            return _scan_file(path), None
+        raise BagError(str(path), f"unreadable {path.suffix} file ({err})") from err
+    try:
+        if reader.is2:
+            converters: dict[str, Converter] = {}
+            msgtypes = {c.msgtype: c.msgtype for c in reader.connections}
+            topics = {
+                c.topic: TopicInfo(c.topic, c.msgtype, c.msgcount, c.msgdef.data, c.digest)
+                for c in reader.connections
+            }
+        else:
+            converters = _ros1_converters(reader, ts, path)
+            msgtypes = {
+                c.msgtype: STATIC_MSGTYPE_RENAMES.get(c.msgtype, c.msgtype)
+                for c in reader.connections
+            }
+            topics = {}
+            for c in reader.connections:
+                dst = msgtypes[c.msgtype]
+                prev = topics.get(c.topic)
+                n = c.msgcount + (prev.count if prev else 0)
+                msgdef, _ = ts.generate_msgdef(dst, ros_version=2)
+                topics[c.topic] = TopicInfo(c.topic, dst, n, msgdef, ts.hash_rihs01(dst))
+    except BaseException:
+        reader.close()
+        raise
     count = reader.message_count
     src = _FileSource(
         path,
@@ -285,7 +376,7 @@ def _open_file(path: Path) -> tuple[_FileSource, RosbagsReader | None]:
         count,
         truncated=False,
     )
-    return src, reader
+    return src, _Storage(reader, converters, msgtypes)
 
 
 def image_array(msg: Any, *, topic: str = "", path: str = "") -> npt.NDArray[Any]:
@@ -317,18 +408,23 @@ def image_array(msg: Any, *, topic: str = "", path: str = "") -> npt.NDArray[Any
 
 
 class BagReader:
-    """Time-ordered reader of a ROS 2 MCAP bag (directory or single ``.mcap`` file).
+    """Time-ordered reader of a bag: rosbag2 directory, ``.mcap``, ``.db3`` or ROS 1 ``.bag``.
+
+    Every message comes out as ROS 2 (CDR bytes from :meth:`raw_messages`, decoded with the
+    ROS 2 type store from :meth:`messages`), whatever the format of the bag.
 
     Args:
-        path: bag directory or ``.mcap`` file.
+        path: bag directory, ``.mcap``, ``.db3`` or ``.bag`` file.
         strict: raise on any problem (default); with False, collect problems in
             :attr:`problems` and read whatever can be read.
         typestore: rosbags type store for decoding (default: ROS 2 Jazzy). Types the store
-            lacks are registered from the definitions embedded in the bag.
+            lacks are registered from the definitions embedded in the bag (a ROS 1 bag's
+            definitions in their ROS 2 form).
 
     Raises (from :meth:`open`):
         BagNotFoundError: no such bag.
-        BagTruncatedError: a storage file lacks its footer (strict only).
+        BagTruncatedError: an MCAP file lacks its footer (strict only).
+        BagMessageTypeError: a ROS 1 type with no ROS 2 form (strict only).
         BagError: unreadable metadata or files (strict only).
     """
 
@@ -344,7 +440,7 @@ class BagReader:
         self.problems: list[BagError] = []
         self._ts = typestore if typestore is not None else default_typestore()
         self._sources: list[_FileSource] = []
-        self._readers: list[RosbagsReader | None] = []
+        self._readers: list[_Storage | None] = []
         self._types_checked: dict[str, BagMessageTypeError | None] = {}
         self._is_open = False
 
@@ -358,7 +454,7 @@ class BagReader:
         try:
             for p in files:
                 try:
-                    src, reader = _open_file(p)
+                    src, reader = _open_file(p, self._ts)
                 except BagError as err:
                     self._problem(err)
                     continue
@@ -573,11 +669,20 @@ class BagReader:
                 if topic in wanted and lo <= t_ns < hi:
                     yield t_ns, index, seq, topic, types[topic], raw
             return
-        conns = [c for c in reader.connections if c.topic in wanted]
+        conns = [c for c in reader.reader.connections if c.topic in wanted]
+        conv, names = reader.converters, reader.msgtypes
         for seq, (conn, t_ns, raw) in enumerate(
-            reader.messages(connections=conns, start=max(lo, 0), stop=hi)
+            reader.reader.messages(connections=conns, start=max(lo, 0), stop=hi)
         ):
-            yield t_ns, index, seq, conn.topic, conn.msgtype, raw
+            step = conv.get(conn.msgtype)
+            if step is not None:
+                try:
+                    raw = step(raw)
+                except Exception as err:  # rosbags' ROS 1 deserializer raises several types
+                    what = f"ROS 1 message on {conn.topic!r} at {t_ns} does not decode ({err!r})"
+                    self._problem(BagError(str(src.path), what))
+                    continue
+            yield t_ns, index, seq, conn.topic, names[conn.msgtype], raw
 
 
 def read_messages(
