@@ -491,6 +491,17 @@ class BagReader:
     # -- metadata -----------------------------------------------------------------------------
 
     @property
+    def typestore(self) -> Typestore:
+        """The type store messages are decoded with (holds the types registered from the bag)."""
+        return self._ts
+
+    @property
+    def formats(self) -> list[str]:
+        """Storage format of each file read: ``mcap``, ``sqlite3`` or ``rosbag1``."""
+        names = {MCAP_SUFFIX: "mcap", DB3_SUFFIX: "sqlite3", ROS1_SUFFIX: "rosbag1"}
+        return [names.get(s.path.suffix, s.path.suffix) for s in self._sources]
+
+    @property
     def files(self) -> list[Path]:
         """Storage files read."""
         return [s.path for s in self._sources]
@@ -732,6 +743,35 @@ def _specs(topics: Sequence[TopicInfo], ts: Typestore) -> list[TopicSpec]:
     return specs
 
 
+def copy_bag(
+    reader: BagReader,
+    output: str | os.PathLike[str],
+    config: BagWriterConfig | None = None,
+    *,
+    typestore: Typestore | None = None,
+    topics: Collection[str] | None = None,
+    custom_data: dict[str, str] | None = None,
+) -> int:
+    """Copy the readable messages of an open reader, in time order, into a new MCAP bag.
+
+    Log times are kept, and so are the messages (ROS 2 CDR; a ROS 1 bag's messages in their
+    ROS 2 form), so header stamps are unchanged. Returns the number of messages written.
+
+    Raises:
+        BagError: the output exists; reader errors (strict readers).
+    """
+    ts = typestore if typestore is not None else default_typestore()
+    wanted = reader._wanted(topics)
+    specs = _specs([t for t in reader.topics.values() if t.topic in wanted], ts)
+    cfg = config or BagWriterConfig.from_yaml()
+    with BagWriter(output, cfg, typestore=ts, custom_data=custom_data) as w:
+        for s in specs:
+            w.add_topic(s.topic, s.msgtype, msgdef=s.msgdef, rihs01=s.rihs01)
+        for m in reader.raw_messages(sorted(wanted)):
+            w.write(m.topic, m.t_ns, m.msg)
+        return w.message_count
+
+
 def repair(
     path: str | os.PathLike[str],
     output: str | os.PathLike[str] | None = None,
@@ -760,12 +800,7 @@ def repair(
         truncated = tuple(reader.truncated_files)
         if output is not None:
             out = Path(output)
-            with BagWriter(out, config or BagWriterConfig.from_yaml(), typestore=ts) as w:
-                for s in specs:
-                    w.add_topic(s.topic, s.msgtype, msgdef=s.msgdef, rihs01=s.rihs01)
-                for m in reader.raw_messages():
-                    w.write(m.topic, m.t_ns, m.msg)
-                count = w.message_count
+            count = copy_bag(reader, out, config, typestore=ts)
             return RepairReport(out, count, truncated, (), problems)
         if src_path.is_file():
             raise BagError(str(src_path), "in-place repair needs a bag directory; give output")
