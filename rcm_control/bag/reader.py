@@ -567,7 +567,7 @@ class BagReader:
         self._check_open()
         wanted = self._wanted(topics)
         lo = -1 if start_ns is None else start_ns
-        hi = 2**63 if stop_ns is None else stop_ns
+        hi = 2**63 - 1 if stop_ns is None else stop_ns  # sqlite3 takes int64
         streams = [
             self._file_stream(i, s, wanted, lo, hi)
             for i, s in enumerate(self._sources)

@@ -9,7 +9,11 @@ stereo images and joint states on the mock PSM's topics (``config/mock_psm.yaml`
   the bag has raw images; ``<rig>/{left,right}/camera_info`` from the bag, or built from the
   camera config at each image stamp when the bag has none;
 - ``measured_js``, ``setpoint_js``, ``jaw/measured_js``, ``measured_cp``, ``local/measured_cp``
-  and (``serve_ground_truth``) the ground-truth topics, whichever the bag holds.
+  and (``serve_ground_truth``) the ground-truth topics, whichever the bag holds; a bag of one
+  other arm (``/PSM2/...``) is served on the mock's topics.
+
+The bag may be any format :class:`rcm_control.bag.reader.BagReader` reads (ROS 1 ``.bag``,
+ROS 2 ``.db3``, MCAP); a ROS 1 bag's messages are served in their ROS 2 form.
 
 Start, pacing at ``rate`` times real time on the steady clock, finish and ``/clock``:
 :class:`rcm_control.nodes.playback.PlaybackNode` (ready topics: both image topics). Stamps:
@@ -31,6 +35,7 @@ from builtin_interfaces.msg import Time
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
+from rcm_control.bag.arm import arm_namespaces, retarget
 from rcm_control.bag.images import COMPRESSED_IMAGE_MSGTYPE, compressed_topic, decode_compressed
 from rcm_control.bag.reader import IMAGE_MSGTYPE, BagMessage
 from rcm_control.camera import StereoCamera
@@ -137,13 +142,17 @@ class BagSourceNode(PlaybackNode):
             if info in available:
                 routes[info] = _Route(info, CameraInfo)
         keys = JOINT_TOPIC_KEYS + (GROUND_TRUTH_TOPIC_KEYS if p.serve_ground_truth else ())
+        # the bag's arm (/PSM2/... of a real console) is served on the mock's topics (/PSM1/...)
+        names = arm_namespaces(available)
+        arm = names[0] if len(names) == 1 else None
         for key in keys:
             topic = str(require(mock, key, where))
-            if topic in available:
-                routes[topic] = _Route(topic, msg_class(available[topic].msgtype))
+            recorded = topic if topic in available or arm is None else retarget(topic, arm)
+            if recorded in available:
+                routes[recorded] = _Route(topic, msg_class(available[recorded].msgtype))
         measured = str(require(mock, "measured_js_topic", where))
-        if measured not in routes:
-            raise BagError(p.bag, f"no {measured} topic (joint states)")
+        if measured not in {r.out_topic for r in routes.values()}:
+            raise BagError(p.bag, f"no {measured} topic (joint states); PSMs in the bag: {names}")
         return routes
 
     def out_stamp_ns(self, stamp_ns: int) -> int:
