@@ -70,6 +70,7 @@ def write_recording(
     rate_hz: float = 100.0,
     start_ns: int = 1_643_828_013_000_000_000,
     seed: int = 0,
+    gap: tuple[int, int] | None = None,
 ) -> Recording:
     """Write a console recording of one PSM (see the module docstring).
 
@@ -85,6 +86,7 @@ def write_recording(
         rate_hz: message rate [Hz].
         start_ns: first stamp [ns].
         seed: trajectory seed.
+        gap: messages ``[a, b)`` left out of every topic (a stall of the console's stream).
 
     Raises:
         InputError: unknown format.
@@ -151,6 +153,8 @@ def write_recording(
     with writer as w:
         conns = [w.add_connection(topic, mt, typestore=ts) for topic, mt, _, _ in streams]
         for k in range(n):
+            if gap is not None and gap[0] <= k < gap[1]:
+                continue
             for conn, (_, mt, msgs, lag) in zip(conns, streams, strict=True):
                 # log time: a little after the stamp, as a recorder receives it
                 w.write(conn, stamps[k] + 100_000 * (1 + lag), ser(msgs[k], mt))
