@@ -12,6 +12,9 @@ kinematics_check:
   min_pairs: 20                   # [-] fewer matched pairs than this is an error
   large_position_m: 0.0005        # [m] median position residual above which the model is called wrong
   large_rotation_rad: 0.01        # [rad] median rotation residual above which the model is called wrong
+  # Tracking quality: lag of measured_js behind setpoint_js, searched on a grid
+  max_lag_s: 0.2                  # [s] largest lag tried
+  lag_step_s: 0.0005              # [s] grid step
   # Candidates tried when the residuals are large (config/arm/<a>.yaml x config/tool/<t>.yaml);
   # an empty list = every shipped file.
   arms: []

@@ -53,6 +53,8 @@ class KinematicsCheckConfig:
     min_pairs: int = param("fewest matched pairs accepted [-]", 3, 10**9)
     large_position_m: float = param("median position residual called wrong [m]", 0.0, 1.0)
     large_rotation_rad: float = param("median rotation residual called wrong [rad]", 0.0, 3.2)
+    max_lag_s: float = param("largest lag of measured_js behind setpoint_js searched [s]", 0, 5)
+    lag_step_s: float = param("lag search step [s]", 1e-5, 1.0)
     arms: tuple[str, ...] = param("candidate arm files (empty = all shipped)")
     tools: tuple[str, ...] = param("candidate tool files (empty = all shipped)")
 
@@ -286,6 +288,80 @@ def csv_samples(path: str | os.PathLike[str], n: int) -> PoseSamples:
     return PoseSamples(block[:, :n], T, "base")
 
 
+@dataclass(frozen=True)
+class TrackingQuality:
+    """How ``measured_js`` follows ``setpoint_js``.
+
+    Attributes:
+        joints: joint names (model order); prismatic: which are prismatic [m] (else [rad]).
+        lag_s: the delay ``L`` minimising the deviation of ``measured(t)`` from
+            ``setpoint(t - L)`` (each joint scaled by its range), searched on a grid [s].
+        deviation_median, deviation_max: ``|measured(t) - setpoint(t)|`` per joint, at zero lag
+            [rad or m].
+        deviation_max_lagged: the same maxima with the setpoint delayed by ``lag_s``.
+    """
+
+    joints: tuple[str, ...]
+    prismatic: tuple[bool, ...]
+    lag_s: float
+    deviation_median: tuple[float, ...]
+    deviation_max: tuple[float, ...]
+    deviation_max_lagged: tuple[float, ...]
+
+
+def tracking_quality(
+    kin: PsmKinematics,
+    measured: list[tuple[int, FloatArray]],
+    setpoint: list[tuple[int, FloatArray]],
+    max_lag_s: float,
+    lag_step_s: float,
+) -> TrackingQuality | None:
+    """Lag and deviation of the readings behind the setpoints (setpoints interpolated in time).
+
+    Returns None with fewer than 2 messages in either stream.
+    """
+    if len(measured) < 2 or len(setpoint) < 2:
+        return None
+    tm = np.array([t for t, _ in measured], dtype=np.int64)
+    qm = np.array([q for _, q in measured])
+    order = np.argsort([t for t, _ in setpoint], kind="stable")
+    ts = np.array([setpoint[i][0] for i in order], dtype=np.int64)
+    qs = np.array([setpoint[i][1] for i in order])
+    scale = kin.upper - kin.lower
+
+    def deviation(lag_ns: int) -> FloatArray:
+        t = tm - lag_ns
+        inside = (t >= ts[0]) & (t <= ts[-1])
+        d = [qm[inside, j] - np.interp(t[inside], ts, qs[:, j]) for j in range(kin.n)]
+        return np.abs(np.array(d).T)
+
+    lags = np.arange(0.0, max_lag_s + 0.5 * lag_step_s, lag_step_s)
+    costs = [float(np.mean((deviation(round(L * 1e9)) / scale) ** 2)) for L in lags]
+    best = float(lags[int(np.argmin(costs))])
+    d0, dl = deviation(0), deviation(round(best * 1e9))
+    return TrackingQuality(
+        tuple(kin.joint_names),
+        tuple(bool(b) for b in kin.is_prismatic),
+        best,
+        tuple(float(x) for x in np.median(d0, axis=0)),
+        tuple(float(x) for x in d0.max(axis=0)),
+        tuple(float(x) for x in dl.max(axis=0)),
+    )
+
+
+def joint_stream(
+    reader: BagReader, kin: PsmKinematics, topic: str
+) -> list[tuple[int, FloatArray]]:
+    """``(header stamp [ns], q)`` of every decodable message of a JointState topic."""
+    out = []
+    for m in reader.messages([topic]):
+        try:
+            out.append((stamp_ns(m.msg.header), joint_positions(m.msg, kin, topic)))
+        except InputError:
+            continue
+    return out
+
+
 @dataclass
 class KinematicsReport:
     """What ``rcm-bag kinematics`` found.
@@ -295,7 +371,8 @@ class KinematicsReport:
         model: the model checked; measured: its fit on measured_js / measured_cp;
         setpoint: the same on setpoint_js / setpoint_cp (bags with both); wrong_model: the
         medians exceed the thresholds; candidates: the shipped models, best first (only when
-        wrong); unmatched, dropped: see :class:`PoseSamples`.
+        wrong); unmatched, dropped: see :class:`PoseSamples`; tracking: lag and deviation of
+        measured_js behind setpoint_js (bags with both).
     """
 
     source: str
@@ -308,9 +385,11 @@ class KinematicsReport:
     candidates: list[PoseFit]
     unmatched: int
     dropped: int
+    tracking: TrackingQuality | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {
+            "tracking": dataclasses.asdict(self.tracking) if self.tracking else None,
             "source": self.source,
             "arm": self.arm,
             "frame_id": self.frame_id,
@@ -354,6 +433,7 @@ def run_check(
     model = f"{arm_file or defaults['arm']} + {tool or defaults['tool']}"
     src = Path(source)
     setpoint: PoseFit | None = None
+    tracking: TrackingQuality | None = None
     if src.suffix == ".csv":
         name = "csv"
         samples = csv_samples(src, kin.n)
@@ -368,6 +448,14 @@ def run_check(
                 sp = bag_samples(reader, kin, sjs, scp, cfg.match_slop_s)
                 if len(sp.q) >= cfg.min_pairs:
                     setpoint = check_poses(kin, sp.q, sp.T, model)
+            if sjs in topics:
+                tracking = tracking_quality(
+                    kin,
+                    joint_stream(reader, kin, js),
+                    joint_stream(reader, kin, sjs),
+                    cfg.max_lag_s,
+                    cfg.lag_step_s,
+                )
     if len(samples.q) < cfg.min_pairs:
         raise InputError(
             f"{src}: {len(samples.q)} matched joint/pose pairs, fewer than min_pairs "
@@ -387,6 +475,7 @@ def run_check(
         candidates,
         samples.unmatched,
         samples.dropped,
+        tracking,
     )
 
 
@@ -415,6 +504,24 @@ def format_report(rep: KinematicsReport) -> list[str]:
     ]
     if rep.setpoint is not None:
         lines.append(f"setpoint: {_fmt_residuals(rep.setpoint.residuals)}")
+    tq = rep.tracking
+    if tq is not None:
+        units = ["mm" if p else "deg" for p in tq.prismatic]
+
+        def fmt(values: tuple[float, ...]) -> str:
+            conv = [
+                v * 1e3 if u == "mm" else float(np.degrees(v))
+                for v, u in zip(values, units, strict=True)
+            ]
+            return " ".join(f"{v:.3f} {u}" for v, u in zip(conv, units, strict=True))
+
+        lines += [
+            f"tracking: measured_js lags setpoint_js by {tq.lag_s * 1e3:.1f} ms (best fit); "
+            f"|measured - setpoint| per joint ({', '.join(tq.joints)}):",
+            f"  median  {fmt(tq.deviation_median)}",
+            f"  max     {fmt(tq.deviation_max)}",
+            f"  max with the setpoint delayed by the lag: {fmt(tq.deviation_max_lagged)}",
+        ]
     if rep.wrong_model:
         lines.append(f"the residuals are large for {rep.model}; shipped models, best first:")
         for c in rep.candidates:

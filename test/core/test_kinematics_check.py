@@ -15,6 +15,7 @@ from rcm_control.bag.kinematics_check import (
     csv_samples,
     fit_rigid,
     run_check,
+    tracking_quality,
 )
 from rcm_control.exceptions import BagError, ConfigError, InputError
 from rcm_control.kinematics import PsmKinematics
@@ -112,3 +113,31 @@ def test_arm_pairs_and_config_are_checked(tmp_path, kin):
         run_check(path, cfg=cfg)
     with pytest.raises(ConfigError, match="tool file"):
         run_check(path, tool="no_such_tool")
+
+
+def test_tracking_quality_finds_a_known_lag(kin):
+    # setpoints at 100 Hz; readings follow them 30 ms late, sampled between the setpoints
+    t_sp = np.arange(0, 400) * 10_000_000
+    t_js = t_sp[10:-10] + 3_000_000
+
+    def traj(t_ns):
+        t = np.asarray(t_ns) / 1e9
+        return np.column_stack([0.3 * np.sin(2 * np.pi * 0.5 * t + k) for k in range(6)])
+
+    sp = list(zip(t_sp.tolist(), traj(t_sp), strict=True))
+    js = list(zip(t_js.tolist(), traj(t_js - 30_000_000), strict=True))
+    tq = tracking_quality(kin, js, sp, max_lag_s=0.1, lag_step_s=0.0005)
+    assert tq is not None and tq.prismatic == (False, False, True, False, False, False)
+    assert tq.lag_s == pytest.approx(0.030, abs=0.0005)
+    # at zero lag the readings trail by up to 0.3 * 2 pi * 0.5 Hz * 30 ms = 0.028 rad
+    assert min(tq.deviation_max) > 0.02
+    assert max(tq.deviation_max_lagged) < 0.1 * min(tq.deviation_max)
+    assert tracking_quality(kin, js[:1], sp, 0.1, 0.001) is None
+
+
+def test_bag_reports_tracking_of_the_setpoints(tmp_path, kin):
+    path = tmp_path / "t.bag"
+    write_recording(path, kin, n=80)  # setpoint = reading + 1e-4 on every joint, no lag
+    tq = run_check(path).tracking
+    assert tq is not None and tq.lag_s == 0.0
+    np.testing.assert_allclose(tq.deviation_median, 1e-4, rtol=1e-6)
