@@ -23,6 +23,7 @@ kinematics_check:
 # rcm-replay BAG --controller on a bag without images: the controller runs open loop on the
 # recorded measured_js with a constant lumped error in place of the tracker.
 controller_replay:
+  setpoint_js: setpoint_js        # topic under /<arm>/ of the console's setpoints (the goals)
   estimate_rate_hz: 30.0          # [Hz] rate at which the constant lumped estimate is fed (as a tracker would)
   # Goals: the console's setpoint_js through the model's FK into the camera frame, one every
   # goal_period_s; without setpoint_js, the pose of the first measured_js is held.

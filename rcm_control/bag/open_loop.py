@@ -150,6 +150,7 @@ def build_open_loop(kin: PsmKinematics, name: str = "controller_node") -> OpenLo
 class ControllerReplayConfig:
     """``controller_replay`` of ``config/bag_tools.yaml``: the tracker's stand-in on image-less bags."""
 
+    setpoint_js: str = param("topic under /<arm>/ of the console's setpoints (the goals)")
     estimate_rate_hz: float = param("rate of the constant lumped estimate [Hz]", 0.1, 1000.0)
     goal_period_s: float = param("bag time between goals from setpoint_js [s]", 1e-3, 100.0)
     lumped_error: tuple[tuple[float, ...], ...] = param("constant T_b-_b+ (4x4) [m]")

@@ -174,13 +174,14 @@ def joints_only(
         kin, _, _ = build_tracker(args.tracker_config)
         settings = _on_arm(OfflineSettings.from_config(args.tracker_config), arm)
         ctl = _ctl_on_arm(build_open_loop(kin, args.controller_config), arm)
+        cfg = ControllerReplayConfig.from_yaml()
         rep = run_on_joint_stream(
             args.bag,
             out,
             ctl,
             settings.measured_js_topic,
-            retarget("/PSM1/setpoint_js", arm),
-            ControllerReplayConfig.from_yaml(),
+            f"/{arm}/{cfg.setpoint_js}",
+            cfg,
             window=_window(args),
             strict=not args.lenient,
             skipped=skipped,
