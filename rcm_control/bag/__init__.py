@@ -1,4 +1,4 @@
-"""ROS 2 bag I/O (MCAP storage) without rclpy: writer, reader and repair, deterministic replay.
+"""Bag I/O: MCAP, ROS 2 sqlite3 and ROS 1 bags without rclpy: writer, reader and repair, deterministic replay.
 
 >>> with BagWriter("bags/run1", BagWriterConfig.from_yaml()) as bag:
 ...     bag.add_topic("/PSM1/measured_js", "sensor_msgs/msg/JointState")
