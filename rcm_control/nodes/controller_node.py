@@ -14,6 +14,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray, String
 
@@ -37,6 +38,7 @@ from rcm_control.supervisor import (
     SupervisedCommand,
     SupervisorConfig,
 )
+from rcm_control.tool_type import ToolMismatchError, UnknownToolError, check_tool
 
 NODE_NAME = "rcm_controller"
 
@@ -57,6 +59,7 @@ class ControllerNodeParams:
     in_view_correction_topic: str = param("in: tracker in-view corrections (JointState)")
     goal_topic: str = param("in: goal PoseStamped in the camera frame")
     jaw_goal_topic: str = param("in: jaw goal JointState [rad]")
+    tool_type_topic: str = param("in: the console's tool name (std_msgs/String, latched)")
     servo_jv_topic: str = param("out: joint velocity command")
     jaw_servo_jp_topic: str = param("out: jaw position command")
     status_topic: str = param("out: status string")
@@ -118,6 +121,10 @@ class ControllerNode(Node):
         self.create_subscription(JointState, p.in_view_correction_topic, self._on_correction, 10)
         self.create_subscription(PoseStamped, p.goal_topic, self._on_goal, 10)
         self.create_subscription(JointState, p.jaw_goal_topic, self._on_jaw_goal, 10)
+        # the console's tool name: a mismatch with the configured tool stops all commands
+        self.tool_error: str | None = None
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(String, p.tool_type_topic, self._on_tool_type, latched)
         self.create_timer(self.dt, self._tick)
         self.create_timer(p.diagnostics_period_s, self._diagnostics)
         self.ticks = 0
@@ -167,9 +174,26 @@ class ControllerNode(Node):
         except InputError as err:
             report_dropped(self, "jaw_goal", err)
 
+    def _on_tool_type(self, msg: String) -> None:
+        try:
+            check_tool(msg.data, str(self.get_parameter("tool").value))
+            self.tool_error = None
+            self.get_logger().info(f"console tool {msg.data!r} matches the configured tool")
+        except (ToolMismatchError, UnknownToolError) as err:
+            self.tool_error = f"tool_mismatch: {err}"
+            self.get_logger().error(f"refusing to command: {err}")
+
     # the tick -----------------------------------------------------------------
     def _tick(self) -> None:
         t = now_s(self)
+        if self.tool_error is not None:  # wrong kinematics: zero command, say why
+            self.pub_jv.publish(
+                cv.joint_state(t, self.kin.joint_names, velocity=np.zeros(self.kin.n))
+            )
+            self.ticks += 1
+            if self.ticks % self.status_every == 0:
+                self.pub_status.publish(String(data=self.tool_error))
+            return
         cmd = self.sup.step(t, self.dt)
         self.last = cmd
         self.ticks += 1
