@@ -77,8 +77,11 @@ class RateLimiter:
         v, t = self._check(value, "reset"), self._check_time(t_s, self.name)
         self.value, self.t_s = v, t
 
-    def update(self, goal: Any, t_s: float) -> FloatArray:
+    def update(self, goal: Any, t_s: float, max_dt_s: float | None = None) -> FloatArray:
         """The output at ``t_s``: towards ``goal`` by at most ``max_rate * (t_s - last t)``.
+
+        ``max_dt_s`` caps the time step: after a pause (a late tick, commands held elsewhere) the
+        output moves at most ``max_rate * max_dt_s`` instead of jumping by the whole pause.
 
         Raises:
             RuntimeError: before the first :meth:`reset`.
@@ -90,7 +93,8 @@ class RateLimiter:
         g, t = self._check(goal, "goal"), self._check_time(t_s, self.name)
         if t < self.t_s:
             raise OutOfOrderError(f"{self.name}.t_s", t, self.t_s)
-        step = self.max_rate * (t - self.t_s)
+        dt = t - self.t_s if max_dt_s is None else min(t - self.t_s, max_dt_s)
+        step = self.max_rate * dt
         self.value = self.value + np.clip(g - self.value, -step, step)
         self.t_s = t
         return self.value.copy()

@@ -34,6 +34,14 @@ def test_each_joint_has_its_own_limit():
     np.testing.assert_allclose(out, kin.max_velocity * 0.1)
 
 
+def test_a_pause_is_capped_by_max_dt():
+    lim = RateLimiter([8.0], "jaw")
+    lim.reset(0.0, 0.0)
+    out = lim.update(1.0, 0.5, max_dt_s=0.01)  # 0.5 s late: moves 8 x 0.01, not 1.0
+    np.testing.assert_allclose(out, [0.08])
+    np.testing.assert_allclose(lim.update(1.0, 0.505, max_dt_s=0.01), [0.12])
+
+
 def test_non_finite_goal_is_rejected_and_the_last_safe_value_held():
     lim = RateLimiter([2.0], "jaw")
     lim.reset(0.5, 0.0)
