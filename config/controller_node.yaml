@@ -24,7 +24,7 @@ rcm_controller:
     error_topic: /rcm_controller/error                # out: std_msgs/Float64MultiArray [m, rad]
     diagnostics_topic: /diagnostics                   # out: diagnostic_msgs/DiagnosticArray
     diagnostics_period_s: 0.5                         # [s]
-    status_period_s: 0.02                             # [s] status, goal_reached, error, jaw: 50 Hz and on change
+    status_period_s: 0.02                             # [s] status, goal_reached, error: 50 Hz and on change
     # supervisor (rcm_control/supervisor.py)
     joint_state_timeout_s: 0.1        # [s] measured_js older than this stops the arm (10 periods at 100 Hz)
     tracker_timeout_s: 0.6            # [s] tracker estimate older than this stops the arm (9 frames at 15 Hz;

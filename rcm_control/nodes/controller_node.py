@@ -31,6 +31,7 @@ from rcm_control.lumped_error import LumpedEstimate
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import KinematicsParams, now_s, report_dropped, run
 from rcm_control.nodes.params import declare_config, shipped_defaults
+from rcm_control.rate_limit import RateLimiter
 from rcm_control.safety import SafetyLimits
 from rcm_control.supervisor import (
     ControlSupervisor,
@@ -68,7 +69,7 @@ class ControllerNodeParams:
     diagnostics_topic: str = param("out: diagnostics")
     diagnostics_period_s: float = param("diagnostics period [s]", 0.01, 60.0)
     status_period_s: float = param(
-        "status/goal_reached/error/jaw period, and on change [s]", 0.0, 10.0
+        "status/goal_reached/error period, and on change [s]", 0.0, 10.0
     )
 
     def __post_init__(self) -> None:
@@ -121,6 +122,11 @@ class ControllerNode(Node):
         self.create_subscription(JointState, p.in_view_correction_topic, self._on_correction, 10)
         self.create_subscription(PoseStamped, p.goal_topic, self._on_goal, 10)
         self.create_subscription(JointState, p.jaw_goal_topic, self._on_jaw_goal, 10)
+        # jaw goals ramp at the jaw's velocity limit from its reading (the console does not
+        # interpolate jaw/servo_jp; a step can trip its tracking-error fault)
+        self.jaw_limiter = RateLimiter.for_jaw(self.kin) if self.kin.jaw is not None else None
+        self.jaw_commanding = False
+        self.create_subscription(JointState, p.jaw_measured_js_topic, self._on_jaw_js, 10)
         # the console's tool name: a mismatch with the configured tool stops all commands
         self.tool_error: str | None = None
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -168,6 +174,31 @@ class ControllerNode(Node):
             self.get_logger().error(f"goal rejected: {err}")
             self.pub_status.publish(String(data=f"goal_rejected: {err}"))
 
+    def _on_jaw_js(self, msg: JointState) -> None:
+        try:
+            if self.jaw_limiter is not None and not self.jaw_commanding:
+                jaw = cv.scalar_joint(msg, "jaw", what="jaw/measured_js")
+                self.jaw_limiter.reset(jaw, now_s(self))  # ramps start from the reading
+        except InputError as err:
+            report_dropped(self, "jaw/measured_js", err)
+
+    def _command_jaw(self, t: float, moving: bool) -> None:
+        """Every tick while moving: the rate-limited jaw set point (in reading coordinates)."""
+        lim = self.jaw_limiter
+        if not moving or self.jaw_goal is None or lim is None or lim.value is None:
+            self.jaw_commanding = False
+            return
+        if not self.jaw_commanding:
+            lim.reset(lim.value, t)  # start the ramp now, from the last reading
+        self.jaw_commanding = True
+        try:
+            # the arm servos its reading: command the reading that puts the true jaw at the goal;
+            # at most two ticks' motion per tick, never a jump over a pause
+            jaw = lim.update(self.jaw_goal - self.jaw_correction, t, 2.0 * self.dt)
+            self.pub_jaw.publish(cv.joint_state(t, ["jaw"], jaw))
+        except InputError as err:
+            report_dropped(self, "jaw goal", err)
+
     def _on_jaw_goal(self, msg: JointState) -> None:
         try:
             self.jaw_goal = cv.scalar_joint(msg, "jaw", what="jaw_goal")
@@ -198,15 +229,13 @@ class ControllerNode(Node):
         self.last = cmd
         self.ticks += 1
         self.pub_jv.publish(cv.joint_state(t, self.kin.joint_names, velocity=cmd.qdot))
+        self._command_jaw(t, cmd.status.moving)
         if cmd.status is not self.last_status or self.ticks % self.status_every == 0:
             self._publish_status(t, cmd)
 
     def _publish_status(self, t: float, cmd: SupervisedCommand) -> None:
-        """Status, goal-reached flag, error and jaw set point: on change and every status period."""
+        """Status, goal-reached flag and error: on change and every status period."""
         self.last_status = cmd.status
-        if self.jaw_goal is not None and cmd.status.moving:
-            # the arm servos its reading: command the reading that puts the true jaw at the goal
-            self.pub_jaw.publish(cv.joint_state(t, ["jaw"], [self.jaw_goal - self.jaw_correction]))
         self.pub_status.publish(String(data=f"{cmd.status.value}: {cmd.reason}"))
         self.pub_reached.publish(Bool(data=cmd.status is Status.GOAL_REACHED))
         self.pub_error.publish(Float64MultiArray(data=[cmd.error_pos_m, cmd.error_rot_rad]))
