@@ -63,7 +63,7 @@ class ServoJvBridgeNode(Node):
 
     def _tick(self) -> None:
         t = now_s(self)
-        cmd = self.bridge.step(t, self.dt)
+        cmd = self.bridge.tick(t, self.dt)
         if cmd.position is not None:
             self.pub.publish(cv.joint_state(t, self.kin.joint_names, cmd.position, cmd.velocity))
 
