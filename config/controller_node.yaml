@@ -16,6 +16,7 @@ rcm_controller:
     in_view_correction_topic: /rcm_tracker/in_view_correction  # sensor_msgs/JointState
     goal_topic: /rcm_controller/goal                  # in: geometry_msgs/PoseStamped (camera frame)
     jaw_goal_topic: /rcm_controller/jaw_goal          # in: sensor_msgs/JointState, name jaw [rad]
+    tool_type_topic: /PSM1/tool_type                  # in: std_msgs/String (transient local), the console's tool
     servo_jv_topic: /PSM1/servo_jv                    # out: sensor_msgs/JointState velocity
     jaw_servo_jp_topic: /PSM1/jaw/servo_jp            # out: jaw position in reading coordinates
     status_topic: /rcm_controller/status              # out: std_msgs/String (status: reason)
@@ -23,7 +24,7 @@ rcm_controller:
     error_topic: /rcm_controller/error                # out: std_msgs/Float64MultiArray [m, rad]
     diagnostics_topic: /diagnostics                   # out: diagnostic_msgs/DiagnosticArray
     diagnostics_period_s: 0.5                         # [s]
-    status_period_s: 0.02                             # [s] status, goal_reached, error, jaw (and on change)
+    status_period_s: 0.02                             # [s] status, goal_reached, error: 50 Hz and on change
     # supervisor (rcm_control/supervisor.py)
     joint_state_timeout_s: 0.1        # [s] measured_js older than this stops the arm (10 periods at 100 Hz)
     tracker_timeout_s: 0.6            # [s] tracker estimate older than this stops the arm (9 frames at 15 Hz;
