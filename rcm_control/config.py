@@ -137,10 +137,25 @@ def _coerce(key: str, value: Any, kind: Any) -> Any:
     return value
 
 
+def group(cls: type, description: str) -> dict[str, Any]:
+    """Metadata of a dataclass field holding a nested config dataclass ``cls`` (a sub-mapping).
+
+    Use as ``dataclasses.field(metadata=group(cls, description))``. Its keys are
+    ``<field>.<key>`` in errors and, in ``nodes/params.py``, in ROS parameter names.
+    """
+    return {PARAM_META: {"description": description, "group": cls}}
+
+
+def is_group(f: dataclasses.Field[Any]) -> bool:
+    """Whether a dataclass field is a nested group (:func:`group`)."""
+    return "group" in f.metadata.get(PARAM_META, {})
+
+
 def from_mapping(cls: type, data: dict[str, Any], where: str) -> Any:
     """Build a config dataclass from a mapping, checking types, ranges, missing and unknown keys.
 
-    Range checks apply to numbers and to every element of numeric tuples.
+    Range checks apply to numbers and to every element of numeric tuples. A :func:`group` field
+    takes a nested mapping, built recursively (errors name ``where.group.key``).
 
     Raises:
         ConfigError: naming ``where.key`` and the bad value.
@@ -159,8 +174,13 @@ def from_mapping(cls: type, data: dict[str, Any], where: str) -> Any:
             if f.default is not dataclasses.MISSING:
                 continue
             raise ConfigError(key, None, "missing")
-        value = _coerce(key, data[name], hints[name])
         meta = f.metadata.get(PARAM_META, {})
+        if is_group(f):
+            if not isinstance(data[name], dict):
+                raise ConfigError(key, data[name], "must be a mapping (a group of settings)")
+            values[name] = from_mapping(meta["group"], data[name], key)
+            continue
+        value = _coerce(key, data[name], hints[name])
         for i, x in enumerate(value if isinstance(value, tuple) else (value,)):
             if isinstance(x, float | int) and not isinstance(x, bool):
                 k = f"{key}[{i}]" if isinstance(value, tuple) else key

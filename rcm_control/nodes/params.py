@@ -17,7 +17,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from rcm_control.config import PARAM_META, from_mapping, load_yaml
+from rcm_control.config import PARAM_META, from_mapping, is_group, load_yaml
 from rcm_control.exceptions import ConfigError
 
 C = TypeVar("C")
@@ -44,24 +44,44 @@ def shipped_defaults(file: str, node_name: str) -> dict[str, Any]:
 def declare_config(node: Node, cls: type[C], defaults: dict[str, Any]) -> C:
     """Declare every field of ``cls`` as a parameter of ``node`` and build the validated config.
 
+    A nested group (:func:`rcm_control.config.group`) is declared with dotted names
+    (``detection.marker_min_area``), as ROS 2 reads nested mappings of a parameters file.
+
     Raises:
         rclpy.exceptions.InvalidParameterValueException: a value outside its declared range.
         ConfigError: a missing, mistyped or otherwise invalid value.
     """
+    values = _declare_fields(node, cls, defaults, "")
+    return from_mapping(cls, values, node.get_name())
+
+
+def _declare_fields(
+    node: Node, cls: type, defaults: dict[str, Any], prefix: str
+) -> dict[str, Any]:
+    """Declare the fields of ``cls`` under ``prefix``; their values as a (nested) mapping."""
     hints = typing.get_type_hints(cls)
     values: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
-        kind = hints[f.name]
+        name = f"{prefix}{f.name}"
         meta = f.metadata.get(PARAM_META, {})
+        if is_group(f):
+            sub = defaults.get(f.name)
+            if not isinstance(sub, dict):
+                raise ConfigError(
+                    f"{node.get_name()}.{name}", sub, "missing group in the shipped defaults"
+                )
+            values[f.name] = _declare_fields(node, meta["group"], sub, f"{name}.")
+            continue
+        kind = hints[f.name]
         origin = typing.get_origin(kind)
         inner = (typing.get_args(kind) or (float,))[0] if origin in (tuple, list) else None
         ptype = _ARRAY_TYPES[inner] if inner is not None else _TYPES.get(kind)
         if ptype is None:
-            raise ConfigError(f"{node.get_name()}.{f.name}", kind, "unsupported parameter type")
+            raise ConfigError(f"{node.get_name()}.{name}", kind, "unsupported parameter type")
         # dynamic typing: an int written for a float ("rate_hz: 200") is coerced by
         # from_mapping instead of failing on a type mismatch
         desc = ParameterDescriptor(
-            name=f.name,
+            name=name,
             read_only=True,
             dynamic_typing=True,
             description=str(meta.get("description", "")),
@@ -76,15 +96,15 @@ def declare_config(node: Node, cls: type[C], defaults: dict[str, Any]) -> C:
         default = defaults.get(f.name)
         if default is None:
             raise ConfigError(
-                f"{node.get_name()}.{f.name}", None, "missing from the shipped defaults"
+                f"{node.get_name()}.{name}", None, "missing from the shipped defaults"
             )
         if kind is float and isinstance(default, int) and not isinstance(default, bool):
             default = float(default)
         if inner is float and isinstance(default, list):
             default = [float(x) for x in default]
-        node.declare_parameter(f.name, default, desc)
-        value = node.get_parameter(f.name).value
+        node.declare_parameter(name, default, desc)
+        value = node.get_parameter(name).value
         values[f.name] = (
             value if isinstance(value, str) or not hasattr(value, "__len__") else list(value)
         )
-    return from_mapping(cls, values, node.get_name())
+    return values
