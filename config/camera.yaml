@@ -36,8 +36,9 @@ rcm_endoscope:
     shaft_bgr: [38.0, 38.0, 42.0]          # [0-255] shaft colour (black plastic), BGR
     metal_bgr: [165.0, 168.0, 172.0]       # [0-255] wrist and jaw colour (steel), BGR
     marker_bgr: [215.0, 110.0, 20.0]       # [0-255] painted marker colour (blue), BGR
+    # marker discs (the tool's paint; the tracker's model reads them too: rcm_control.camera.MarkerGeometry)
     marker_radius: 0.0008     # [m] radius of the painted discs
-    marker_min_cos: 0.25      # [-] a marker is drawn when cos(normal, view) exceeds this
+    marker_min_cos: 0.25      # [-] a disc is seen when cos(normal, ray to the eye) exceeds this
     marker_jitter_px: 0.0     # [px] std of a random shift of each drawn marker (detection noise)
     shading_strips: 8         # [-] strips used to shade the shaft cylinder
     ambient: 0.35             # [-] ambient share of the headlight shading

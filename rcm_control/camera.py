@@ -72,6 +72,25 @@ class HandEyeConfig:
                 raise ConfigError(f"{CAMERA_NODE}.{f.name}", value, "must have 3 elements")
 
 
+@dataclass(frozen=True)
+class MarkerGeometry:
+    """The painted marker discs as the cameras see them: one source for renderer and tracker."""
+
+    marker_radius: float = param("[m] radius of the painted discs", 1e-5, 0.01)
+    marker_min_cos: float = param(
+        "[-] a disc is seen when cos(normal, ray to the eye) exceeds this", 0.0, 1.0
+    )
+
+    @classmethod
+    def from_config(cls, path: str | os.PathLike[str] = "camera") -> MarkerGeometry:
+        """Load ``marker_radius`` and ``marker_min_cos`` from ``config/camera.yaml``.
+
+        Raises:
+            ConfigError: a missing or invalid value.
+        """
+        return from_mapping(cls, pick(cls, camera_section(path)), CAMERA_NODE)
+
+
 class StereoCamera:
     """A rectified stereo pinhole pair.
 
