@@ -57,7 +57,7 @@ setup(
             "rcm-bag = rcm_control.bag.cli:main",
             "rcm-make-sample-bag = rcm_control.bag.make_sample:main",
             "rcm-bag-source = rcm_control.nodes.bag_source_node:main",
-            "rcm-tracker-bench = rcm_control.tracking.bench:main",
+            "rcm-bench-tracker = rcm_control.bench.tracker:main",
             "mock_psm = rcm_control.nodes.mock_psm_node:main",
             "rcm_tracker = rcm_control.nodes.tracker_node:main",
             "rcm_controller = rcm_control.nodes.controller_node:main",

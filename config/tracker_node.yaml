@@ -4,7 +4,7 @@ rcm_tracker:
     arm: psm_classic                  # config/arm/<arm>.yaml
     tool: lnd_400006                  # config/tool/<tool>.yaml
     camera_config: camera             # config/<camera_config>.yaml: intrinsics, calibrated hand-eye
-    tracker_config: tracker           # config/<tracker_config>.yaml: particle filter settings
+    tracker_config: tracker           # config/<tracker_config>.yaml: defaults of the parameters <group>.<key>
     seed: 1                           # [-] seed of the filter's random generator
     sync_slop_s: 0.005                # [s] left/right images closer than this form a stereo pair
     joint_state_timeout_s: 0.1        # [s] an image needs a measured_js stamped this close to it

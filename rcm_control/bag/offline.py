@@ -438,9 +438,10 @@ def build_tracker(tracker_node: str = "tracker_node") -> tuple[PsmKinematics, Tr
     Raises:
         ConfigError: a missing or invalid value in the configs it names.
     """
-    from rcm_control.camera import StereoCamera, load_hand_eye
+    from rcm_control.camera import MarkerGeometry, StereoCamera, load_hand_eye
     from rcm_control.config import require
-    from rcm_control.tracking.tracker import LumpedErrorTracker, TrackerConfig
+    from rcm_control.tracking.config import TrackerConfig
+    from rcm_control.tracking.tracker import LumpedErrorTracker
 
     where = f"{tracker_node}.rcm_tracker"
     p = load_yaml(tracker_node, node="rcm_tracker")
@@ -454,5 +455,6 @@ def build_tracker(tracker_node: str = "tracker_node") -> tuple[PsmKinematics, Tr
         TrackerConfig.from_yaml(require(p, "tracker_config", where)),
         T_c_bminus,
         np.random.default_rng(int(require(p, "seed", where))),
+        MarkerGeometry.from_config(camera),
     )
     return kin, tracker, cam.frame_id("left")

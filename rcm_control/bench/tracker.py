@@ -1,4 +1,4 @@
-"""``rcm-tracker-bench``: the tracker on a synthetic 20 s stereo sequence; prints and writes figures.
+"""``rcm-bench-tracker``: the tracker on a synthetic 20 s stereo sequence; prints and writes figures.
 
 The tool follows sinusoids on its TRUE joints; the readings carry out-of-view errors of
 ``error_fraction * e_max`` (the paper's e_max), in-view and jaw errors; the calibrated hand-eye
@@ -18,9 +18,11 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import yaml
 
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.config import from_mapping, load_yaml, param
@@ -29,12 +31,14 @@ from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import inverse, position_orientation_error
 from rcm_control.lumped_error import lumped_transform
 from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.motion import state_walk_stds
 from rcm_control.tracking.observability import (
     CorrectionInformation,
     FeatureNoise,
     TrueFrame,
     information_curve,
 )
+from rcm_control.tracking.projection import shaft_lines
 from rcm_control.tracking.render import (
     RenderConfig,
     StereoRenderer,
@@ -42,7 +46,7 @@ from rcm_control.tracking.render import (
     limit_cv_threads,
     write_png,
 )
-from rcm_control.tracking.tracker import LumpedErrorTracker, shaft_lines, state_walk_stds
+from rcm_control.tracking.tracker import LumpedErrorTracker
 
 FloatArray = npt.NDArray[np.float64]
 BENCH_NODE = "rcm_tracker_bench"
@@ -233,7 +237,7 @@ def simulate(
             )
         )
         if overlay is not None and overlay_img is None and t >= t_overlay:
-            view = tracker.markers_in_camera(
+            view = tracker.projection.view(
                 out.estimate.T_bminus_bplus[None],
                 np.concatenate((out.estimate.in_view_correction, [out.estimate.jaw_correction]))[
                     None
@@ -241,7 +245,7 @@ def simulate(
                 q_read,
                 jaw_read,
             )
-            uv, vis = tracker.expected(view, 0.0)
+            uv, vis = tracker.projection.expected(view, 0.0)
             lines, _ = shaft_lines(out.T_c_nb[None], tracker.model.shaft_radius, cam)
             obs = tracker.observe(left, right)
             img = draw_overlay(left, uv[0][vis[0]], obs.markers_left, lines[0])
@@ -287,7 +291,7 @@ def summarise(
         "seed": bench.seed,
         "frames": n_frames,
         "duration_s": bench.duration,
-        "particles": tcfg.num_particles,
+        "particles": tcfg.particle_filter.num_particles,
         "out_of_view_error": e_out.tolist(),
         "in_view_error_rad": list(bench.in_view_error),
         "jaw_error_rad": bench.jaw_error,
@@ -409,7 +413,7 @@ def startup_information(
     The features' stds: the markers' ``detection_noise_px``, the ``information_*`` values. The
     tracked reference starts from ``information_lumped_sigma`` and the correction prior, and
     walks as the tracker's motion model without the drift model
-    (:meth:`LumpedErrorTracker.random_walk_stds`; the rotation about the base is taken as a
+    (:meth:`~rcm_control.tracking.motion.MotionModel.walk_stds`; the rotation about the base is taken as a
     rotation of link n_b, and the small out-of-view joint noise is left out).
     """
     kin = PsmKinematics.from_config()
@@ -435,7 +439,7 @@ def startup_information(
         if frames:
             prev = frames[-1]
             dq = q_read[: kin.n_out] - prev.q_read[: kin.n_out]
-            walk.append(state_walk_stds(*tracker.random_walk_stds(t - prev.t, dq)))
+            walk.append(state_walk_stds(*tracker.motion.walk_stds(t - prev.t, dq)))
         else:
             walk.append(None)
         frames.append(TrueFrame(t, E, c, q_read, jaw_read, q_true, jaw_true, T_c_b))
@@ -443,11 +447,65 @@ def startup_information(
         (
             [bench.information_lumped_sigma[0]] * 3,
             [bench.information_lumped_sigma[1]] * 3,
-            [tcfg.correction_prior_sigma] * tracker.n_corr,
+            [tcfg.fit.correction_prior_sigma] * tracker.n_corr,
         )
     )
     info = CorrectionInformation(tracker, renderer, noise)
     return information_curve(info, frames, (s_0, walk))
+
+
+#: Markers around the generated tables of ``docs/tracker/README.md``: ``(name, JSON kind)``.
+TABLES = (("tracker-bench", "run"), ("tracker-seeds", "seeds"))
+
+
+def _seed_row(f: dict[str, Any]) -> str:
+    pos = f["tip_position_error_mm"]
+    ori = f["tip_orientation_error_deg"]
+    corr = f["in_view_correction_error_deg"]
+    pitch, yaw = corr["median"]
+    cells = [
+        f"{f['seed']}",
+        f"{pos['median']:.2f}",
+        f"{pos['p95']:.2f}",
+        f"{ori['median']:.2f}",
+        f"{ori['p95']:.2f}",
+        f"{pitch:.2f} / {yaw:.2f} / {corr['jaw_median']:.2f}",
+        f"{f['converged_after_s']:.2f}",
+        f"{f['converged_position_and_orientation_after_s']:.2f}",
+        f"{f['recovered_position_and_orientation_after_occlusion_s']:.2f}",
+        f"{f['tracker_cpu_rate_hz']:.1f}",
+    ]
+    return "| " + " | ".join(cells) + " |"
+
+
+def seed_table(json_path: str | Path) -> str:
+    """Markdown table of a ``--seeds`` JSON (or of one run's JSON): one row per seed."""
+    data = json.loads(Path(json_path).read_text())
+    runs = data["runs"] if "runs" in data else [data]
+    head = (
+        "| seed | position median [mm] | p95 [mm] | orientation median [deg] | p95 [deg] "
+        "| pitch / yaw / jaw median [deg] | converged [s] | incl. orientation [s] "
+        "| recovered incl. orientation [s] | CPU rate [Hz] |"
+    )
+    rule = "|" + "---|" * 10
+    return "\n".join([head, rule, *(_seed_row(f) for f in runs)])
+
+
+def write_tables(markdown: Path, run_json: Path, seeds_json: Path) -> None:
+    """Replace the text between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` markers.
+
+    Raises:
+        ConfigError: a marker pair is missing.
+    """
+    text = markdown.read_text()
+    for name, kind in TABLES:
+        start, end = f"<!-- table:{name} -->", f"<!-- /table:{name} -->"
+        a, b = text.find(start), text.find(end)
+        if a < 0 or b < a:
+            raise ConfigError(str(markdown), name, f"needs the markers {start} ... {end}")
+        table = seed_table(run_json if kind == "run" else seeds_json)
+        text = text[: a + len(start)] + "\n" + table + "\n" + text[b:]
+    markdown.write_text(text)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -473,15 +531,56 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="also time cold starts from the startup_starts of config/tracker.yaml",
     )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="GROUP.KEY=VALUE",
+        help="override a tracker setting (YAML value), e.g. output_filter.enabled=false",
+    )
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="instead: run these seeds one after another and write --seeds-json",
+    )
+    ap.add_argument(
+        "--seeds-json",
+        type=Path,
+        default=Path("tracker_bench_seeds.json"),
+        help="JSON of the --seeds runs (read by --tables)",
+    )
+    ap.add_argument(
+        "--tables",
+        type=Path,
+        default=None,
+        help="instead: regenerate the tables of this markdown file from --json and --seeds-json",
+    )
     args = ap.parse_args(argv)
     try:
         return _run_cli(args)
     except ConfigError as err:
-        print(f"rcm-tracker-bench: {err}", file=sys.stderr)
+        print(f"rcm-bench-tracker: {err}", file=sys.stderr)
         return 2
 
 
+def _setting(text: str) -> tuple[str, object]:
+    """``GROUP.KEY=VALUE`` as ``("GROUP.KEY", value)``, the value parsed as YAML.
+
+    Raises:
+        ConfigError: no ``=`` or no group.
+    """
+    key, sep, value = text.partition("=")
+    if not sep or "." not in key:
+        raise ConfigError("--set", text, "must be GROUP.KEY=VALUE")
+    return key.strip(), yaml.safe_load(value)
+
+
 def _run_cli(args: argparse.Namespace) -> int:
+    if args.tables is not None:
+        write_tables(args.tables, args.json, args.seeds_json)
+        return 0
     bench = BenchConfig.from_yaml()
     if args.duration is not None:
         bench = dataclasses.replace(bench, duration=args.duration)
@@ -489,8 +588,21 @@ def _run_cli(args: argparse.Namespace) -> int:
         bench = dataclasses.replace(bench, seed=args.seed)
     tcfg = TrackerConfig.from_yaml()
     if args.particles is not None:
-        tcfg = dataclasses.replace(tcfg, num_particles=args.particles)
+        tcfg = tcfg.replace(particle_filter__num_particles=args.particles)
+    settings = dict(_setting(text) for text in args.set)
+    if settings:
+        tcfg = tcfg.replace(**{k.replace(".", "__", 1): v for k, v in settings.items()})
+    if args.seeds is not None:
+        runs = [
+            run(dataclasses.replace(bench, seed=seed), tcfg, None, quiet=True)
+            for seed in args.seeds
+        ]
+        out = {"settings": settings, "runs": runs}
+        args.seeds_json.write_text(json.dumps(out, indent=2) + "\n")
+        print(seed_table(args.seeds_json))
+        return 0
     figures = run(bench, tcfg, args.png)
+    figures["settings"] = settings
     if args.static_check:
         amp = np.array(bench.q_amplitude)
         amp[:3] = 0.0  # yaw, pitch, insertion
@@ -509,7 +621,7 @@ def _run_cli(args: argparse.Namespace) -> int:
     print(
         f"tracker rate: {figures['tracker_rate_hz']:.1f} Hz wall clock, "
         f"{figures['tracker_cpu_rate_hz']:.1f} Hz of CPU time (one thread), "
-        f"{tcfg.num_particles} particles"
+        f"{tcfg.particle_filter.num_particles} particles"
     )
     return 0
 

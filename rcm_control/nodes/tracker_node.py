@@ -23,14 +23,15 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
-from rcm_control.camera import StereoCamera, check_camera_info, load_hand_eye
+from rcm_control.camera import MarkerGeometry, StereoCamera, check_camera_info, load_hand_eye
 from rcm_control.config import param
 from rcm_control.exceptions import InputError, RcmError
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import KinematicsParams, now_s, report_dropped, run
 from rcm_control.nodes.params import declare_config, shipped_defaults
 from rcm_control.supervisor import InputClock
-from rcm_control.tracking.tracker import LumpedErrorTracker, TrackerConfig
+from rcm_control.tracking.config import TRACKER_NODE, TrackerConfig
+from rcm_control.tracking.tracker import LumpedErrorTracker
 
 NODE_NAME = "rcm_tracker"
 #: Unpaired images kept while waiting for the other eye.
@@ -74,12 +75,17 @@ class TrackerNode(Node):
         p = self.p = declare_config(self, TrackerNodeParams, defaults)
         self.cam = StereoCamera.from_config(p.camera_config)
         _, T_c_bminus = load_hand_eye(p.camera_config)
+        # the tracker's groups as parameters <group>.<key>, defaults from tracker_config
+        tracker_cfg = declare_config(
+            self, TrackerConfig, shipped_defaults(p.tracker_config, TRACKER_NODE)
+        )
         self.tracker = LumpedErrorTracker(
             self.kin,
             self.cam,
-            TrackerConfig.from_yaml(p.tracker_config),
+            tracker_cfg,
             T_c_bminus,
             np.random.default_rng(p.seed),
+            MarkerGeometry.from_config(p.camera_config),
         )
         self.jaw_read = 0.0
         self.js_clock = InputClock("measured_js", p.joint_state_timeout_s)

@@ -23,7 +23,6 @@ nothing is identified, towards ``noise_floor`` as ``e`` becomes known).
 from __future__ import annotations
 
 import collections
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -32,8 +31,9 @@ from rcm_control.controllers.chain import BatchChain
 from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import exp6, inverse, pose_error_batch
+from rcm_control.tracking.config import DriftConfig
 
-__all__ = ["DriftModel", "DriftSettings"]
+__all__ = ["DriftModel"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -46,51 +46,22 @@ _COV_RIDGE = 1e-12
 _TINY = 1e-12
 
 
-@dataclass(frozen=True)
-class DriftSettings:
-    """Settings of :class:`DriftModel` (the ``drift_*`` values of ``config/tracker.yaml``).
-
-    Attributes:
-        prior_sigma: (n_out,) prior std of each joint error [rad or m]; 0 = not estimated.
-        sample_period: [s] shortest time between two samples of the window.
-        window: [s] samples older than this are dropped.
-        refit_period: [s] time between two fits.
-        iterations: Gauss-Newton steps per fit.
-        min_samples: fewer samples = no prediction.
-        sigma_translation: [m] std of a sample's link-n_b position.
-        sigma_rotation: [rad] std of a sample's link-n_b orientation.
-        huber: [-] Huber threshold of the whitened residuals.
-        noise_floor: [-] smallest :meth:`DriftModel.noise_scale`.
-    """
-
-    prior_sigma: tuple[float, ...]
-    sample_period: float
-    window: float
-    refit_period: float
-    iterations: int
-    min_samples: int
-    sigma_translation: float
-    sigma_rotation: float
-    huber: float
-    noise_floor: float
-
-
 class DriftModel:
     """Estimate ``(H, e)`` from past lumped estimates; predict E's increment between readings.
 
     Args:
         kin: kinematics (n_out out-of-view joints).
-        settings: see :class:`DriftSettings`.
+        settings: the ``drift`` group of ``config/tracker.yaml`` (``enabled`` is the caller's).
 
     Raises:
         ConfigError: ``prior_sigma`` of the wrong length or negative.
     """
 
-    def __init__(self, kin: PsmKinematics, settings: DriftSettings) -> None:
+    def __init__(self, kin: PsmKinematics, settings: DriftConfig) -> None:
         sig = np.asarray(settings.prior_sigma, dtype=np.float64)
         if sig.shape != (kin.n_out,) or np.any(sig < 0.0) or not np.all(np.isfinite(sig)):
             raise ConfigError(
-                "rcm_tracker.drift_prior_sigma",
+                "rcm_tracker.drift.prior_sigma",
                 settings.prior_sigma,
                 f"must be {kin.n_out} finite values >= 0",
             )

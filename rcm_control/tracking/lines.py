@@ -2,7 +2,7 @@ r"""Shaft-edge lines: Gaussian blur, Otsu dark-region mask, Canny, Hough -> ``(r
 
 Lines are ``u cos(theta) + v sin(theta) = rho`` in pixels, normalised to ``rho >= 0`` and
 ``theta`` in ``(-pi, pi]`` so that each image line has one representation (the same convention
-as :func:`rcm_control.tracking.tracker.shaft_lines`). Following the UCSD tracker, edges are kept
+as :func:`rcm_control.tracking.projection.shaft_lines`). Following the UCSD tracker, edges are kept
 only near the dark (shaft) region found by Otsu's threshold.
 """
 
@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.config import DetectionConfig
 from rcm_control.tracking.markers import check_image
 
 FloatArray = npt.NDArray[np.float64]
@@ -33,7 +33,7 @@ def normalise_lines(lines: FloatArray) -> FloatArray:
 
 def detect_shaft_lines(
     img: Any,
-    cfg: TrackerConfig,
+    cfg: DetectionConfig,
     theta_window: tuple[float, float] | None = None,
     window: tuple[int, int, int, int] | None = None,
 ) -> FloatArray:

@@ -13,7 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rcm_control.exceptions import ImageError, ShapeError
-from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.config import DetectionConfig
 
 FloatArray = npt.NDArray[np.float64]
 Image = npt.NDArray[np.uint8]
@@ -42,7 +42,7 @@ def check_image(img: Any, name: str, shape: tuple[int, int] | None = None) -> Im
     return img
 
 
-def marker_mask(img: Image, cfg: TrackerConfig) -> Image:
+def marker_mask(img: Image, cfg: DetectionConfig) -> Image:
     """Binary mask (H, W) of the paint colour after a morphological opening."""
     hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
     mask = cv2.inRange(hsv, np.array(cfg.marker_hsv_lower), np.array(cfg.marker_hsv_upper))
@@ -52,7 +52,7 @@ def marker_mask(img: Image, cfg: TrackerConfig) -> Image:
     return mask
 
 
-def detect_marker_blobs(img: Any, cfg: TrackerConfig) -> tuple[FloatArray, FloatArray]:
+def detect_marker_blobs(img: Any, cfg: DetectionConfig) -> tuple[FloatArray, FloatArray]:
     """Centroids (K, 2) [px] and areas (K,) [px^2] of the painted-marker blobs in a BGR image.
 
     Contours of the thresholded mask whose area lies in [marker_min_area, marker_max_area]; the
@@ -93,7 +93,7 @@ def detect_marker_blobs(img: Any, cfg: TrackerConfig) -> tuple[FloatArray, Float
 
 
 def detect_markers(
-    img: Any, cfg: TrackerConfig, window: tuple[int, int, int, int] | None = None
+    img: Any, cfg: DetectionConfig, window: tuple[int, int, int, int] | None = None
 ) -> FloatArray:
     """Centroids (K, 2) [px] of the painted markers (see :func:`detect_marker_blobs`).
 

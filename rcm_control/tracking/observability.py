@@ -36,9 +36,10 @@ import numpy.typing as npt
 
 from rcm_control.exceptions import ConfigError
 from rcm_control.linalg import log3_batch
+from rcm_control.tracking.projection import perturb, shaft_lines
 from rcm_control.tracking.render import StereoRenderer
 from rcm_control.tracking.silhouette import covered_outline, jaw_outline
-from rcm_control.tracking.tracker import LumpedErrorTracker, shaft_lines
+from rcm_control.tracking.tracker import LumpedErrorTracker
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -81,7 +82,7 @@ class CorrectionInformation:
     ) -> None:
         self.tracker, self.renderer, self.noise = tracker, renderer, noise
         n_c = tracker.n_corr
-        self.prior = np.eye(n_c) / tracker.cfg.correction_prior_sigma**2
+        self.prior = np.eye(n_c) / tracker.cfg.fit.correction_prior_sigma**2
         self.known_E = np.zeros((n_c, n_c))
         self.free_E = np.zeros((n_c, n_c))
         self.frames = 0
@@ -111,8 +112,10 @@ class CorrectionInformation:
                 (wrapped to (-pi, pi]).
         """
         trk = self.tracker
-        view = trk.markers_in_camera(E, c, q_read, jaw_read)
-        out, _ = jaw_outline(trk.model, view.T_c_nb, view.frames, trk.cfg.silhouette_fractions)
+        view = trk.projection.view(E, c, q_read, jaw_read)
+        out, _ = jaw_outline(
+            trk.model, view.T_c_nb, view.frames, trk.cfg.likelihood.silhouette_fractions
+        )
         N = len(E)
         cols = []
         for eye, offset in enumerate((0.0, trk.cam.baseline)):
@@ -148,8 +151,10 @@ class CorrectionInformation:
             uncovered, and the normal of their projected jaw axis.
         """
         trk = self.tracker
-        view = trk.markers_in_camera(E[None], c[None], q_read, jaw_read)
-        out, axes = jaw_outline(trk.model, view.T_c_nb, view.frames, trk.cfg.silhouette_fractions)
+        view = trk.projection.view(E[None], c[None], q_read, jaw_read)
+        out, axes = jaw_outline(
+            trk.model, view.T_c_nb, view.frames, trk.cfg.likelihood.silhouette_fractions
+        )
         parts = trk.model.cylinders(view.T_c_nb, view.frames)
         result = []
         for offset in (0.0, trk.cam.baseline):
@@ -160,7 +165,7 @@ class CorrectionInformation:
             direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), _MIN_PX)
             normal = np.stack((-direction[:, 1], direction[:, 0]), axis=1)  # (2, 2)
             normals = np.broadcast_to(normal[:, None], (*covered.shape, 2))
-            ok = ~covered & trk.cam.in_image(uv[0], trk.cfg.image_margin)
+            ok = ~covered & trk.cam.in_image(uv[0], trk.cfg.likelihood.image_margin)
             result.append((np.flatnonzero(ok.reshape(-1)), normals.reshape(-1, 2)[ok.reshape(-1)]))
         return result
 
@@ -173,7 +178,7 @@ class CorrectionInformation:
         for eye, offset in enumerate((0.0, trk.cam.baseline)):
             vm = self.renderer.visible_markers(q_true, jaw_true, T_c_b_true, eye)
             uv = trk.cam.project_eye(vm[:, :3], offset)
-            eyes.append((vm[:, 3] > 0.5) & trk.cam.in_image(uv, trk.cfg.image_margin))
+            eyes.append((vm[:, 3] > 0.5) & trk.cam.in_image(uv, trk.cfg.likelihood.image_margin))
         return np.array(eyes)
 
     # ------------------------------------------------------------------ information
@@ -198,7 +203,7 @@ class CorrectionInformation:
         theta_ref = self.line_angles(E, q_read)
         n = _N_POSE + trk.n_corr
         steps = _FD_STEP * np.vstack((np.eye(n), -np.eye(n)))
-        Es = trk._perturb(
+        Es = perturb(
             np.broadcast_to(E, (2 * n, 4, 4)), trk.kin.nb_pose(q_read), steps[:, :_N_POSE]
         )
         f = self.features(

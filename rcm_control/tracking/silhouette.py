@@ -23,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rcm_control.camera import StereoCamera
-from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.config import DetectionConfig
 from rcm_control.tracking.model import JAW_RADIUS, ToolModel
 
 FloatArray = npt.NDArray[np.float64]
@@ -108,12 +108,12 @@ def bilinear(grid: FloatArray, u: FloatArray, v: FloatArray, fill: float) -> Flo
     return out
 
 
-def metal_mask(img: Image, cfg: TrackerConfig) -> Image:
+def metal_mask(img: Image, cfg: DetectionConfig) -> Image:
     """Binary mask (H, W) of the metal parts and the paint (:func:`metalness` >= 1/2), opened."""
     return _opened_mask(metalness(img, cfg), cfg)
 
 
-def _opened_mask(metal: npt.NDArray[np.float32], cfg: TrackerConfig) -> Image:
+def _opened_mask(metal: npt.NDArray[np.float32], cfg: DetectionConfig) -> Image:
     mask = np.where(metal >= 0.5, np.uint8(255), np.uint8(0))
     k = cfg.silhouette_open_kernel
     if k > 1:
@@ -121,16 +121,15 @@ def _opened_mask(metal: npt.NDArray[np.float32], cfg: TrackerConfig) -> Image:
     return mask
 
 
-def metalness(img: Image, cfg: TrackerConfig) -> npt.NDArray[np.float32]:
+def metalness(img: Image, cfg: DetectionConfig) -> npt.NDArray[np.float32]:
     """Continuous metal field (H, W) in [0, 1] of a BGR image.
 
     ``min(ramp(chroma), ramp(value))`` with chroma = max - min and value = max of B, G, R, each
     ramp linear between the ``metal_chroma_ramp`` / ``metal_value_ramp`` ends; the paint counts
     as metal (1). Its 1/2 level (the mask of :func:`metal_mask`, the crossing of
     :meth:`EdgeMap.boundary_offset`) lies half-way between steel and tissue, where a symmetric
-    blur leaves an edge. A saturation threshold (chroma / value, the previous mask) magnifies,
-    on the dark rim of a shaded jaw, the tissue chroma that JPEG's 4:2:0 subsampling spreads into
-    the jaw, and the mask shrinks (docs/tracker, "Jaw silhouettes on JPEG images").
+    blur leaves an edge. The chroma, unlike the saturation (chroma / value), is not magnified on
+    the dark rim of a shaded jaw, where JPEG's 4:2:0 subsampling spreads tissue chroma into it.
     """
     b, g, r = cv2.split(img)  # OpenCV's per-pixel max / min: numpy's over a length-3 axis is slow
     hi = cv2.max(cv2.max(b, g), r)
@@ -145,7 +144,7 @@ def metalness(img: Image, cfg: TrackerConfig) -> npt.NDArray[np.float32]:
     return m
 
 
-def edge_map(img: Image, window: tuple[int, int, int, int], cfg: TrackerConfig) -> EdgeMap:
+def edge_map(img: Image, window: tuple[int, int, int, int], cfg: DetectionConfig) -> EdgeMap:
     """:class:`EdgeMap` of a validated BGR image in ``window = (x0, y0, x1, y1)`` (clipped to it).
 
     The boundary is the morphological gradient (3 x 3) of :func:`metal_mask`: the pixels on

@@ -1,11 +1,11 @@
 """Config search, typed config dataclasses (missing, unknown, mistyped, out-of-range values)."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
 
-from rcm_control.config import from_mapping, load_yaml, param
+from rcm_control.config import from_mapping, group, load_yaml, param
 from rcm_control.exceptions import ConfigError
 from rcm_control.linalg import exp3, matrix_to_quat, quat_to_matrix
 
@@ -46,6 +46,44 @@ def test_from_mapping_rejects_bad_values(change, key, match):
     with pytest.raises(ConfigError, match=match) as err:
         from_mapping(Example, {**GOOD, **change}, "ex")
     assert err.value.key == key
+
+
+@dataclass(frozen=True)
+class Nested:
+    name: str = param("name")
+    inner: Example = field(metadata=group(Example, "a group"))
+
+
+def test_nested_groups_build_and_name_their_keys():
+    cfg = from_mapping(Nested, {"name": "n", "inner": GOOD}, "node")
+    assert cfg.inner.rate_hz == 200.0 and cfg.inner.gains == (1.0, 2.5)
+    with pytest.raises(ConfigError, match=r">= 1\.0") as err:
+        from_mapping(Nested, {"name": "n", "inner": {**GOOD, "rate_hz": 0.5}}, "node")
+    assert err.value.key == "node.inner.rate_hz"
+    with pytest.raises(ConfigError, match="unknown key") as err:
+        from_mapping(Nested, {"name": "n", "inner": {**GOOD, "typo": 1}}, "node")
+    assert err.value.key == "node.inner.typo"
+    with pytest.raises(ConfigError, match="mapping") as err:
+        from_mapping(Nested, {"name": "n", "inner": 3}, "node")
+    assert err.value.key == "node.inner"
+    with pytest.raises(ConfigError, match="missing") as err:
+        from_mapping(Nested, {"name": "n"}, "node")
+    assert err.value.key == "node.inner"
+
+
+def test_shipped_tracker_config_is_grouped():
+    """config/tracker.yaml: every group on one screen, errors name rcm_tracker.<group>.<key>."""
+    from rcm_control.tracking.config import TRACKER_NODE, TrackerConfig
+
+    data = load_yaml("tracker", node=TRACKER_NODE)
+    cfg = TrackerConfig.from_yaml()
+    for name, section in data.items():
+        assert isinstance(section, dict) and len(section) <= 30, name
+        assert set(section) == set(vars(getattr(cfg, name))), name
+    data["detection"]["marker_min_area"] = -1.0
+    with pytest.raises(ConfigError) as err:
+        from_mapping(TrackerConfig, data, TRACKER_NODE)
+    assert err.value.key == "rcm_tracker.detection.marker_min_area"
 
 
 def test_load_yaml_node_section(tmp_path):

@@ -20,7 +20,7 @@ def kin():
 
 @pytest.fixture(scope="module")
 def settings():
-    return TrackerConfig.from_yaml().drift_settings()
+    return TrackerConfig.from_yaml().drift
 
 
 def errors(kin):
@@ -133,5 +133,5 @@ def test_clear_forgets_the_estimate(kin, settings):
 
 @pytest.mark.parametrize("bad", [(0.1, 0.1, 0.1), (0.0, -0.1, 0.1, 0.1), (0.0, np.nan, 0.1, 0.1)])
 def test_bad_prior_is_a_config_error_naming_it(kin, settings, bad):
-    with pytest.raises(ConfigError, match="drift_prior_sigma"):
+    with pytest.raises(ConfigError, match=r"drift\.prior_sigma"):
         DriftModel(kin, dataclasses.replace(settings, prior_sigma=bad))

@@ -6,16 +6,17 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
+from rcm_control.bench.tracker import BenchConfig, true_joints
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.exceptions import ImageError, InputError, ShapeError
 from rcm_control.kinematics import PsmKinematics
-from rcm_control.tracking.bench import BenchConfig, true_joints
 from rcm_control.tracking.config import TrackerConfig
 from rcm_control.tracking.lines import detect_shaft_lines, normalise_lines
 from rcm_control.tracking.markers import check_image, detect_marker_blobs
 from rcm_control.tracking.model import ToolModel
+from rcm_control.tracking.projection import shaft_lines
 from rcm_control.tracking.render import StereoRenderer
-from rcm_control.tracking.tracker import LumpedErrorTracker, shaft_lines
+from rcm_control.tracking.tracker import LumpedErrorTracker
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +41,7 @@ def test_detector_finds_unoccluded_markers_within_half_a_pixel(setup):
         P = vm[vm[:, 3] > 0, :3]
         normals = _normals_in_camera(kin, T_c_b, q, jaw)[vm[:, 3] > 0]
         for img, uv in zip((left, right), cam.project(P), strict=True):
-            det, area = detect_marker_blobs(img, cfg)
+            det, area = detect_marker_blobs(img, cfg.detection)
             drawn += len(uv)
             C = np.linalg.norm(uv[:, None] - det[None], axis=2)
             rows, cols = linear_sum_assignment(C)
@@ -76,7 +77,7 @@ def test_shaft_lines_match_the_projected_contours(setup):
         for img, offset in ((left, 0.0), (right, cam.baseline)):
             pred, valid = shaft_lines(T_c_nb, kin.shaft.radius, cam, offset)
             assert valid[0]
-            det = detect_shaft_lines(img, cfg)
+            det = detect_shaft_lines(img, cfg.detection)
             for rho, theta in pred[0]:  # each contour has a detected line close to it
                 d_rho = np.abs(det[:, 0] - rho)
                 d_theta = np.abs(np.angle(np.exp(1j * (det[:, 1] - theta))))
@@ -93,11 +94,11 @@ def test_line_normalisation_is_unique():
 def test_bad_images_raise_typed_errors(setup):
     cfg = setup[4]
     with pytest.raises(ImageError):
-        detect_marker_blobs(np.zeros((0, 0, 3), np.uint8), cfg)
+        detect_marker_blobs(np.zeros((0, 0, 3), np.uint8), cfg.detection)
     with pytest.raises(ImageError):
-        detect_marker_blobs(np.zeros((10, 10, 3), np.float32), cfg)
+        detect_marker_blobs(np.zeros((10, 10, 3), np.float32), cfg.detection)
     with pytest.raises(ImageError):
-        detect_shaft_lines(np.zeros((10, 10), np.uint8), cfg)
+        detect_shaft_lines(np.zeros((10, 10), np.uint8), cfg.detection)
     with pytest.raises(ImageError):
         check_image([[1, 2, 3]], "img")
     with pytest.raises(ShapeError):
@@ -114,55 +115,54 @@ def test_empty_scene_has_no_markers(setup):
         np.random.default_rng(0),
         tool_visible=False,
     )
-    assert len(detect_marker_blobs(left, cfg)[0]) == 0
-    tight = dataclasses.replace(cfg, line_max_count=0)
+    assert len(detect_marker_blobs(left, cfg.detection)[0]) == 0
+    tight = dataclasses.replace(cfg.detection, line_max_count=0)
     assert detect_shaft_lines(left, tight).shape == (0, 2)
 
 
-def _true_view(setup, q, jaw, **overrides):
-    """A tracker with ``overrides`` and its view of the true state (exact hand-eye, no
-    corrections) at true joints ``q``, ``jaw``."""
+def _true_view(setup, q, jaw):
+    """A tracker and its view of the true state (exact hand-eye, no corrections) at true
+    joints ``q``, ``jaw``."""
     kin, cam, T_c_b, _ren, cfg, _bench = setup
-    trk = LumpedErrorTracker(
-        kin, cam, dataclasses.replace(cfg, **overrides), T_c_b, np.random.default_rng(0)
-    )
-    return trk, trk.markers_in_camera(np.eye(4)[None], np.zeros((1, kin.n_in + 1)), q, jaw)
+    trk = LumpedErrorTracker(kin, cam, cfg, T_c_b, np.random.default_rng(0))
+    return trk, trk.projection.view(np.eye(4)[None], np.zeros((1, kin.n_in + 1)), q, jaw)
 
 
 def test_touching_discs_are_expected_as_the_one_blob_detected(setup):
     """At the bench's start (t = 0.2 s) the roll_2 and pitch_1 front discs touch in both eyes:
-    the detector finds one blob, 3.9-4.3 px from either marker. Expected as merged, every
-    detection lies within 0.5 px of an expected marker; expected apart, one lies 3 px off."""
+    the detector finds one blob, more than 3 px from either disc's centre. The tracker expects
+    the two as one marker, and every detection lies within 0.5 px of an expected marker."""
     _kin, cam, T_c_b, ren, cfg, bench = setup
     q, jaw = true_joints(bench, 0.2)
     left, right = ren.render(q, jaw, T_c_b, np.random.default_rng(0))
-    for merge in (True, False):
-        trk, view = _true_view(setup, q, jaw, merge_touching_markers=merge)
-        for img, offset in ((left, 0.0), (right, cam.baseline)):
-            det, _ = detect_marker_blobs(img, cfg)
-            uv, vis = trk.expected(view, offset)
-            uv = uv[0][vis[0]]
-            nearest = np.linalg.norm(det[:, None] - uv[None], axis=2).min(axis=1)
-            if merge:
-                assert nearest.max() < 0.5, nearest
-            else:
-                assert nearest.max() > 3.0, nearest
+    trk, view = _true_view(setup, q, jaw)
+    for img, offset in ((left, 0.0), (right, cam.baseline)):
+        det, _ = detect_marker_blobs(img, cfg.detection)
+        uv, vis = trk.projection.expected(view, offset)
+        uv = uv[0][vis[0]]
+        nearest = np.linalg.norm(det[:, None] - uv[None], axis=2).min(axis=1)
+        assert nearest.max() < 0.5, nearest
+        centres = cam.project_eye(view.points[0], offset)
+        apart = np.linalg.norm(det[:, None] - centres[None], axis=2).min(axis=1)
+        assert apart.max() > 3.0, apart  # the premise: a blob between two disc centres
 
 
 def test_partly_covered_discs_are_not_expected(setup):
     """At 0.93 s of the bench the yaw_2 jaw marker's centre is still in view of the right eye,
-    but its rim is covered: the blob is a sliver (6 of 24 px^2) 1.5 px off its centre. With
-    ``hide_partly_covered_markers`` it is not expected; without, it is, and its nearest
-    detection lies more than 1 px from it."""
+    but its rim is covered: the blob is a sliver (6 of 24 px^2) more than 1 px off its centre.
+    The tracker does not expect it."""
     kin, cam, T_c_b, ren, cfg, bench = setup
     t = 28.0 / 30.0
     q, jaw = true_joints(bench, t)
     _, right = ren.render(q, jaw, T_c_b, np.random.default_rng(0))
-    det, _ = detect_marker_blobs(right, cfg)
+    det, _ = detect_marker_blobs(right, cfg.detection)
     yaw_2 = [m.name for m in kin.markers].index("yaw_2")
-    for hide in (True, False):
-        trk, view = _true_view(setup, q, jaw, hide_partly_covered_markers=hide)
-        uv, vis = trk.expected(view, cam.baseline)
-        assert vis[0, yaw_2] != hide
-        if not hide:
-            assert np.linalg.norm(det - uv[0, yaw_2], axis=1).min() > 1.0
+    trk, view = _true_view(setup, q, jaw)
+    _, vis = trk.projection.expected(view, cam.baseline)
+    assert not vis[0, yaw_2]
+    # the premise: its centre is not hidden, and the sliver lies off it
+    eye = trk.projection.eyes[1:]
+    centre_hidden = trk.model.hidden(view.points, view.T_c_nb, view.frames, eye)
+    assert not centre_hidden[0, 0, yaw_2]
+    centre = cam.project_eye(view.points[0, yaw_2], cam.baseline)
+    assert np.linalg.norm(det - centre, axis=1).min() > 1.0

@@ -6,23 +6,24 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from rcm_control.camera import StereoCamera, load_hand_eye
-from rcm_control.exceptions import ConfigError
-from rcm_control.kinematics import PsmKinematics
-from rcm_control.linalg import inverse
-from rcm_control.lumped_error import lumped_transform
-from rcm_control.tracking.bench import (
+from rcm_control.bench.tracker import (
     BenchConfig,
     reading_errors,
     startup_information,
     true_joints,
 )
+from rcm_control.camera import StereoCamera, load_hand_eye
+from rcm_control.exceptions import ConfigError
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.linalg import inverse
+from rcm_control.lumped_error import lumped_transform
 from rcm_control.tracking.config import TrackerConfig
 from rcm_control.tracking.observability import (
     CorrectionInformation,
     FeatureNoise,
     FilteredReference,
 )
+from rcm_control.tracking.projection import perturb
 from rcm_control.tracking.render import StereoRenderer
 from rcm_control.tracking.tracker import LumpedErrorTracker
 
@@ -73,7 +74,7 @@ def test_fisher_information_predicts_the_scatter_of_a_least_squares_fit(world):
     A = kin.nb_pose(q_read)
 
     def feats(x):
-        Ex = trk._perturb(E[None], A, x[None, :6])
+        Ex = perturb(E[None], A, x[None, :6])
         return info.features(Ex, (c + x[6:])[None], q_read, jaw_read, drawn, outline, theta_ref)[0]
 
     f0 = feats(np.zeros(9))
@@ -139,7 +140,7 @@ def test_filtered_reference_with_a_pinned_lumped_transform_is_the_known_transfor
     _kin, _cam, T_c_b, _T, _bench, trk, ren, _e = world
     info = CorrectionInformation(trk, ren, FeatureNoise(1.0, 0.8, 0.005, 1.0))
     c = frame(world, 0.0)[1]
-    sigma_c = trk.cfg.correction_prior_sigma
+    sigma_c = trk.cfg.fit.correction_prior_sigma
     ref = FilteredReference(info, np.array([1e-9] * 6 + [sigma_c] * 3), c)
     # the same frames with a lumped transform to be found (10 mm, 3 deg) leave more error
     loose = FilteredReference(info, np.array([0.01] * 3 + [0.05] * 3 + [sigma_c] * 3), c)

@@ -39,7 +39,7 @@ def test_frames_are_bgr_and_deterministic_per_seed(setup):
 
 def test_tool_hidden_frames_have_no_paint(setup):
     _kin, _cam, T_c_b, ren = setup
-    cfg = TrackerConfig.from_yaml()
+    cfg = TrackerConfig.from_yaml().detection
     left, right = ren.render(Q, 0.4, T_c_b, np.random.default_rng(0))
     assert marker_mask(left, cfg).sum() > 0 and marker_mask(right, cfg).sum() > 0
     left, right = ren.render(Q, 0.4, T_c_b, np.random.default_rng(0), tool_visible=False)

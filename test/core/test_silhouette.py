@@ -6,12 +6,14 @@ import cv2
 import numpy as np
 import pytest
 
+from rcm_control.bench.tracker import BenchConfig, true_joints
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import inverse
 from rcm_control.lumped_error import lumped_transform
-from rcm_control.tracking.bench import BenchConfig, true_joints
+from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.features import SearchWindows
 from rcm_control.tracking.lines import detect_shaft_lines
 from rcm_control.tracking.markers import detect_markers
 from rcm_control.tracking.model import ToolModel
@@ -27,7 +29,7 @@ from rcm_control.tracking.silhouette import (
     outline_window,
     silhouette_distance,
 )
-from rcm_control.tracking.tracker import LumpedErrorTracker, TrackerConfig
+from rcm_control.tracking.tracker import LumpedErrorTracker
 
 #: Frames of the bench sequence [s] with the jaws seen from different sides.
 TIMES = (3.0, 6.0, 12.0, 15.0)
@@ -51,11 +53,13 @@ def outline_distance(world, image, q, jaw, c, eye=0):
     S = len(c)
     T_c_nb = np.repeat((T_c_b @ kin.nb_pose(q))[None], S, axis=0)
     frames = model.in_view_frames(q[None, kin.n_out :] + c[:, :2], jaw + c[:, 2])
-    P, _ = jaw_outline(model, T_c_nb, frames, cfg.silhouette_fractions)
+    P, _ = jaw_outline(model, T_c_nb, frames, cfg.likelihood.silhouette_fractions)
     uv = cam.project_eye(P, offset)
     covered = covered_outline(model.cylinders(T_c_nb, frames), cam, uv, offset)
-    edges = edge_map(image, (0, 0, cam.width, cam.height), cfg)
-    return silhouette_distance(edges.lookup(uv), covered, cfg.silhouette_covered_distance)
+    edges = edge_map(image, (0, 0, cam.width, cam.height), cfg.detection)
+    return silhouette_distance(
+        edges.lookup(uv), covered, cfg.likelihood.silhouette_covered_distance
+    )
 
 
 def test_true_jaw_outline_lies_on_the_rendered_silhouette(world):
@@ -69,11 +73,11 @@ def test_true_jaw_outline_lies_on_the_rendered_silhouette(world):
         left, right = ren.render(q, jaw, T_c_b, np.random.default_rng(3))
         T_c_nb = (T_c_b @ kin.nb_pose(q))[None]
         frames = model.in_view_frames(q[None, kin.n_out :], np.array([jaw]))
-        P, _ = jaw_outline(model, T_c_nb, frames, cfg.silhouette_fractions)
+        P, _ = jaw_outline(model, T_c_nb, frames, cfg.likelihood.silhouette_fractions)
         for img, offset in ((left, 0.0), (right, cam.baseline)):
             uv = cam.project_eye(P, offset)
             covered = covered_outline(model.cylinders(T_c_nb, frames), cam, uv, offset)
-            d = edge_map(img, (0, 0, cam.width, cam.height), cfg).lookup(uv)
+            d = edge_map(img, (0, 0, cam.width, cam.height), cfg.detection).lookup(uv)
             assert (~covered).sum() >= 4
             d_true.extend(d[~covered].tolist())
     assert np.median(d_true) <= 0.5
@@ -119,16 +123,16 @@ def test_edge_map_lookup_and_window(world):
     cfg = TrackerConfig.from_yaml()
     q, jaw = true_joints(bench, 6.0)
     left, _ = ren.render(q, jaw, T_c_b, np.random.default_rng(5))
-    full = edge_map(left, (0, 0, cam.width, cam.height), cfg)
-    win = edge_map(left, (-50, -50, 200, 200), cfg)  # clipped to the image
+    full = edge_map(left, (0, 0, cam.width, cam.height), cfg.detection)
+    win = edge_map(left, (-50, -50, 200, 200), cfg.detection)  # clipped to the image
     assert (win.x0, win.y0, win.distance.shape) == (0, 0, (200, 200))
     uv = np.array([[100.0, 100.0], [300.0, 300.0], [np.nan, 1.0], [-3.0, 7.0]])
     d = win.lookup(uv)
-    assert d[1] == d[2] == d[3] == cfg.silhouette_max_distance
-    assert (full.distance <= cfg.silhouette_max_distance).all()
+    assert d[1] == d[2] == d[3] == cfg.detection.silhouette_max_distance
+    assert (full.distance <= cfg.detection.silhouette_max_distance).all()
     assert (full.distance == 0.0).any()  # the tool's boundary is in the image
-    tiny = edge_map(left, (10, 10, 11, 11), cfg)
-    assert tiny.lookup(uv).tolist() == [cfg.silhouette_max_distance] * 4
+    tiny = edge_map(left, (10, 10, 11, 11), cfg.detection)
+    assert tiny.lookup(uv).tolist() == [cfg.detection.silhouette_max_distance] * 4
     blank = EdgeMap(np.zeros((4, 4), np.float32), 2, 3, 6.0)
     assert blank.lookup(np.array([[2.0, 3.0], [5.4, 6.4], [6.0, 3.0]])).tolist() == [0, 0, 6]
     assert outline_window(np.array([[np.nan, np.nan]]), 5.0, cam) is None
@@ -177,15 +181,17 @@ def test_windowed_detection_matches_the_whole_image(world):
         left, right = ren.render(q, jaw, T_c_b, rng)
         out = trk.step(left, right, q - e, jaw, k / 30)
     assert not out.lost
-    markers, jaws, lines = trk._search_windows()
+    windows = trk.search_windows()
+    markers, jaws, lines = windows.markers, windows.jaws, windows.lines
     assert all(w is not None for w in markers + jaws + lines)
+    cfg = cfg.detection
     for img, mw, lw, eye in ((left, markers[0], lines[0], 0), (right, markers[1], lines[1], 1)):
         np.testing.assert_allclose(
             np.sort(detect_markers(img, cfg, mw), axis=0),
             np.sort(detect_markers(img, cfg), axis=0),
             atol=0.01,
         )
-        theta = trk._theta_windows()[eye]
+        theta = windows.theta[eye]
         full = detect_shaft_lines(img, cfg, theta)
         windowed = detect_shaft_lines(img, cfg, theta, lw)
         full, windowed = full[np.argsort(full[:, 0])], windowed[np.argsort(windowed[:, 0])]
@@ -203,9 +209,11 @@ def test_windowed_detection_matches_the_whole_image(world):
         assert (lw[2] - lw[0]) * (lw[3] - lw[1]) < 0.6 * cam.width * cam.height
     obs = trk.observe(left, right)
     assert obs.edges_left is not None and obs.edges_right is not None
-    # lost: whole images, no silhouette
-    trk._last = dataclasses.replace(trk._last, lost=True)
-    assert trk._search_windows() == ([None, None], [None, None], [None, None])
+    # lost (the tool gone): whole images, no silhouette
+    q, jaw = true_joints(bench, 5 / 30)
+    out = trk.step(*ren.render(q, jaw, T_c_b, rng, tool_visible=False), q - e, jaw, 5 / 30)
+    assert out.lost
+    assert trk.search_windows() == SearchWindows()
     obs = trk.observe(left, right)
     assert obs.edges_left is None and obs.edges_right is None
 
@@ -225,20 +233,19 @@ def test_silhouette_likelihood_prefers_the_true_jaw(world):
         c = np.concatenate((e[kin.n_out :], [bench.jaw_error]))
         cs = c + np.array([[0.0, 0.0, 0.0], [0.0, d, -2 * d], [0.0, -d, 2 * d]])
         Es = np.repeat(E[None], 3, axis=0)
+        trk = LumpedErrorTracker(
+            kin, cam, TrackerConfig.from_yaml(), T_c_bminus, np.random.default_rng(0)
+        )
+        left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(7))
+        plain = trk.observe(left, right)  # no estimate yet: markers and lines only
+        full = (0, 0, cam.width, cam.height)
+        det = trk.cfg.detection
+        with_edges = dataclasses.replace(
+            plain, edges_left=edge_map(left, full, det), edges_right=edge_map(right, full, det)
+        )
         gain = {}
-        for sil in (True, False):
-            trk = LumpedErrorTracker(
-                kin,
-                cam,
-                dataclasses.replace(TrackerConfig.from_yaml(), use_silhouette=sil),
-                T_c_bminus,
-                np.random.default_rng(0),
-            )
-            left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(7))
-            trk.step(left, right, q_read, jaw_read, t)  # an estimate to place the windows
-            trk._last = dataclasses.replace(trk._last, lost=False)
-            obs = trk.observe(left, right)
-            log_l, _, _ = trk.log_likelihood(Es, cs, obs, q_read, jaw_read)
+        for sil, obs in ((True, with_edges), (False, plain)):
+            log_l, _, _ = trk.likelihood(Es, cs, obs, q_read, jaw_read)
             gain[sil] = log_l[0] - log_l[1:]
         assert (gain[True] - gain[False] > 0.1).all(), (t, gain)
 
@@ -248,17 +255,6 @@ def jpeg_420(img, quality=90):
     ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, quality])
     assert ok
     return cv2.imdecode(buf, cv2.IMREAD_COLOR)
-
-
-def saturation_mask(img, cfg):
-    """The metal mask before :func:`metalness` (session 7): HSV saturation <= 60 and value >= 48,
-    or paint, opened; as a 0/1 field."""
-    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
-    mask = cv2.inRange(hsv, np.array([0, 0, 48]), np.array([180, 60, 255]))
-    paint = cv2.inRange(hsv, np.array(cfg.marker_hsv_lower), np.array(cfg.marker_hsv_upper))
-    k = np.ones((cfg.silhouette_open_kernel,) * 2, np.uint8)
-    mask = cv2.morphologyEx(cv2.bitwise_or(mask, paint), cv2.MORPH_OPEN, k)
-    return (mask > 0).astype(np.float32)
 
 
 def true_outline_offsets(world, field):
@@ -274,7 +270,7 @@ def true_outline_offsets(world, field):
         images = ren.render(q, jaw, T_c_b, np.random.default_rng(5))
         T_c_nb = (T_c_b @ kin.nb_pose(q))[None]
         frames = model.in_view_frames(q[None, kin.n_out :], np.array([jaw]))
-        P, _ = jaw_outline(model, T_c_nb, frames, cfg.silhouette_fractions)
+        P, _ = jaw_outline(model, T_c_nb, frames, cfg.likelihood.silhouette_fractions)
         half = P.shape[2] // 2
         axis = 0.5 * (P[:, :, :half] + P[:, :, half:])
         axis = np.concatenate((axis, axis), axis=2)
@@ -284,42 +280,39 @@ def true_outline_offsets(world, field):
             normal = uv[0] - cam.project_eye(axis, offset)[0]
             normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
             for name, im in (("raw", img), ("jpeg", jpeg_420(img))):
-                em = EdgeMap(np.zeros(im.shape[:2], np.float32), 0, 0, 6.0, field(im, cfg))
+                em = EdgeMap(
+                    np.zeros(im.shape[:2], np.float32), 0, 0, 6.0, field(im, cfg.detection)
+                )
                 found[name].extend(em.boundary_offset(uv[0][keep], normal[keep], 0.25))
     return {k: np.asarray(v) for k, v in found.items()}
 
 
 def test_metalness_boundary_survives_jpeg_chroma_subsampling(world):
     """On the true outline, the 1/2 crossing of :func:`metalness` lies within 0.35 px of the
-    model on raw and on JPEG (4:2:0) images (medians, measured -0.07 / -0.27 px), and JPEG moves
-    it by under 0.3 px (0.20). The binary saturation mask's crossing moves > 0.5 px inwards
-    under JPEG (0.70: the dark rim of a shaded jaw divides the bled-in tissue chroma by a small
-    value). The likelihood's mask (metalness >= 1/2, opened: -0.10 / -0.25 px) moves under 0.3 px
-    too."""
+    model on raw and on JPEG (4:2:0) images (medians, measured -0.07 / -0.27 px; the outline
+    sits within half a pixel of the mask's boundary), and JPEG moves it by under 0.3 px (0.20).
+    The likelihood's mask (metalness >= 1/2, opened: -0.10 / -0.25 px) moves under 0.3 px too."""
     m = true_outline_offsets(world, metalness)
-    b = true_outline_offsets(world, saturation_mask)
     opened = true_outline_offsets(
         world, lambda im, cfg: (metal_mask(im, cfg) > 0).astype(np.float32)
     )
     med = {k: float(np.nanmedian(v)) for k, v in m.items()}
-    med_b = {k: float(np.nanmedian(v)) for k, v in b.items()}
     assert np.isfinite(m["raw"]).sum() >= 40, m
     assert abs(med["raw"]) <= 0.35 and abs(med["jpeg"]) <= 0.35, med
     assert abs(med["jpeg"] - med["raw"]) < 0.3, med
-    assert med_b["jpeg"] - med_b["raw"] < -0.5, med_b
     # the likelihood's mask is metalness >= 1/2, opened: its crossing moves as little
     med_o = {k: float(np.nanmedian(v)) for k, v in opened.items()}
     assert abs(med_o["jpeg"] - med_o["raw"]) < 0.3, med_o
 
 
 def test_bad_silhouette_settings_raise_config_errors():
-    base = TrackerConfig.from_yaml()
+    base = TrackerConfig.from_yaml().detection
     with pytest.raises(ConfigError, match="marker_hsv_lower"):
         dataclasses.replace(base, marker_hsv_lower=(0, 100, 48), marker_hsv_upper=(180, 60, 255))
     with pytest.raises(ConfigError, match="marker_hsv_upper"):
         dataclasses.replace(base, marker_hsv_upper=(180, 60))
     with pytest.raises(ConfigError, match="silhouette_fractions"):
-        dataclasses.replace(base, silhouette_fractions=())
+        dataclasses.replace(TrackerConfig.from_yaml().likelihood, silhouette_fractions=())
     with pytest.raises(ConfigError, match="metal_chroma_ramp"):
         dataclasses.replace(base, metal_chroma_ramp=(90.0, 5.0))
     with pytest.raises(ConfigError, match="metal_value_ramp"):
@@ -329,10 +322,10 @@ def test_bad_silhouette_settings_raise_config_errors():
 
 
 def test_tracker_bench_cli_writes_its_figures(tmp_path, capsys):
-    """rcm-tracker-bench on a 1 s sequence with another seed: JSON with the figures, a PNG."""
+    """rcm-bench-tracker on a 1 s sequence with another seed: JSON with the figures, a PNG."""
     import json
 
-    from rcm_control.tracking.bench import main
+    from rcm_control.bench.tracker import main
 
     out, png = tmp_path / "bench.json", tmp_path / "overlay.png"
     args = ["--duration", "1.5", "--particles", "60", "--seed", "3"]
@@ -351,12 +344,12 @@ def test_startup_sweep_times_cold_starts_along_the_trajectory():
     """Cold starts at two trajectory times: per-start times within the run, consistent counts."""
     import json
 
-    from rcm_control.tracking.bench import startup_sweep
+    from rcm_control.bench.tracker import startup_sweep
 
     bench = dataclasses.replace(
         BenchConfig.from_yaml(), startup_starts=(2.0, 10.0), startup_duration=1.5, seed=1
     )
-    tcfg = dataclasses.replace(TrackerConfig.from_yaml(), num_particles=150)
+    tcfg = TrackerConfig.from_yaml().replace(particle_filter__num_particles=150)
     sweep = startup_sweep(bench, tcfg)
     assert sweep["starts_s"] == [2.0, 10.0] and sweep["seeds"] == [1, 2]
     limit = bench.startup_duration - bench.converged_hold
@@ -371,7 +364,7 @@ def test_startup_sweep_times_cold_starts_along_the_trajectory():
     never = dataclasses.replace(
         bench, startup_starts=(2.0,), startup_duration=0.8, converged_position=0.0
     )
-    sweep = startup_sweep(never, dataclasses.replace(tcfg, num_particles=30))
+    sweep = startup_sweep(never, tcfg.replace(particle_filter__num_particles=30))
     assert sweep["median_s"] is None and sweep["not_converged"] == 1
     assert sweep["within_target"] == 0
     json.dumps(sweep, allow_nan=False)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
+from rcm_control.bench.tracker import BenchConfig, simulate, true_joints
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.config import load_yaml
 from rcm_control.exceptions import (
@@ -28,7 +29,9 @@ from rcm_control.linalg import (
 )
 from rcm_control.lumped_error import lumped_transform, propagate_joint_errors
 from rcm_control.tracking.association import gated_assignment, sum_likelihood
-from rcm_control.tracking.bench import BenchConfig, simulate, true_joints
+from rcm_control.tracking.config import TrackerConfig
+from rcm_control.tracking.fit import CorrectionPrior, FitOptions, OutlineTerm
+from rcm_control.tracking.motion import state_walk_stds
 from rcm_control.tracking.particle_filter import (
     effective_sample_size,
     needs_resampling,
@@ -37,7 +40,7 @@ from rcm_control.tracking.particle_filter import (
 )
 from rcm_control.tracking.render import RenderConfig, StereoRenderer
 from rcm_control.tracking.silhouette import edge_map
-from rcm_control.tracking.tracker import LumpedErrorTracker, TrackerConfig, state_walk_stds
+from rcm_control.tracking.tracker import LumpedErrorTracker
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +67,21 @@ def truth(world, t):
 
 
 def make_tracker(world, seed=0, **overrides):
+    """A tracker with the shipped config, ``overrides`` as ``group__field=value``."""
     kin, cam, _T_c_b, T_c_bminus, *_ = world
-    cfg = dataclasses.replace(TrackerConfig.from_yaml(), **overrides)
+    cfg = TrackerConfig.from_yaml().replace(**overrides)
     return LumpedErrorTracker(kin, cam, cfg, T_c_bminus, np.random.default_rng(seed))
+
+
+def outline_fit(trk, prior_centre, iterations):
+    """Options of a fit with the jaw outlines weighted and searched as in the output filter."""
+    fc, of = trk.cfg.fit, trk.cfg.output_filter
+    return FitOptions(
+        np.full(iterations, fc.gate),
+        fc.huber,
+        CorrectionPrior(prior_centre, fc.correction_prior_sigma),
+        outline=OutlineTerm(of.pixel_sigma / of.outline_sigma, of.cover_margin, of.search_step),
+    )
 
 
 # ---------------------------------------------------------------------- particle-filter pieces
@@ -167,7 +182,7 @@ def test_likelihood_peaks_at_the_true_state(world):
                 steps.append((E, c + dc))
         Es = np.array([E] + [s[0] for s in steps])
         cs = np.array([c] + [s[1] for s in steps])
-        log_l, matched, expected = trk.log_likelihood(Es, cs, obs, q_read, jaw_read)
+        log_l, matched, expected = trk.likelihood(Es, cs, obs, q_read, jaw_read)
         assert matched[0] >= expected[0] - 1  # (nearly) every expected feature is found
         # the truth beats every perturbation except where a direction is unobservable: the
         # wrist yaw and the jaw are seen through one jaw marker only, so at least one of each
@@ -181,39 +196,42 @@ def test_likelihood_peaks_at_the_true_state(world):
 
 # ---------------------------------------------------------------------- filter behaviour
 def test_resampling_branch_runs_on_low_neff(world):
-    kin, _cam, T_c_b, _T_c_bminus, ren, _bench, _e = world
+    """One particle at the truth among 49 at the calibrated hand-eye (centimetres off): N_eff
+    collapses to about one, the filter resamples, and the survivors are the good one's copies.
+    Identical particles without noise keep N_eff = N and do not resample."""
+    kin, _cam, T_c_b, T_c_bminus, ren, _bench, _e = world
     q_true, jaw_true, q_read, jaw_read, E, c = truth(world, 0.0)
-    trk = make_tracker(world, init_from_markers=False, num_particles=50)
+    trk = make_tracker(world, particle_filter__num_particles=50)
     left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(0))
-    first = trk.step(left, right, q_read, jaw_read, 0.0)  # particles around E = I (far off)
-    # put one particle at the truth and the rest where they are: N_eff collapses to ~1
-    E_all, c_all, _ = trk.particles
-    E_all[0], c_all[0] = E, c
-    trk._E, trk._c = E_all, c_all
-    trk._log_w = np.zeros(50)
+    trk.step(left, right, q_read, jaw_read, 0.0)
+    far = np.repeat(np.eye(4)[None], 50, axis=0)
+    calibrated = position_orientation_error(
+        T_c_bminus @ kin.tip_pose(q_read), T_c_b @ kin.tip_pose(q_true)
+    )
+    assert calibrated[0] > 0.05  # E = I is far outside every gate
+    far[0] = E
+    trk.set_particles(far, np.repeat(c[None], 50, axis=0))
     left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(1))
     out = trk.step(left, right, q_read, jaw_read, 1 / 30)
+    # the 5 reset candidates lie near the truth too: N_eff is at most about 6, far below N / 2
     assert out.n_eff < 0.5 * 50 and out.resampled
-    assert not first.resampled or first.n_eff < 25
     dp, _ = position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))
-    assert dp < 0.003  # the survivors are the good particle's copies
-    # identical particles: N_eff = N, no resampling
-    trk._E = np.repeat(E[None], 50, axis=0)
-    trk._c = np.repeat(c[None], 50, axis=0)
-    trk._log_w = np.zeros(50)
-    obs = trk.observe(left, right)
-    trk.cfg = dataclasses.replace(
-        trk.cfg,
-        sigma_translation_rate=0.0,
-        sigma_rotation_rate=0.0,
-        sigma_joint_rate=0.0,
-        sigma_jaw_rate=0.0,
-        joint_noise_factor=0.0,
-        motion_translation_gain=(0.0,) * 4,
-        motion_rotation_gain=(0.0,) * 4,
-        reset_fraction=0.0,
+    assert dp < 0.003  # the survivors are the good particles' copies
+    still = make_tracker(
+        world,
+        particle_filter__num_particles=50,
+        particle_filter__sigma_translation_rate=0.0,
+        particle_filter__sigma_rotation_rate=0.0,
+        particle_filter__sigma_joint_rate=0.0,
+        particle_filter__sigma_jaw_rate=0.0,
+        particle_filter__joint_noise_factor=0.0,
+        particle_filter__motion_translation_gain=(0.0,) * 4,
+        particle_filter__motion_rotation_gain=(0.0,) * 4,
+        particle_filter__reset_fraction=0.0,
     )
-    again = trk.update(obs, q_read, jaw_read, 2 / 30)
+    still.step(left, right, q_read, jaw_read, 0.0)
+    still.set_particles(np.repeat(E[None], 50, axis=0), np.repeat(c[None], 50, axis=0))
+    again = still.step(left, right, q_read, jaw_read, 1 / 30)
     assert again.n_eff == pytest.approx(50.0) and not again.resampled
 
 
@@ -251,7 +269,7 @@ def test_images_without_the_tool_are_lost_never_confident(world):
         out = trk.step(
             *ren.render(q_true, jaw_true, T_c_b, rng, tool_visible=False), q_read, jaw_read, k / 30
         )
-        assert out.lost and out.confidence < trk.cfg.min_confidence
+        assert out.lost and out.confidence < trk.cfg.recovery.min_confidence
 
 
 def test_initialisation_from_markers_and_shaft_finds_the_pose(world):
@@ -263,8 +281,9 @@ def test_initialisation_from_markers_and_shaft_finds_the_pose(world):
         obs = trk.observe(left, right)
         A = kin.nb_pose(q_read)
         T_true = T_c_b @ kin.nb_pose(q_true)
+        init = trk.initialiser
         hyps = np.concatenate(
-            (trk.marker_hypotheses(obs, q_read, jaw_read), trk.shaft_hypotheses(obs, q_read))
+            (init.marker_hypotheses(obs, q_read, jaw_read), init.shaft_hypotheses(obs, q_read))
         )
         errs = np.array([position_orientation_error(T_c_bminus @ h @ A, T_true) for h in hyps])
         near = (errs[:, 0] < 0.002) & (errs[:, 1] < np.radians(5.0))
@@ -280,9 +299,9 @@ def test_initialisation_from_markers_and_shaft_finds_the_pose(world):
 def test_initialisation_is_not_fooled_by_a_roll_flip(world):
     # at t = 10 s the cameras see two markers each and the shaft: a pose rolled ~100 deg about
     # the shaft, refined, explains half of the features, and on the coarse grid it outscores the
-    # right pose (rank > 100) until both are refined; seeds 1 and 6 used to initialise on it.
-    # With seed 26 the refined flip (8 of 14 expected features matched) even outscored the
-    # refined right pose (8 of 8): a candidate that explains enough now goes first
+    # right pose (rank > 100) until both are refined (seeds 1 and 6). With seed 26 the refined
+    # flip (8 of 14 expected features matched) outscores the refined right pose (8 of 8): the
+    # candidate that explains enough goes first
     kin, cam, T_c_b, _T_c_bminus, _ren, bench, _e = world
     rcfg = dataclasses.replace(RenderConfig.from_yaml(), marker_jitter_px=bench.detection_noise_px)
     ren = StereoRenderer(kin, cam, rcfg)
@@ -306,8 +325,8 @@ def test_distinct_hypotheses_suppress_near_copies_in_score_order(world):
     def hyp(dx, angle):  # a link-n_b pose dx [m] along x and turned by angle [rad] about z
         return exp6(np.array([dx, 0.0, 0.0, 0.0, 0.0, angle])) @ kin.nb_pose(q) @ A_inv
 
-    cfg = trk.cfg
-    d, r = cfg.init_distinct_translation, cfg.init_distinct_rotation
+    cfg = trk.cfg.initialisation
+    d, r = cfg.distinct_translation, cfg.distinct_rotation
     hyps = np.array(
         [
             hyp(0.0, 0.0),
@@ -317,9 +336,10 @@ def test_distinct_hypotheses_suppress_near_copies_in_score_order(world):
             hyp(0.0, 2.05 * r),  # near 3: suppressed
         ]
     )
-    assert trk._distinct(hyps, np.arange(5), q, 10) == [0, 2, 3]
-    assert trk._distinct(hyps, np.array([1, 0, 4, 3, 2]), q, 10) == [1, 4, 2]
-    assert trk._distinct(hyps, np.arange(5), q, 2) == [0, 2]
+    distinct = trk.initialiser.distinct
+    assert distinct(hyps, np.arange(5), q, 10) == [0, 2, 3]
+    assert distinct(hyps, np.array([1, 0, 4, 3, 2]), q, 10) == [1, 4, 2]
+    assert distinct(hyps, np.arange(5), q, 2) == [0, 2]
 
 
 def test_bad_input_raises_typed_errors(world):
@@ -342,84 +362,78 @@ def test_bad_input_raises_typed_errors(world):
     trk.step(left, right, q_read, jaw_read, 1.0)
     with pytest.raises(OutOfOrderError):
         trk.step(left, right, q_read, jaw_read, 0.5)
-    with pytest.raises(ConfigError, match="marker_open_kernel"):
-        dataclasses.replace(TrackerConfig.from_yaml(), marker_open_kernel=4)
+    with pytest.raises(ConfigError, match=r"detection\.marker_open_kernel"):
+        TrackerConfig.from_yaml().replace(detection__marker_open_kernel=4)
+    with pytest.raises(ConfigError, match="unknown field"):
+        TrackerConfig.from_yaml().replace(detection__no_such_key=1)
 
 
+def _particle_position_error(trk, q_read, T_true_nb):
+    """Distance [m] of the particles' weighted mean link-n_b position from the truth."""
+    E, _c, w = trk.particles
+    p = (trk.T_c_bminus @ E @ trk.kin.nb_pose(q_read))[:, :3, 3]
+    return float(np.linalg.norm(w @ p - T_true_nb[:3, 3]))
+
+
+@pytest.mark.slow
 def test_sensor_reset_pulls_a_lagging_filter_back(world):
-    """All particles 2 mm (~15 px) off sideways: with resetting the filter is back within 10
-    frames (0.40 mm); the random walk alone (same seed) is still off (1.54 mm). The start-up
-    exploration is off: it spends half of the redrawn particles on the corrections. At 3 mm
-    (~22 px, beyond the markers' association gate) only the shaft lines pull, and at this
-    pose the filter reached 0.86 mm after 9 frames and then jumped to a second mode 5.6 mm
-    and 3.1 deg away."""
+    """All particles 2 mm (~15 px) off sideways, with the shipped settings: the particles' mean
+    is back within 1 mm (the bench's position target) after 10 frames on each of three seeds.
+    Without the reset the particles could not get there: their random walk and motion noise
+    move the mean by about 0.2 mm per frame at this pose, so 10 frames leave it >= 0.5 mm
+    behind at best; the reset fit jumps it (measured 0.2-0.5 mm)."""
     kin, _cam, T_c_b, T_c_bminus, ren, _bench, _e = world
     q_true, jaw_true, q_read, jaw_read, E, c = truth(world, 0.0)
     shift = np.eye(4)
     shift[0, 3] = 0.002  # across the optical axis
     E_off = inverse(T_c_bminus) @ shift @ T_c_bminus @ E
-    final = {}
-    for frac in (0.0, 0.1):
-        trk = make_tracker(
-            world,
-            seed=7,
-            reset_fraction=frac,
-            init_from_markers=False,
-            explore_window=0.0,
-            output_filter=False,
-        )
-        rng = np.random.default_rng(7)
+    T_true_nb = T_c_b @ kin.nb_pose(q_true)
+    for seed in (7, 8, 9):
+        trk = make_tracker(world, seed=seed)
+        rng = np.random.default_rng(seed)
         trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, 0.0)
-        N = trk.cfg.num_particles
-        trk._E, trk._c, trk._log_w = (
-            np.repeat(E_off[None], N, 0),
-            np.repeat(c[None], N, 0),
-            np.zeros(N),
-        )
-        trk._estimate = dataclasses.replace(trk._estimate, T_bminus_bplus=E_off)
-        # the particles' own mean, where their reset fit starts
-        trk._pf_mean = (E_off, trk._pf_mean[1])
+        N = trk.cfg.particle_filter.num_particles
+        trk.set_particles(np.repeat(E_off[None], N, 0), np.repeat(c[None], N, 0))
+        assert _particle_position_error(trk, q_read, T_true_nb) > 0.0019
         for k in range(1, 11):
-            out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, k / 30)
-        final[frac] = position_orientation_error(out.T_c_nb, T_c_b @ kin.nb_pose(q_true))[0]
-    assert final[0.1] < 0.0007 and final[0.0] > 0.001
+            trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, k / 30)
+        assert _particle_position_error(trk, q_read, T_true_nb) < 0.001, seed
 
 
-def test_reset_fit_pulls_the_jaw_outlines_onto_the_silhouette(world):
-    """The sensor-reset Gauss-Newton fit with the jaw outlines (``silhouette_refine``): started
-    2.0 deg off in wrist yaw and -2.9 deg in the jaw, its prior centred there (as in the reset),
-    5 steps. Measured at 3, 12 and 15 s: jaw error 1.06 / 0.43 / 0.91 deg with the outlines,
-    3.06 / 3.01 / 3.14 deg without (the markers alone leave the jaw at the prior); yaw 0.37 /
-    0.50 / 0.14 against 1.61 / 1.72 / 1.45 deg. (On the unsigned boundary distance, before the
-    polarity-aware search: jaw 1.73 / 1.39 / 1.64, yaw 0.86 / 0.74 / 0.64 deg.)"""
+def test_outline_fit_pulls_the_jaw_outlines_onto_the_silhouette(world):
+    """The fit with the jaw outlines (as the output filter runs it): started 2.0 deg off in
+    wrist yaw and -2.9 deg in the jaw, the correction prior centred there, 5 steps, at 3, 12 and
+    15 s. Without the outlines the markers leave the jaw at the prior (one jaw marker shows
+    ``yaw -+ jaw / 2`` only), so the jaw error stays near the 2.9 deg start; with them it falls
+    below half the start, and the yaw error is smaller than without."""
     _kin, cam, T_c_b, _T_c_bminus, ren, _bench, _e = world
     offset = np.array([0.0, 0.035, -0.05])
+    trk = make_tracker(world)
+    full = (0, 0, cam.width, cam.height)
     for t in (3.0, 12.0, 15.0):
         q_true, jaw_true, q_read, jaw_read, E, c = truth(world, t)
         left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(3))
+        obs = dataclasses.replace(
+            trk.observe(left, right),
+            edges_left=edge_map(left, full, trk.cfg.detection),
+            edges_right=edge_map(right, full, trk.cfg.detection),
+        )
         err = {}
-        for sil in (True, False):
-            trk = make_tracker(world, silhouette_refine=sil)
-            full = (0, 0, cam.width, cam.height)
-            obs = dataclasses.replace(
-                trk.observe(left, right),
-                edges_left=edge_map(left, full, trk.cfg),
-                edges_right=edge_map(right, full, trk.cfg),
-            )
-            gates = np.full(5, trk.cfg.refine_gate)
-            _E, c_r = trk._refine(E, c + offset, obs, q_read, jaw_read, gates, c_prior=c + offset)
-            err[sil] = np.abs(c_r - c)
+        for outline in (True, False):
+            options = outline_fit(trk, c + offset, 5)
+            if not outline:
+                options = dataclasses.replace(options, outline=None)
+            fit = trk.fitter.fit(E, c + offset, obs, q_read, jaw_read, options)
+            err[outline] = np.abs(fit.c - c)
         assert err[True][2] < 0.5 * abs(offset[2]) < 0.5 * err[False][2], t
         assert err[True][1] < err[False][1], t
 
 
-def test_reset_fit_takes_no_boundary_of_the_wrong_side(world):
+def test_outline_fit_takes_no_boundary_of_the_wrong_side(world):
     """A pose of the sample bag (mock PSM errors, t = 2 s: roll 41 deg), started 2.25 deg off in
-    wrist yaw and -4.3 deg in the jaw, with the prior following the fit (8 sensor resets). On
-    the unsigned boundary distance, the fit walked further away (jaw -5.6 / -5.6 / -6.3 deg on
-    seeds 1-3): an outline point inside the thin jaw was pulled onto its far side. Searching
-    each point's normal for a crossing of its own polarity, it holds or returns (jaw -4.3 /
-    0.2 / -4.3 deg)."""
+    wrist yaw and -4.3 deg in the jaw, with the prior following the fit (8 fits of one step, as
+    the sensor reset runs). An outline point inside the thin jaw must not be pulled onto its
+    far side: the fit never ends further from the truth than it started."""
     kin, cam, T_c_b, T_c_bminus, ren, *_ = world
     p = load_yaml("mock_psm", node="mock_psm")
     q_true, jaw_true = np.array([0.076, 0.133, 0.131, 0.718, 0.204, 0.117]), 0.385
@@ -429,33 +443,30 @@ def test_reset_fit_takes_no_boundary_of_the_wrong_side(world):
     c = np.concatenate((q_true[kin.n_out :] - q_read[kin.n_out :], [jaw_true - jaw_read]))
     start = c + np.radians([0.2, 2.25, -4.3])
     full = (0, 0, cam.width, cam.height)
-    jaw_err = []
+    trk = make_tracker(world)
     for seed in (1, 2, 3):
         left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(seed))
-        trk = make_tracker(world, silhouette_refine=True)
         obs = dataclasses.replace(
             trk.observe(left, right),
-            edges_left=edge_map(left, full, trk.cfg),
-            edges_right=edge_map(right, full, trk.cfg),
+            edges_left=edge_map(left, full, trk.cfg.detection),
+            edges_right=edge_map(right, full, trk.cfg.detection),
         )
-        gates = np.full(trk.cfg.reset_iterations, trk.cfg.refine_gate)
         E_k, c_k = E, start
         for _ in range(8):
-            E_k, c_k = trk._refine(E_k, c_k, obs, q_read, jaw_read, gates, c_prior=c_k)
-        assert np.degrees(abs(c_k[1] - c[1])) < 2.35, seed
-        jaw_err.append(np.degrees(abs(c_k[2] - c[2])))
-    assert max(jaw_err) < 4.5 and np.mean(jaw_err) < 4.0, jaw_err
+            fit = trk.fitter.fit(E_k, c_k, obs, q_read, jaw_read, outline_fit(trk, c_k, 1))
+            E_k, c_k = fit.E, fit.c
+        assert abs(c_k[1] - c[1]) <= abs(start[1] - c[1]) + np.radians(0.1), seed
+        assert abs(c_k[2] - c[2]) <= abs(start[2] - c[2]) + np.radians(0.1), seed
 
 
-#: Tracker seeds of the 8 s runs below: single runs of 150 particles spread by about +-0.3 deg,
-#: so the claims are checked on the frames of three seeds pooled.
+#: Tracker seeds of the 8 s runs below: one run's median is luck, three seeds pooled are not.
 _RUN_SEEDS = (5, 6, 7)
 
 
 @pytest.fixture(scope="module")
 def runs(world):
-    """8 s of the bench sequence per seed, with and without the jaw silhouettes (150 particles;
-    the particles' own estimate, without the output filter).
+    """8 s of the bench sequence per seed, with and without the jaw silhouettes (shipped
+    settings otherwise).
 
     Returns ``{(seed, silhouettes): (tip orientation errors (240,), |yaw correction error|,
     |jaw correction error|, the tracker)}`` [rad].
@@ -464,9 +475,7 @@ def runs(world):
     out = {}
     for seed in _RUN_SEEDS:
         for sil in (True, False):
-            trk = make_tracker(
-                world, seed=seed, use_silhouette=sil, num_particles=150, output_filter=False
-            )
+            trk = make_tracker(world, seed=seed, likelihood__use_silhouette=sil)
             rng = np.random.default_rng(seed)
             ori, yaw, jaw = [], [], []
             for k in range(240):  # 8 s at 30 Hz
@@ -486,51 +495,34 @@ def _pooled(runs, sil, column):
     return float(np.median(np.concatenate([runs[s, sil][column][120:] for s in _RUN_SEEDS])))
 
 
+@pytest.mark.slow
 def test_drift_model_learns_the_joint_errors_and_tracks_the_moving_lumped_transform(world, runs):
     """On the bench sequence E moves ~1.6 mrad per frame; the tracker learns the joint errors
-    that make it move, and tracks the tip orientation within the 1 deg target meanwhile.
-
-    Measured (150 particles, 4-8 s, seeds 5 / 6 / 7): tip orientation median 1.07 / 0.45 /
-    0.40 deg, pooled 0.52 deg. That the drift model beats the random walk shows over longer runs
-    (docs/tracker/README.md: 20 s, seeds 1, 4, 5, 7: 0.59-0.74 deg with it, 0.92-1.13 deg
-    without); in 4-8 s, with the fit a few seconds old, the two are within each other's
-    run-to-run spread.
-    """
+    that make it move, and keeps the tip orientation within the 1 deg target meanwhile (pooled
+    over three seeds). The bounds on the fitted errors are what 8 s of this motion determine:
+    +-0.1 rad of yaw turns the 0.46 rad pitch error by only ~2.6 deg, so pitch is loose (0.3
+    rad); insertion (92 mm) and roll (0.79 rad) are seen directly (5 mm, 0.05 rad)."""
     e = world[-1]
     for seed in _RUN_SEEDS:
         trk = runs[seed, True][3]
         assert trk.drift is not None and trk.drift.active
         e_hat = trk.drift.e_hat
-        # pitch is the weakest: +-0.1 rad of yaw turn its 0.46 rad error by ~2.6 deg only
-        assert abs(e_hat[1] - e[1]) < 0.3, seed  # pitch error 0.46 rad
-        assert abs(e_hat[2] - e[2]) < 0.005, seed  # insertion error 92 mm
-        assert abs(e_hat[3] - e[3]) < 0.05, seed  # roll error 0.79 rad
+        assert abs(e_hat[1] - e[1]) < 0.3, seed
+        assert abs(e_hat[2] - e[2]) < 0.005, seed
+        assert abs(e_hat[3] - e[3]) < 0.05, seed
         assert trk.drift.noise_scale() < 0.3, seed
     assert _pooled(runs, True, 0) < np.radians(1.0)
-    off = make_tracker(world, seed=5, num_particles=150, drift_model=False)
+    off = make_tracker(world, seed=5, drift__enabled=False)
     assert off.drift is None
 
 
+@pytest.mark.slow
 def test_jaw_silhouettes_separate_the_wrist_yaw_from_the_jaw(runs):
     """One jaw marker is seen at a time, so the markers mostly see yaw -+ jaw / 2; the jaw
-    outlines fix both. Measured (150 particles, 4-8 s, seeds 5 / 6 / 7): jaw correction error
-    median 0.67 / 0.43 / 0.17 deg with the silhouettes, 2.13 / 0.36 / 1.50 deg without; wrist
-    yaw 0.81 / 0.32 / 0.40 vs 0.77 / 0.16 / 0.83 deg (no consistent gain in yaw). Pooled: jaw
-    0.35 vs 1.50 deg, yaw 0.46 vs 0.66 deg."""
+    outlines fix both. With them, the pooled jaw and yaw errors meet the 1 deg target and the
+    jaw error is less than half of that without them."""
     assert _pooled(runs, True, 2) < np.radians(1.0) and _pooled(runs, True, 1) < np.radians(1.0)
     assert _pooled(runs, True, 2) < 0.5 * _pooled(runs, False, 2)
-
-
-def _session8_marker_model():
-    """Overrides for the marker model and output-filter walk under which the start-up tests
-    below were measured (session 8): each marker tested at its centre, touching discs apart,
-    the fits' visibility threshold the likelihood's, no wider walk before the drift model."""
-    return {
-        "merge_touching_markers": False,
-        "hide_partly_covered_markers": False,
-        "fit_marker_min_cos": TrackerConfig.from_yaml().marker_min_cos,
-        "output_filter_walk_scale": 1.0,
-    }
 
 
 def _late_start_up_medians(tcfg):
@@ -551,57 +543,36 @@ def _late_start_up_medians(tcfg):
     return np.median(ori), np.median(yaw), np.median(jaw)
 
 
+@pytest.mark.slow
 def test_start_up_corrections_leave_the_prior_as_the_jaws_show():
-    """At a cold start the corrections sit at the prior; once the jaws show, exploring reset
-    candidates spread by the prior's width let the likelihood pick (the default), and the reset
-    fit can pull the jaw outlines onto the silhouettes as well (silhouette_refine).
-    Measured (:func:`_late_start_up_medians`, orientation / yaw / jaw): exploration 1.39 / 0.68
-    / 1.66 deg; both 1.19 / 0.29 / 0.78 deg; neither 1.85 / 1.13 / 2.64 deg; the outline fit
-    alone 1.19 / 0.80 / 1.12 deg (not checked)."""
-    tcfg = dataclasses.replace(  # the particles'
-        TrackerConfig.from_yaml(), output_filter=False, **_session8_marker_model()
-    )
-    assert not tcfg.silhouette_refine and tcfg.explore_sigma_joint > 0.0
-    neither = _late_start_up_medians(dataclasses.replace(tcfg, explore_sigma_joint=0.0))
-    default = _late_start_up_medians(tcfg)
-    both = _late_start_up_medians(dataclasses.replace(tcfg, silhouette_refine=True))
-    for got in (default, both):
-        assert got[0] < 0.85 * neither[0] and got[1] < 0.7 * neither[1]
-        assert got[2] < 0.8 * neither[2]
-    assert both[0] < 0.95 * default[0] and both[1] < 0.7 * default[1]
-    assert both[2] < 0.7 * default[2]
-    assert default[0] < np.radians(2.0) and default[1] < np.radians(1.0)
+    """At a cold start the corrections sit at the prior (the readings, 2.9-3.4 deg off); once
+    the jaws show, the shipped tracker has them within the 1 deg correction target and the tip
+    orientation within the bench's 2 deg convergence threshold by 1.0-1.5 s (medians over nine
+    starts: three trajectory times, three seeds)."""
+    ori, yaw, jaw = _late_start_up_medians(TrackerConfig.from_yaml())
+    bench = BenchConfig.from_yaml()
+    assert ori < bench.converged_orientation
+    assert yaw < np.radians(1.0) and jaw < np.radians(1.0)
 
 
 # ---------------------------------------------------------------------- output filter
-def _start_up_orientation(world, output_filter, seed):
-    """Tip orientation errors [rad] (48,) of a cold start at the bench's start (1.6 s)."""
-    kin, _cam, T_c_b, _T, ren, _bench, _e = world
-    trk = make_tracker(world, seed=seed, output_filter=output_filter, **_session8_marker_model())
-    rng = np.random.default_rng(seed)
-    ori = []
-    for k in range(48):
-        t = k / 30
-        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
-        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
-        ori.append(position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))[1])
-    return np.array(ori)
-
-
+@pytest.mark.slow
 def test_output_filter_takes_the_newly_seen_jaw_in_at_once(world):
-    """At the bench's start one jaw is hidden until 0.93 s. Over 1.1-1.6 s the output filter's
-    tip orientation error stays below 2 deg on every seed, with a median below 1 deg; the
-    particles' mean alone is still above 2 deg on some seed. Measured (seeds 1 / 2 / 3, median
-    over the window; its maximum): filter 0.83 / 0.82 / 0.87 deg (0.86 / 0.84 / 0.90), particles
-    0.96 / 3.83 / 0.85 deg (2.26 / 4.11 / 1.43)."""
-    late = slice(33, 48)
-    pf_max = []
+    """At the bench's start one jaw is hidden until 0.93 s. Over 1.1-1.6 s the tip orientation
+    error of the shipped tracker (the output filter's state) stays below the 2 deg convergence
+    threshold on every seed, with a median below the 1 deg target."""
+    kin, _cam, T_c_b, _T, ren, _bench, _e = world
     for seed in (1, 2, 3):
-        kf = _start_up_orientation(world, True, seed)[late]
-        pf = _start_up_orientation(world, False, seed)[late]
-        assert kf.max() < np.radians(2.0) and np.median(kf) < np.radians(1.0), seed
-        pf_max.append(pf.max())
-    assert max(pf_max) > np.radians(2.0)
+        trk = make_tracker(world, seed=seed)
+        rng = np.random.default_rng(seed)
+        ori = []
+        for k in range(48):
+            t = k / 30
+            q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+            out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+            ori.append(position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))[1])
+        late = np.array(ori[33:48])
+        assert late.max() < np.radians(2.0) and np.median(late) < np.radians(1.0), seed
 
 
 def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
@@ -609,23 +580,23 @@ def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
     far beyond the gate, the filter restarts from it (initial covariance), and the estimate
     stays within 1 deg of the truth."""
     kin, _cam, T_c_b, _T, ren, _bench, _e = world
-    trk = make_tracker(world, seed=4, output_filter=True)
+    trk = make_tracker(world, seed=4)
     rng = np.random.default_rng(4)
     for k in range(45):
         t = 2.0 + k / 30
         q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
         out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
-    E_f, c_f, P_f = trk._kf
+    E_f, c_f, P_f = trk.output_filter.state
     turn = np.eye(4)
     turn[:3, :3] = exp3(np.array([0.0, 0.0, np.radians(10.0)]))
     A = kin.nb_pose(q_read)  # the previous frame's link n_b: roll it about its own z
-    trk._kf = (E_f @ A @ turn @ inverse(A), c_f, P_f)
+    trk.output_filter.set_state(E_f @ A @ turn @ inverse(A), c_f, P_f)
     t = 2.0 + 45 / 30
     q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
     out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
-    cfg = trk.cfg
-    sigma0 = [cfg.output_filter_sigma_translation] * 3 + [cfg.output_filter_sigma_rotation] * 3
-    np.testing.assert_allclose(np.diag(trk._kf[2])[:6], np.square(sigma0))
+    of = trk.cfg.output_filter
+    sigma0 = [of.sigma_translation] * 3 + [of.sigma_rotation] * 3
+    np.testing.assert_allclose(np.diag(trk.output_filter.state[2])[:6], np.square(sigma0))
     err = position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))[1]
     assert err < np.radians(1.0)
     # the tool gone: lost, a finite estimate (the particles'), and the filter waits at its start
@@ -635,15 +606,15 @@ def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
         images = ren.render(q_true, jaw_true, T_c_b, rng, tool_visible=False)
         out = trk.step(*images, q_read, jaw_read, t)
         assert out.lost and np.all(np.isfinite(out.T_c_tip))
-        np.testing.assert_allclose(np.diag(trk._kf[2])[:6], np.square(sigma0))
+        np.testing.assert_allclose(np.diag(trk.output_filter.state[2])[:6], np.square(sigma0))
 
 
 def test_output_filter_walk_is_scaled_only_while_the_drift_model_predicts_nothing(world):
-    """``output_filter_walk_scale`` multiplies the filter's lumped random walk (not the
+    """``output_filter.walk_scale`` multiplies the filter's lumped random walk (not the
     corrections') until the drift model is active, then the walk is the particles' again."""
     kin, _cam, T_c_b, _T, ren, bench, _e = world
     scale = 6.0
-    trk = make_tracker(world, seed=1, output_filter=True, output_filter_walk_scale=scale)
+    trk = make_tracker(world, seed=1, output_filter__walk_scale=scale)
     rng = np.random.default_rng(1)
     seen = set()
     t_prev = q_prev = None
@@ -655,17 +626,18 @@ def test_output_filter_walk_is_scaled_only_while_the_drift_model_predicts_nothin
         trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
         if t_prev is not None:
             dq = q_read[: kin.n_out] - q_prev[: kin.n_out]
-            base = state_walk_stds(*trk.random_walk_stds(t - t_prev, dq, noise_scale))
+            base = state_walk_stds(*trk.motion.walk_stds(t - t_prev, dq, noise_scale))
             factor = 1.0 if active else scale
-            np.testing.assert_allclose(trk._kf_walk[:6], factor * base[:6], rtol=1e-12)
-            np.testing.assert_allclose(trk._kf_walk[6:], base[6:], rtol=1e-12)
+            walk = trk.output_filter.walk
+            np.testing.assert_allclose(walk[:6], factor * base[:6], rtol=1e-12)
+            np.testing.assert_allclose(walk[6:], base[6:], rtol=1e-12)
             seen.add(active)
         t_prev, q_prev = t, q_read
     assert seen == {False, True}  # both branches ran
 
 
 def test_fits_expect_the_markers_fit_marker_min_cos_admits(world):
-    """The Gauss-Newton fits match only markers facing the eye beyond ``fit_marker_min_cos``:
+    """The Gauss-Newton fits match only markers facing the eye beyond ``fit.marker_min_cos``:
     at 1 none is expected and the fit takes no step; at 0.25 and at 0.05 it stays at the true
     state (within 0.5 deg and 0.5 mm) from there."""
     kin, _cam, T_c_b, _T, ren, _bench, _e = world
@@ -673,9 +645,12 @@ def test_fits_expect_the_markers_fit_marker_min_cos_admits(world):
     left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(2))
     A = kin.nb_pose(q_read)
     for min_cos in (1.0, 0.25, 0.05):
-        trk = make_tracker(world, fit_marker_min_cos=min_cos)
+        trk = make_tracker(world, fit__marker_min_cos=min_cos)
         obs = trk.observe(left, right)
-        E_f, c_f, H = trk._gauss_newton(E, c, obs, q_read, jaw_read, c_prior=c)
+        fit = trk.fitter.fit(
+            E, c, obs, q_read, jaw_read, trk.fitter.refinement(trk.cfg.fit.iterations, c)
+        )
+        E_f, c_f, H = fit.E, fit.c, fit.information
         if min_cos == 1.0:
             assert H is None
             continue

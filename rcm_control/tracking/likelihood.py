@@ -1,0 +1,98 @@
+"""The likelihood of tracker states: markers, shaft lines and jaw outlines, both cameras.
+
+reference/tracking.md 1.4 (points: ``s = gamma * distance``, gate ``gamma * tau``) and 1.5
+(lines: ``s = gamma_rho |d rho| + gamma_theta |d theta|``, gate
+``gamma_rho rho_th + gamma_theta theta_th``), each in Richter's sum form after a Hungarian
+association (1.7; :mod:`rcm_control.tracking.association`); the log-likelihood of a state is the
+sum of the logs over both cameras. An addition: the jaw silhouettes
+(:mod:`rcm_control.tracking.silhouette`) add ``-silhouette_gamma`` times the mean truncated
+distance of the jaw outline to the metal boundary, per eye.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.tracking.association import sum_likelihood
+from rcm_control.tracking.config import LikelihoodConfig
+from rcm_control.tracking.features import Observation
+from rcm_control.tracking.projection import ToolProjection
+from rcm_control.tracking.silhouette import covered_outline, jaw_outline, silhouette_distance
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+
+def line_gate(cfg: LikelihoodConfig) -> float:
+    """Scaled gate of the shaft lines, ``gamma_rho rho_th + gamma_theta theta_th``."""
+    return cfg.line_gamma_rho * cfg.line_gate_rho + cfg.line_gamma_theta * cfg.line_gate_theta
+
+
+class Likelihood:
+    """Log-likelihood of states under one frame's features.
+
+    Args:
+        projection: the tool model seen by the cameras.
+        cfg: gammas, gates and the silhouette term.
+    """
+
+    def __init__(self, projection: ToolProjection, cfg: LikelihoodConfig) -> None:
+        self.projection, self.cfg = projection, cfg
+
+    def __call__(
+        self, E: FloatArray, c: FloatArray, obs: Observation, q: FloatArray, jaw: float
+    ) -> tuple[FloatArray, IntArray, IntArray]:
+        """Log-likelihood (N,) of states ``(E (N, 4, 4), c (N, n_in + 1))``, matched and expected counts."""
+        cfg, proj = self.cfg, self.projection
+        cam = proj.cam
+        view = proj.view(E, c, q, jaw)
+        T_c_nb = view.T_c_nb
+        N = E.shape[0]
+        log_l = np.zeros(N)
+        matched = np.zeros(N, dtype=np.intp)
+        expected = np.zeros(N, dtype=np.intp)
+        point_gate = cfg.point_gamma * cfg.point_gate
+        gate_l = line_gate(cfg)
+        parts = proj.model.cylinders(T_c_nb, view.frames)
+        cosv, hidden = proj.facing_and_hidden(view, proj.eyes, parts)
+        outline = None
+        if cfg.silhouette_gamma > 0.0 and obs.has_edges:
+            outline, _ = jaw_outline(proj.model, T_c_nb, view.frames, cfg.silhouette_fractions)
+        for e, (offset, dets, lines, edges) in enumerate(obs.per_eye(cam.baseline)):
+            uv, vis = proj.expected(view, offset, hidden=hidden[e], cosv=cosv[e])
+            du = uv[:, :, None, 0] - dets[None, None, :, 0]
+            dv = uv[:, :, None, 1] - dets[None, None, :, 1]
+            s = cfg.point_gamma * np.sqrt(du * du + dv * dv)
+            s[~vis] = np.inf
+            p_sum, kept = sum_likelihood(s, point_gate)
+            log_l += np.log(p_sum)
+            matched += kept
+            expected += vis.sum(axis=1)
+            pred, valid = proj.shaft_lines(T_c_nb, offset)
+            end = cam.project_eye(T_c_nb[:, None, :3, 3], offset)[:, 0]
+            valid &= cam.in_image(end)
+            d_rho = np.abs(pred[:, :, None, 0] - lines[None, None, :, 0])
+            d_theta = np.abs(
+                np.angle(np.exp(1j * (pred[:, :, None, 1] - lines[None, None, :, 1])))
+            )
+            s_l = cfg.line_gamma_rho * d_rho + cfg.line_gamma_theta * d_theta
+            s_l[~valid] = np.inf
+            l_sum, l_kept = sum_likelihood(s_l, gate_l)
+            log_l += np.log(l_sum)
+            matched += l_kept
+            expected += 2 * valid
+            if edges is not None and outline is not None:
+                uv_outline = cam.project_eye(outline, offset)
+                covered = covered_outline(parts, cam, uv_outline, offset)
+                log_l -= cfg.silhouette_gamma * silhouette_distance(
+                    edges.lookup(uv_outline), covered, cfg.silhouette_covered_distance
+                )
+        return log_l, matched, expected
+
+    def confidence(
+        self, E: FloatArray, c: FloatArray, obs: Observation, q: FloatArray, jaw: float
+    ) -> float:
+        """Matched share of the features one state ``(E (4, 4), c)`` expects (0 if none)."""
+        _, matched, expected = self(E[None], c[None], obs, q, jaw)
+        return float(matched[0]) / float(expected[0]) if expected[0] > 0 else 0.0

@@ -1,0 +1,139 @@
+"""The output filter: an iterated Kalman filter beside the particles whose state is the estimate.
+
+An addition to the estimate of reference/tracking.md 1.7 (the particles' weighted mean).
+Richter's sum likelihood is robust but weak, and the particles need several frames to move to
+a feature that has just appeared. The output filter's state is the link-n_b twist and the
+corrections (9 unknowns). It predicts with the particles' drift increment and random walk
+(:class:`~rcm_control.tracking.motion.MotionModel`; the lumped walk times ``walk_scale`` while
+the drift model predicts nothing), and its update is the fit
+(:class:`~rcm_control.tracking.fit.Fitter`: markers, shaft lines, jaw-outline offsets) with the
+predicted state as a :class:`~rcm_control.tracking.fit.StatePrior`. The covariance is the
+inverse of the last step's information. It (re)starts from the particles' mean at an
+initialisation, without features, after a failed update, and whenever the particles' mean lies
+beyond ``gate`` (squared Mahalanobis distance under both covariances).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import numpy.typing as npt
+
+from rcm_control.linalg import inverse, log6
+from rcm_control.tracking.config import FitConfig, OutputFilterConfig
+from rcm_control.tracking.features import Observation
+from rcm_control.tracking.fit import FitOptions, Fitter, OutlineTerm, StatePrior
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class OutputFilter:
+    """See the module doc.
+
+    Args:
+        cfg: its settings.
+        fit: the fit's gate and correction prior (its initial correction std).
+        fitter: the update's Gauss-Newton fit.
+    """
+
+    def __init__(self, cfg: OutputFilterConfig, fit: FitConfig, fitter: Fitter) -> None:
+        self.cfg, self.fit_cfg, self.fitter = cfg, fit, fitter
+        n = 6 + fitter.n_corr
+        self._state: tuple[FloatArray, FloatArray, FloatArray] | None = None
+        self._drift = np.eye(4)
+        self._walk = np.zeros(n)
+        self._options = FitOptions(
+            gates=np.full(cfg.iterations, fit.gate),
+            huber=cfg.huber,
+            prior=StatePrior(np.eye(n)),  # replaced by each update's prediction
+            pixel_sigma=cfg.pixel_sigma,
+            outline=OutlineTerm(
+                cfg.pixel_sigma / cfg.outline_sigma, cfg.cover_margin, cfg.search_step
+            ),
+        )
+
+    @property
+    def state(self) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        """Copies of ``(E (4, 4), c, covariance (9, 9))``, None before its first start."""
+        if self._state is None:
+            return None
+        return tuple(x.copy() for x in self._state)  # type: ignore[return-value]
+
+    def set_state(self, E: FloatArray, c: FloatArray, P: FloatArray) -> None:
+        """Replace the state (e.g. to test the gate)."""
+        self._state = (np.array(E, dtype=np.float64), np.array(c, dtype=np.float64), np.array(P))
+
+    @property
+    def walk(self) -> FloatArray:
+        """The last prediction's random-walk stds (9,) of (link-n_b twist, corrections)."""
+        return self._walk.copy()
+
+    def clear(self) -> None:
+        """Forget the state: the next :meth:`step` restarts from the particles."""
+        self._state = None
+
+    def predict(self, drift: FloatArray, walk: FloatArray, drift_active: bool) -> None:
+        """Store the drift factor (4, 4) and walk stds (9,) of the next update.
+
+        While the drift model is inactive the lumped part of the walk is ``walk_scale`` wider.
+        """
+        self._drift = drift
+        self._walk = walk.copy()
+        if not drift_active:
+            self._walk[:6] *= self.cfg.walk_scale
+
+    def _start(self, E: FloatArray, c: FloatArray) -> None:
+        sigma = np.array(
+            [self.cfg.sigma_translation] * 3
+            + [self.cfg.sigma_rotation] * 3
+            + [self.fit_cfg.correction_prior_sigma] * len(c)
+        )
+        self._state = (E.copy(), c.copy(), np.diag(sigma**2))
+
+    def step(
+        self,
+        E_pf: FloatArray,
+        c_pf: FloatArray,
+        particle_cov: Callable[[], FloatArray],
+        obs: Observation,
+        q: FloatArray,
+        jaw: float,
+        A: FloatArray,
+        usable: bool,
+    ) -> tuple[FloatArray, FloatArray]:
+        """The estimate ``(E, c)`` of this frame from the particles' mean ``(E_pf, c_pf)``.
+
+        ``particle_cov()`` gives the particles' covariance (9, 9) about their mean (called only
+        for the gate); ``A`` (4, 4) is the link-n_b pose of ``q``; ``usable`` False (no
+        features, or an initialisation) restarts the filter.
+        """
+        if self._state is None or not usable:
+            self._start(E_pf, c_pf)
+            return E_pf, c_pf
+        E, c, P = self._state
+        E = E @ self._drift
+        P = P + np.diag(self._walk**2)
+        options = FitOptions(
+            self._options.gates,
+            self._options.huber,
+            StatePrior(np.linalg.inv(P)),
+            self._options.pixel_sigma,
+            self._options.outline,
+        )
+        fit = self.fitter.fit(E, c, obs, q, jaw, options)
+        E_f, c_f, H = fit.E, fit.c, fit.information
+        if H is None or not (np.all(np.isfinite(E_f)) and np.all(np.isfinite(c_f))):
+            self._start(E_pf, c_pf)
+            return E_pf, c_pf
+        P_f = np.linalg.inv(H)
+        P_f = 0.5 * (P_f + P_f.T)
+        d = np.concatenate((log6(inverse(E_f @ A) @ E_pf @ A), c_pf - c_f))
+        S = P_f + particle_cov()
+        m2 = float(d @ np.linalg.solve(S, d))
+        if not (math.isfinite(m2) and m2 <= self.cfg.gate):
+            self._start(E_pf, c_pf)
+            return E_pf, c_pf
+        self._state = (E_f, c_f, P_f)
+        return E_f, c_f
