@@ -146,9 +146,11 @@ class Fitter:
         term = options.outline
         use_outline = term is not None and proj.kin.jaw is not None and obs.has_edges
         prior = options.prior
-        L_prior = (
-            np.linalg.cholesky(prior.information).T if isinstance(prior, StatePrior) else None
-        )
+        if isinstance(prior, StatePrior):
+            L_prior: FloatArray | None = np.linalg.cholesky(prior.information).T
+            c_centre, c_sigma = np.zeros(n_corr), 1.0
+        else:
+            L_prior, c_centre, c_sigma = None, prior.centre, prior.sigma
         x_start = np.concatenate((np.zeros(6), c))
         xi_moved = np.zeros(6)  # the fit's move of link n_b from the start (first order)
         H: FloatArray | None = None
@@ -228,10 +230,9 @@ class Fitter:
             if L_prior is None:
                 # the correction prior in units of the 1-px residuals: it fixes the directions
                 # the markers cannot see (wrist yaw vs jaw when one jaw's marker is visible)
-                assert isinstance(prior, CorrectionPrior)
-                r = np.concatenate((r, (c - prior.centre) / prior.sigma))
+                r = np.concatenate((r, (c - c_centre) / c_sigma))
                 J_prior = np.zeros((n_corr, n_par))
-                J_prior[:, 6:] = np.eye(n_corr) / prior.sigma
+                J_prior[:, 6:] = np.eye(n_corr) / c_sigma
             else:
                 dx = np.concatenate((xi_moved, c)) - x_start
                 r = np.concatenate((r, L_prior @ dx))

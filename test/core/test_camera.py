@@ -7,6 +7,7 @@ import pytest
 
 from rcm_control.camera import (
     CameraConfig,
+    MarkerGeometry,
     StereoCamera,
     calibrated_hand_eye,
     camera_section,
@@ -100,3 +101,27 @@ def test_bad_camera_config_names_key_and_value():
         from_mapping(CameraConfig, {**data, "baseline": -1.0}, "rcm_endoscope")
     cfg = from_mapping(CameraConfig, data, "rcm_endoscope")
     assert dataclasses.replace(cfg, fx=500.0).fx == 500.0
+
+
+def test_marker_geometry_has_one_source(tmp_path):
+    """The marker discs' radius and visibility angle live in config/camera.yaml only: the
+    renderer and the tracker's model read the same values, and the tracker's file has none."""
+    import yaml
+
+    from rcm_control.config import load_yaml
+    from rcm_control.tracking.render import RenderConfig
+
+    geo = MarkerGeometry.from_config()
+    look = RenderConfig.from_yaml()
+    assert (geo.marker_radius, geo.marker_min_cos) == (look.marker_radius, look.marker_min_cos)
+    groups = load_yaml("tracker", node="rcm_tracker")
+    keys = {(g, k) for g, section in groups.items() for k in section}
+    assert not any(k == "marker_radius" for _, k in keys)
+    # the fits' own, lower threshold is a tracker setting (fit.marker_min_cos), not the paint's
+    assert [g for g, k in keys if k == "marker_min_cos"] == ["fit"]
+    bad = tmp_path / "camera.yaml"
+    section = {**camera_section(), "marker_radius": -1.0}
+    bad.write_text(yaml.safe_dump({"rcm_endoscope": {"ros__parameters": section}}))
+    with pytest.raises(ConfigError) as err:
+        MarkerGeometry.from_config(bad)
+    assert err.value.key == "rcm_endoscope.marker_radius"
