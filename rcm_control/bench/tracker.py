@@ -454,17 +454,23 @@ def startup_information(
     return information_curve(info, frames, (s_0, walk))
 
 
-#: Markers around the generated tables of ``docs/tracker/README.md``: ``(name, JSON kind)``.
-TABLES = (("tracker-bench", "run"), ("tracker-seeds", "seeds"))
+#: Generated tables of ``docs/tracker/README.md``, each between ``<!-- table:NAME -->`` and
+#: ``<!-- /table:NAME -->``: NAME and the kind of JSON it is made from.
+TABLES = (("tracker-bench", "run"), ("tracker-seeds", "seeds"), ("tracker-options", "options"))
+
+_HEAD = (
+    "position median [mm] | p95 [mm] | orientation median [deg] | p95 [deg] "
+    "| pitch / yaw / jaw median [deg] | converged [s] | incl. orientation [s] "
+    "| recovered incl. orientation [s] | CPU rate [Hz] |"
+)
 
 
-def _seed_row(f: dict[str, Any]) -> str:
+def _cells(f: dict[str, Any]) -> str:
     pos = f["tip_position_error_mm"]
     ori = f["tip_orientation_error_deg"]
     corr = f["in_view_correction_error_deg"]
     pitch, yaw = corr["median"]
     cells = [
-        f"{f['seed']}",
         f"{pos['median']:.2f}",
         f"{pos['p95']:.2f}",
         f"{ori['median']:.2f}",
@@ -475,35 +481,57 @@ def _seed_row(f: dict[str, Any]) -> str:
         f"{f['recovered_position_and_orientation_after_occlusion_s']:.2f}",
         f"{f['tracker_cpu_rate_hz']:.1f}",
     ]
-    return "| " + " | ".join(cells) + " |"
+    return " | ".join(cells) + " |"
+
+
+def _runs(json_path: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """``(settings, runs)`` of a ``--seeds`` JSON or of one run's JSON."""
+    data = json.loads(Path(json_path).read_text())
+    if "runs" in data:
+        return data.get("settings", {}), data["runs"]
+    return data.get("settings", {}), [data]
 
 
 def seed_table(json_path: str | Path) -> str:
     """Markdown table of a ``--seeds`` JSON (or of one run's JSON): one row per seed."""
-    data = json.loads(Path(json_path).read_text())
-    runs = data["runs"] if "runs" in data else [data]
-    head = (
-        "| seed | position median [mm] | p95 [mm] | orientation median [deg] | p95 [deg] "
-        "| pitch / yaw / jaw median [deg] | converged [s] | incl. orientation [s] "
-        "| recovered incl. orientation [s] | CPU rate [Hz] |"
-    )
+    _, runs = _runs(json_path)
+    head = "| seed | " + _HEAD
     rule = "|" + "---|" * 10
-    return "\n".join([head, rule, *(_seed_row(f) for f in runs)])
+    return "\n".join([head, rule, *(f"| {f['seed']} | " + _cells(f) for f in runs)])
+
+
+def options_table(json_paths: list[Path]) -> str:
+    """Markdown table, one row per ``--seeds`` JSON: its ``--set`` settings and first run."""
+    head = "| setting (seed 1) | " + _HEAD
+    rule = "|" + "---|" * 10
+    rows = []
+    for path in json_paths:
+        settings, runs = _runs(path)
+        label = ", ".join(f"`{k}: {json.dumps(v)}`" for k, v in settings.items()) or "defaults"
+        rows.append(f"| {label} | " + _cells(runs[0]))
+    return "\n".join([head, rule, *rows])
 
 
 def write_tables(markdown: Path, run_json: Path, seeds_json: Path) -> None:
-    """Replace the text between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` markers.
+    """Regenerate the :data:`TABLES` of ``markdown`` from the JSON files.
+
+    The options table is the defaults' first run of ``seeds_json``, then every
+    ``option_*.json`` beside ``run_json``.
 
     Raises:
         ConfigError: a marker pair is missing.
     """
     text = markdown.read_text()
+    options = [seeds_json, *sorted(run_json.parent.glob("option_*.json"))]
     for name, kind in TABLES:
         start, end = f"<!-- table:{name} -->", f"<!-- /table:{name} -->"
         a, b = text.find(start), text.find(end)
         if a < 0 or b < a:
             raise ConfigError(str(markdown), name, f"needs the markers {start} ... {end}")
-        table = seed_table(run_json if kind == "run" else seeds_json)
+        if kind == "options":
+            table = options_table(options)
+        else:
+            table = seed_table(run_json if kind == "run" else seeds_json)
         text = text[: a + len(start)] + "\n" + table + "\n" + text[b:]
     markdown.write_text(text)
 
