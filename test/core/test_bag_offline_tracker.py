@@ -60,6 +60,7 @@ def test_offline_tracker_beats_uncorrected_kinematics(recording, tmp_path):
     assert gt.rotation_median_rad < 0.5 * np.median(uncorrected[:, 1])
 
 
+@pytest.mark.slow
 def test_offline_tracker_is_deterministic(recording, tmp_path):
     def outputs(name):
         run(recording, tmp_path / name)
@@ -80,6 +81,7 @@ def test_offline_tracker_is_deterministic(recording, tmp_path):
             assert (a.x, a.y, a.z, a.w) == (b.x, b.y, b.z, b.w)
 
 
+@pytest.mark.slow
 def test_open_loop_controller_on_recorded_goal(tmp_path):
     from rcm_control.bag.messages import OutputMessages
     from rcm_control.bag.open_loop import build_open_loop

@@ -56,6 +56,7 @@ def frame(world, t):
     return E, c, q_read, jaw_read, q_true, jaw_true
 
 
+@pytest.mark.slow
 def test_fisher_information_predicts_the_scatter_of_a_least_squares_fit(world):
     """The Cramer-Rao covariance of one frame equals the scatter of an independent nonlinear
     fit (scipy least squares on noisy features, with the prior as a pseudo-observation), to

@@ -101,6 +101,7 @@ def replayed(tmp_path_factory):
     return track_bag(SAMPLE, out, kin, tracker, settings, frame), out, settings
 
 
+@pytest.mark.slow
 def test_sample_replay_tracker_accuracy(replayed):
     rep, _, _ = replayed
     assert rep.image_topics == IMAGES  # the compressed topics were found from the raw names

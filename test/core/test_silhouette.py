@@ -321,6 +321,7 @@ def test_bad_silhouette_settings_raise_config_errors():
         dataclasses.replace(base, silhouette_open_kernel=4)
 
 
+@pytest.mark.slow
 def test_tracker_bench_cli_writes_its_figures(tmp_path, capsys):
     """rcm-bench-tracker on a 1 s sequence with another seed: JSON with the figures, a PNG."""
     import json
@@ -340,6 +341,7 @@ def test_tracker_bench_cli_writes_its_figures(tmp_path, capsys):
     assert "rcm_tracker_bench.duration" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_startup_sweep_times_cold_starts_along_the_trajectory():
     """Cold starts at two trajectory times: per-start times within the run, consistent counts."""
     import json

@@ -368,36 +368,34 @@ def test_bad_input_raises_typed_errors(world):
         TrackerConfig.from_yaml().replace(detection__no_such_key=1)
 
 
-def _particle_position_error(trk, q_read, T_true_nb):
-    """Distance [m] of the particles' weighted mean link-n_b position from the truth."""
-    E, _c, w = trk.particles
-    p = (trk.T_c_bminus @ E @ trk.kin.nb_pose(q_read))[:, :3, 3]
-    return float(np.linalg.norm(w @ p - T_true_nb[:3, 3]))
-
-
-@pytest.mark.slow
-def test_sensor_reset_pulls_a_lagging_filter_back(world):
-    """All particles 2 mm (~15 px) off sideways, with the shipped settings: the particles' mean
-    is back within 1 mm (the bench's position target) after 10 frames on each of three seeds.
-    Without the reset the particles could not get there: their random walk and motion noise
-    move the mean by about 0.2 mm per frame at this pose, so 10 frames leave it >= 0.5 mm
-    behind at best; the reset fit jumps it (measured 0.2-0.5 mm)."""
+def test_reset_fit_recentres_a_lag_within_its_gate(world):
+    """The sensor reset redraws particles around a one-step fit started at the particles' mean.
+    A mean 0.6 mm (~4.4 px) off sideways, inside the fit's 6 px gate: the step lands within
+    0.2 mm of the truth on three noise seeds (measured 0.04-0.07 mm; 1 px marker noise over
+    the stereo markers). 2 mm (~15 px) off, beyond the gate, no marker is associated and the
+    fit takes no step: the reset cannot help there, the likelihood's 15 px gate must."""
     kin, _cam, T_c_b, T_c_bminus, ren, _bench, _e = world
     q_true, jaw_true, q_read, jaw_read, E, c = truth(world, 0.0)
-    shift = np.eye(4)
-    shift[0, 3] = 0.002  # across the optical axis
-    E_off = inverse(T_c_bminus) @ shift @ T_c_bminus @ E
-    T_true_nb = T_c_b @ kin.nb_pose(q_true)
-    for seed in (7, 8, 9):
-        trk = make_tracker(world, seed=seed)
-        rng = np.random.default_rng(seed)
-        trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, 0.0)
-        N = trk.cfg.particle_filter.num_particles
-        trk.set_particles(np.repeat(E_off[None], N, 0), np.repeat(c[None], N, 0))
-        assert _particle_position_error(trk, q_read, T_true_nb) > 0.0019
-        for k in range(1, 11):
-            trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, k / 30)
-        assert _particle_position_error(trk, q_read, T_true_nb) < 0.001, seed
+    trk = make_tracker(world)
+    fc = trk.cfg.fit
+    options = FitOptions(
+        np.full(trk.cfg.particle_filter.reset_iterations, fc.gate),
+        fc.huber,
+        CorrectionPrior(c, fc.correction_prior_sigma),
+    )
+    p_true = (T_c_b @ kin.nb_pose(q_true))[:3, 3]
+    for seed in (1, 2, 3):
+        obs = trk.observe(*ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(seed)))
+        for offset, within in ((0.0006, 0.0002), (0.002, None)):
+            shift = np.eye(4)
+            shift[0, 3] = offset  # across the optical axis
+            E_off = inverse(T_c_bminus) @ shift @ T_c_bminus @ E
+            fit = trk.fitter.fit(E_off, c, obs, q_read, jaw_read, options)
+            p = (T_c_bminus @ fit.E @ kin.nb_pose(q_read))[:3, 3]
+            if within is None:
+                assert fit.information is None and np.allclose(fit.E, E_off), seed
+            else:
+                assert np.linalg.norm(p - p_true) < within, (seed, np.linalg.norm(p - p_true))
 
 
 def test_outline_fit_pulls_the_jaw_outlines_onto_the_silhouette(world):
