@@ -370,11 +370,11 @@ def _maybe(src: Source, key: str) -> float | None:
 def table_tracker(s: dict[str, Source]) -> str:
     """README: the tracker bench, seed 1 and the range over the seeds file."""
     one, seeds_src = s["tracker"], s["tracker_seeds"]
-    seeds = seeds_src.get("seeds")
-    if not isinstance(seeds, Mapping) or not seeds:
-        raise TableSourceError(seeds_src.path, "seeds", "must map seed numbers to bench results")
-    per_seed = [seeds_src.sub(f"seeds.{k}") for k in sorted(seeds, key=int)]
-    names = sorted(int(k) for k in seeds)
+    runs = seeds_src.get("runs")
+    if not isinstance(runs, list) or not runs:
+        raise TableSourceError(seeds_src.path, "runs", "must list one bench result per seed")
+    per_seed = [seeds_src.sub(f"runs.{i}") for i in range(len(runs))]
+    names = sorted(int(p.number("seed")) for p in per_seed)
     head = ["figure", f"seed {one.number('seed'):.0f}", f"seeds {names[0]}-{names[-1]}"]
     rows = []
     for label, keys, digits in _TRACKER_ROWS:
@@ -400,12 +400,30 @@ def table_tracker(s: dict[str, Source]) -> str:
     return _table(head, rows)
 
 
+def _file(src: Source) -> Path:
+    return src.file if src.file is not None else REPO / src.path
+
+
+def table_tracker_bench(s: dict[str, Source]) -> str:
+    """docs/tracker: seed 1's row, drawn by the tracker bench's own ``seed_table``."""
+    from rcm_control.bench.tracker import seed_table
+
+    return seed_table(_file(s["tracker"]))
+
+
 def table_tracker_seeds(s: dict[str, Source]) -> str:
     """docs/tracker: the per-seed table, drawn by the tracker bench's own ``seed_table``."""
     from rcm_control.bench.tracker import seed_table
 
-    src = s["tracker_seeds"]
-    return seed_table(src.file if src.file is not None else REPO / src.path)
+    return seed_table(_file(s["tracker_seeds"]))
+
+
+def table_tracker_options(s: dict[str, Source]) -> str:
+    """docs/tracker: the defaults' seed 1, then each ``option_*.json`` beside the seeds file."""
+    from rcm_control.bench.tracker import options_table
+
+    seeds = _file(s["tracker_seeds"])
+    return options_table([seeds, *sorted(seeds.parent.glob("option_*.json"))])
 
 
 # ---------------------------------------------------------------------- closed loop
@@ -556,7 +574,9 @@ TABLES: dict[str, Table] = {
         for study in STUDY_NAMES
     },
     "tracker": Table(("tracker", "tracker_seeds"), table_tracker),
+    "tracker-bench": Table(("tracker",), table_tracker_bench),
     "tracker-seeds": Table(("tracker_seeds",), table_tracker_seeds),
+    "tracker-options": Table(("tracker_seeds",), table_tracker_options),
     "demo": Table(("demo",), table_demo),
     "demo-sample": Table(("demo",), table_demo_sample),
     "kinematics": Table(("kinematics",), bench_table("kinematics")),

@@ -454,10 +454,6 @@ def startup_information(
     return information_curve(info, frames, (s_0, walk))
 
 
-#: Generated tables of ``docs/tracker/README.md``, each between ``<!-- table:NAME -->`` and
-#: ``<!-- /table:NAME -->``: NAME and the kind of JSON it is made from.
-TABLES = (("tracker-bench", "run"), ("tracker-seeds", "seeds"), ("tracker-options", "options"))
-
 _HEAD = (
     "position median [mm] | p95 [mm] | orientation median [deg] | p95 [deg] "
     "| pitch / yaw / jaw median [deg] | converged [s] | incl. orientation [s] "
@@ -512,30 +508,6 @@ def options_table(json_paths: list[Path]) -> str:
     return "\n".join([head, rule, *rows])
 
 
-def write_tables(markdown: Path, run_json: Path, seeds_json: Path) -> None:
-    """Regenerate the :data:`TABLES` of ``markdown`` from the JSON files.
-
-    The options table is the defaults' first run of ``seeds_json``, then every
-    ``option_*.json`` beside ``run_json``.
-
-    Raises:
-        ConfigError: a marker pair is missing.
-    """
-    text = markdown.read_text()
-    options = [seeds_json, *sorted(run_json.parent.glob("option_*.json"))]
-    for name, kind in TABLES:
-        start, end = f"<!-- table:{name} -->", f"<!-- /table:{name} -->"
-        a, b = text.find(start), text.find(end)
-        if a < 0 or b < a:
-            raise ConfigError(str(markdown), name, f"needs the markers {start} ... {end}")
-        if kind == "options":
-            table = options_table(options)
-        else:
-            table = seed_table(run_json if kind == "run" else seeds_json)
-        text = text[: a + len(start)] + "\n" + table + "\n" + text[b:]
-    markdown.write_text(text)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path, default=Path("tracker_bench.json"), help="output JSON")
@@ -577,13 +549,7 @@ def main(argv: list[str] | None = None) -> int:
         "--seeds-json",
         type=Path,
         default=Path("tracker_bench_seeds.json"),
-        help="JSON of the --seeds runs (read by --tables)",
-    )
-    ap.add_argument(
-        "--tables",
-        type=Path,
-        default=None,
-        help="instead: regenerate the tables of this markdown file from --json and --seeds-json",
+        help="JSON of the --seeds runs (read by rcm-bench-tables)",
     )
     args = ap.parse_args(argv)
     try:
@@ -606,9 +572,6 @@ def _setting(text: str) -> tuple[str, object]:
 
 
 def _run_cli(args: argparse.Namespace) -> int:
-    if args.tables is not None:
-        write_tables(args.tables, args.json, args.seeds_json)
-        return 0
     bench = BenchConfig.from_yaml()
     if args.duration is not None:
         bench = dataclasses.replace(bench, duration=args.duration)

@@ -25,14 +25,14 @@ def _copy_docs(tmp_path: Path) -> Path:
 def _write_seeds(root: Path, n: int = 3) -> dict:
     """A seeds file made of the committed seed-1 bench, seed k with its tip error scaled by k."""
     one = json.loads((REPO / tables.SOURCES["tracker"]).read_text())
-    seeds = {}
+    runs = []
     for k in range(1, n + 1):
         d = json.loads(json.dumps(one))
         d["seed"] = k
         d["tip_position_error_mm"]["median"] = one["tip_position_error_mm"]["median"] * k
-        seeds[str(k)] = d
+        runs.append(d)
     path = root / tables.SOURCES["tracker_seeds"]
-    path.write_text(json.dumps({"seeds": seeds}))
+    path.write_text(json.dumps({"settings": {}, "runs": runs}))
     return one
 
 
@@ -110,12 +110,12 @@ def test_missing_key_in_a_seed_names_the_seed(tmp_path) -> None:
     _write_seeds(root)
 
     def drop(d: dict) -> None:
-        d["seeds"]["2"].pop("tracker_cpu_rate_hz")
+        d["runs"][1].pop("tracker_cpu_rate_hz")
 
     _edit_json(root, "tracker_seeds", drop)
     with pytest.raises(TableSourceError) as e:
         tables.render("tracker", root)
-    assert e.value.key == "seeds.2.tracker_cpu_rate_hz"
+    assert e.value.key == "runs.1.tracker_cpu_rate_hz"
 
 
 def test_missing_required_file_fails_check(tmp_path, capsys) -> None:
