@@ -24,6 +24,7 @@ mock_psm:
     servo_jv_topic: /PSM1/servo_jv
     servo_jp_topic: /PSM1/servo_jp
     jaw_servo_jp_topic: /PSM1/jaw/servo_jp
+    command_queue_depth: 1            # [-] servo/jaw subscriptions keep the latest command (dVRK: 1)
     base_frame_id: PSM1_base          # frame of measured_cp (base_frame = identity, as the dVRK default)
     local_frame_id: PSM1_local        # frame of local/measured_cp (the RCM)
     stereo_rig: /endoscope            # images on <rig>/{left,right}/image_raw and camera_info

@@ -61,20 +61,45 @@ class MockPsm:
         self._q_goal = q0.copy()
         self._jaw_goal = self.jaw_read
         self.last_velocity = np.zeros(kin.n)
+        self._last_sent = -np.inf
+        self.stale_commands = 0
 
     # commands ---------------------------------------------------------------
-    def servo_jv(self, qdot: FloatArray, t: float) -> None:
-        """Velocity command (n,) at time ``t``: scaled into the velocity limits."""
+    def _fresh(self, sent: float | None) -> bool:
+        """Whether a servo command sent at ``sent`` is not older than the latest accepted one."""
+        if sent is None:
+            return True
+        if sent < self._last_sent:
+            self.stale_commands += 1
+            return False
+        self._last_sent = sent
+        return True
+
+    def servo_jv(self, qdot: FloatArray, t: float, sent: float | None = None) -> bool:
+        """Velocity command (n,) received at ``t``, sent at ``sent``: scaled into the velocity limits.
+
+        Returns False (and changes nothing) when the command is stale, see the module docstring.
+        """
         v = np.array(self.kin.check_q(qdot, "servo_jv"))
+        if not self._fresh(sent):
+            return False
         scale = float(np.max(np.abs(v) / self.kin.max_velocity))
         self._qdot = v / scale if scale > 1.0 else v
         self._qdot_stamp = t
         self.mode = "servo_jv"
+        return True
 
-    def servo_jp(self, q_goal: FloatArray) -> None:
-        """Position command (n,): approached at the velocity limits, clipped into the limits."""
-        self._q_goal = self.kin.clip(self.kin.check_q(q_goal, "servo_jp"))
+    def servo_jp(self, q_goal: FloatArray, sent: float | None = None) -> bool:
+        """Position command (n,): approached at the velocity limits, clipped into the limits.
+
+        Returns False (and changes nothing) when the command is stale, see the module docstring.
+        """
+        goal = self.kin.clip(self.kin.check_q(q_goal, "servo_jp"))
+        if not self._fresh(sent):
+            return False
+        self._q_goal = goal
         self.mode = "servo_jp"
+        return True
 
     def jaw_servo_jp(self, jaw_goal: float) -> None:
         jaw = self.kin.jaw

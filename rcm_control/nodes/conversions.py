@@ -42,6 +42,11 @@ def s_to_stamp(t: float) -> Time:
     return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
 
 
+def source_time_s(info: dict[str, int]) -> float:
+    """The DDS source timestamp (the publisher's system clock) of a subscription's message info."""
+    return info["source_timestamp"] * 1e-9
+
+
 def header(t: float, frame_id: str = "") -> Header:
     return Header(stamp=s_to_stamp(t), frame_id=frame_id)
 

@@ -45,6 +45,7 @@ class MockPsmNodeParams:
     servo_jv_topic: str = param("in: servo_jv")
     servo_jp_topic: str = param("in: servo_jp")
     jaw_servo_jp_topic: str = param("in: jaw/servo_jp")
+    command_queue_depth: int = param("queue depth of the command subscriptions [-]", 1, 100)
     base_frame_id: str = param("frame id of measured_cp")
     local_frame_id: str = param("frame id of local/measured_cp")
     stereo_rig: str = param("namespace of the stereo camera topics")
@@ -82,15 +83,13 @@ class MockPsmNode(Node):
             MutuallyExclusiveCallbackGroup(),
             MutuallyExclusiveCallbackGroup(),
         )
-        self.create_subscription(
-            JointState, p.servo_jv_topic, self._on_servo_jv, 10, callback_group=arm_group
-        )
-        self.create_subscription(
-            JointState, p.servo_jp_topic, self._on_servo_jp, 10, callback_group=arm_group
-        )
-        self.create_subscription(
-            JointState, p.jaw_servo_jp_topic, self._on_jaw, 10, callback_group=arm_group
-        )
+        depth = p.command_queue_depth
+        for topic, callback in (
+            (p.servo_jv_topic, self._on_servo_jv),
+            (p.servo_jp_topic, self._on_servo_jp),
+            (p.jaw_servo_jp_topic, self._on_jaw),
+        ):
+            self.create_subscription(JointState, topic, callback, depth, callback_group=arm_group)
         self.cam = StereoCamera.from_config(p.camera_config)
         self.t_last = now_s(self)
         self.create_timer(1.0 / p.joint_rate_hz, self._physics, callback_group=arm_group)
@@ -104,15 +103,20 @@ class MockPsmNode(Node):
             self.create_timer(1.0 / p.camera_rate_hz, self._camera, callback_group=camera_group)
 
     # commands -----------------------------------------------------------------
-    def _on_servo_jv(self, msg: JointState) -> None:
+    # The send time orders servo_jv against servo_jp (see rcm_control.mock_psm): the DDS source
+    # timestamp, present for unstamped messages too; the header stamp is not used, a zero stamp
+    # is what CRTK clients send.
+    def _on_servo_jv(self, msg: JointState, info: dict[str, int]) -> None:
         try:
-            self.arm.servo_jv(cv.joint_velocities(msg, self.kin), now_s(self))
+            sent = cv.source_time_s(info)
+            self.arm.servo_jv(cv.joint_velocities(msg, self.kin), now_s(self), sent)
         except InputError as err:
             report_dropped(self, "servo_jv", err)
 
-    def _on_servo_jp(self, msg: JointState) -> None:
+    def _on_servo_jp(self, msg: JointState, info: dict[str, int]) -> None:
         try:
-            self.arm.servo_jp(cv.joint_positions(msg, self.kin, "servo_jp"))
+            sent = cv.source_time_s(info)
+            self.arm.servo_jp(cv.joint_positions(msg, self.kin, "servo_jp"), sent)
         except InputError as err:
             report_dropped(self, "servo_jp", err)
 
