@@ -15,10 +15,13 @@ export PYTHONUNBUFFERED := 1
 
 .PHONY: venv lint test test-fast demo kinematics-demo study bench docs-tables clean
 
-$(VENV)/.installed: setup.py constraints.txt
+# The package, its test tools and the build-only rosidl/ament wheels, then crtk_msgs built with
+# plain CMake into the venv itself (rcm_control/interfaces/build.py; skipped when up to date).
+$(VENV)/.installed: setup.py constraints.txt $(wildcard rcm_control/interfaces/*/*.* rcm_control/interfaces/*/msg/*.msg)
 	$(PYTHON3) -m venv $(VENV)
 	$(PY) -m pip install -q -U pip
-	$(PY) -m pip install -q -c constraints.txt -e '.[test]'
+	$(PY) -m pip install -q -c constraints.txt -e '.[test,interfaces]'
+	$(PY) -m rcm_control.interfaces.build --build-dir build/interfaces
 	touch $@
 
 venv: $(VENV)/.installed

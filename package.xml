@@ -14,6 +14,9 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <!-- The CRTK arm state messages; outside a colcon workspace that has them,
+       rcm_control/interfaces/crtk_msgs is built into the venv (make venv). -->
+  <exec_depend>crtk_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -3,14 +3,20 @@
 Unstamped JointState commands with names, at 100 Hz, as CRTK Python clients send them.
 """
 
+import subprocess
+import sys
 import time
 
 import numpy as np
 import pytest
 import rclpy
+from crtk_msgs.msg import OperatingState, StringStamped
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from sensor_msgs.msg import JointState
 
-from rcm_control.nodes.launch import NodeProcess
+from rcm_control.interfaces.build import HERE
+from rcm_control.nodes.launch import NodeProcess, ros_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 NAMES = ["yaw", "pitch", "insertion", "roll", "wrist_pitch", "wrist_yaw"]
@@ -84,3 +90,51 @@ def test_servo_jp_then_servo_jv_then_servo_jp(mock, ros_context, executor):
     c.spin_for(0.1)
     np.testing.assert_allclose(c.q, goal, atol=1e-6)
     assert mock.running()
+
+
+# ---------------------------------------------------------------------- crtk_msgs in the venv
+PUBLISHER = """
+import sys, rclpy
+from rclpy.qos import QoSProfile, DurabilityPolicy
+from crtk_msgs.msg import OperatingState
+rclpy.init()
+n = rclpy.create_node("crtk_pub")
+qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+pub = n.create_publisher(OperatingState, "/crtk_test/operating_state", qos)
+m = OperatingState(state="ENABLED", is_homed=True, is_busy=False)
+m.header.frame_id = "PSM1"
+m.header.stamp.sec = 42
+pub.publish(m)
+rclpy.spin(n)
+"""
+
+
+def test_crtk_messages_round_trip_across_processes_with_the_spec_type_hash(
+    domain_id, ros_context, executor, spin_until, tmp_path
+):
+    assert StringStamped(string="enable").string == "enable"
+    script = tmp_path / "pub.py"
+    script.write_text(PUBLISHER)
+    proc = subprocess.Popen([sys.executable, str(script)], env=ros_env(domain_id))
+    try:
+        node = rclpy.create_node("crtk_sub", context=ros_context)
+        executor.add_node(node)
+        got = []
+        qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        node.create_subscription(OperatingState, "/crtk_test/operating_state", got.append, qos)
+        assert spin_until(executor, lambda: got, 30), "no OperatingState from the other process"
+        m = got[0]
+        assert (m.state, m.is_homed, m.is_busy) == ("ENABLED", True, False)
+        assert (m.header.frame_id, m.header.stamp.sec) == ("PSM1", 42)
+        info = node.get_publishers_info_by_topic("/crtk_test/operating_state")
+        assert info and info[0].topic_type == "crtk_msgs/msg/OperatingState"
+        rclpy_hash = str(info[0].topic_type_hash)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    # the hash of the CRTK definition computed independently (rosbags)
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    for name in ("OperatingState", "StringStamped"):
+        text = (HERE / "crtk_msgs" / "msg" / f"{name}.msg").read_text()
+        ts.register(get_types_from_msg(text, f"crtk_msgs/msg/{name}"))
+    assert rclpy_hash == ts.hash_rihs01("crtk_msgs/msg/OperatingState"), rclpy_hash

@@ -1,0 +1,4 @@
+std_msgs/Header header
+string state
+bool is_homed
+bool is_busy
