@@ -24,7 +24,22 @@ mock_psm:
     servo_jv_topic: /PSM1/servo_jv
     servo_jp_topic: /PSM1/servo_jp
     jaw_servo_jp_topic: /PSM1/jaw/servo_jp
-    command_queue_depth: 1            # [-] servo/jaw subscriptions keep the latest command (dVRK: 1)
+    command_queue_depth: 10           # [-] servo/jaw subscriptions (stale commands are dropped by send time)
+    # the console's arm state (CRTK): DISABLED until `enable` + `home` on state_command, as a real arm
+    state_command_topic: /PSM1/state_command
+    operating_state_topic: /PSM1/operating_state
+    warning_topic: /PSM1/warning
+    error_topic: /PSM1/error
+    tool_type_topic: /PSM1/tool_type
+    arm_name: PSM1
+    setpoint_lag: true                # setpoint_js one publish period behind, as the console's
+    console_initial_state: DISABLED   # DISABLED or ENABLED
+    console_initial_homed: false
+    console_homing_time_s: 1.0        # [s] home keeps the arm busy this long
+    # [rad, rad, m, rad, rad, rad] FAULT when a servo_jp asks a joint farther than this from its
+    # reading (the console's PID tracking-error check; 0.6 rad at the discs for the PSM)
+    console_tracking_error_tolerance: [0.2, 0.2, 0.02, 0.6, 0.6, 0.6]
+    console_tool_type: LARGE_NEEDLE_DRIVER:400006
     base_frame_id: PSM1_base          # frame of measured_cp (base_frame = identity, as the dVRK default)
     local_frame_id: PSM1_local        # frame of local/measured_cp (the RCM)
     stereo_rig: /endoscope            # images on <rig>/{left,right}/image_raw and camera_info

@@ -145,3 +145,159 @@ class MockPsm:
     def T_base_tip_read(self) -> FloatArray:
         """What the dVRK reports as ``local/measured_cp``: FK of the readings."""
         return self.kin.tip_pose(self.q_read)
+
+
+# ---------------------------------------------------------------------- the console's arm state
+#: CRTK operating states (crtk_msgs/OperatingState.state).
+DISABLED, ENABLED, PAUSED, FAULT = "DISABLED", "ENABLED", "PAUSED", "FAULT"
+STATES = (DISABLED, ENABLED, PAUSED, FAULT)
+#: CRTK state commands (crtk_msgs/StringStamped.string on state_command).
+COMMANDS = ("enable", "disable", "home", "unhome", "pause", "resume")
+
+
+@dataclass(frozen=True)
+class ConsoleConfig:
+    """The mock console's state machine (``console_*`` keys of the mock's YAML)."""
+
+    console_initial_state: str = param("operating state at start (DISABLED or ENABLED)")
+    console_initial_homed: bool = param("homed at start")
+    console_homing_time_s: float = param("time the home command keeps the arm busy [s]", 0.0, 60.0)
+    console_tracking_error_tolerance: tuple[float, ...] = param(
+        "FAULT when a servo_jp asks a joint farther than this from its reading [rad or m]",
+        1e-4,
+        10.0,
+    )
+    console_tool_type: str = param("published on tool_type (console name:serial)")
+
+    def __post_init__(self) -> None:
+        if self.console_initial_state not in (DISABLED, ENABLED):
+            raise ConfigError(
+                "console_initial_state", self.console_initial_state, "DISABLED or ENABLED"
+            )
+
+
+class MockConsole:
+    """The dVRK console's arm state machine around a :class:`MockPsm` (pure, explicit time).
+
+    ``enable``/``disable``, ``home`` (ENABLED and busy for ``console_homing_time_s``, then homed;
+    from DISABLED it enables first, as the console does), ``unhome``, ``pause``/``resume``. Servo
+    commands are refused with a warning unless ENABLED, homed and not busy (one warning per state
+    change, not per command); a ``servo_jp`` farther than the tracking-error tolerance from the
+    readings puts the arm in FAULT with an error. Outside ENABLED the arm holds still. Methods
+    return the ``(level, text)`` messages the console would publish (``warning``/``error``).
+    """
+
+    def __init__(self, arm: MockPsm, cfg: ConsoleConfig, name: str = "PSM1") -> None:
+        self.arm, self.cfg, self.name = arm, cfg, name
+        self.tol = as_vector(
+            cfg.console_tracking_error_tolerance, arm.kin.n, "console_tracking_error_tolerance"
+        )
+        self.state = cfg.console_initial_state
+        self.is_homed = bool(cfg.console_initial_homed)
+        self._homing_until: float | None = None
+        self._warned = False
+        self.changed = True  # operating_state must be (re)published
+        self.refused_commands = 0
+
+    @property
+    def is_busy(self) -> bool:
+        return self._homing_until is not None
+
+    @property
+    def ready(self) -> bool:
+        return self.state == ENABLED and self.is_homed and not self.is_busy
+
+    def _set(self, state: str | None = None, homed: bool | None = None) -> None:
+        if state is not None and state != self.state:
+            self.state, self.changed = state, True
+            if state != ENABLED:
+                self.arm.mode = "hold"
+                self._homing_until = None
+        if homed is not None and homed != self.is_homed:
+            self.is_homed, self.changed = homed, True
+        if self.changed:
+            self._warned = False
+
+    def command(self, cmd: str, t: float) -> list[tuple[str, str]]:
+        """A ``state_command`` at time ``t``."""
+        s = self.state
+        if cmd == "enable":
+            self._set(ENABLED)
+        elif cmd == "disable":
+            self._set(DISABLED)
+        elif cmd == "home":
+            if s in (DISABLED, ENABLED):
+                self._set(ENABLED)
+                self.arm.mode = "hold"
+                self._homing_until = t + self.cfg.console_homing_time_s
+                self.changed = True
+            else:
+                return [("warning", f"{self.name}: home refused in state {s}")]
+        elif cmd == "unhome":
+            self._set(homed=False)
+        elif cmd == "pause":
+            if s != ENABLED:
+                return [("warning", f"{self.name}: pause refused in state {s}")]
+            self._set(PAUSED)
+        elif cmd == "resume":
+            if s != PAUSED:
+                return [("warning", f"{self.name}: resume refused in state {s}")]
+            self._set(ENABLED)
+        else:
+            return [
+                ("warning", f"{self.name}: unknown state command {cmd!r}, expected {COMMANDS}")
+            ]
+        return []
+
+    def _refuse(self, what: str) -> list[tuple[str, str]]:
+        self.refused_commands += 1
+        if self._warned:
+            return []
+        self._warned = True
+        why = f"state {self.state}" + ("" if self.is_homed else ", not homed")
+        why += ", busy" if self.is_busy else ""
+        return [("warning", f"{self.name}: {what} refused, arm not ready ({why})")]
+
+    def servo_jv(
+        self, qdot: FloatArray, t: float, sent: float | None = None
+    ) -> list[tuple[str, str]]:
+        if not self.ready:
+            return self._refuse("servo_jv")
+        self.arm.servo_jv(qdot, t, sent)
+        return []
+
+    def servo_jp(self, q_goal: FloatArray, sent: float | None = None) -> list[tuple[str, str]]:
+        if not self.ready:
+            return self._refuse("servo_jp")
+        goal = self.arm.kin.check_q(q_goal, "servo_jp")
+        gap = np.abs(goal - self.arm.q_read)
+        bad = np.flatnonzero(gap > self.tol)
+        if bad.size:
+            i = int(bad[0])
+            self._set(FAULT)
+            name = self.arm.kin.joint_names[i]
+            return [
+                (
+                    "error",
+                    f"{self.name}: tracking error on {name}: servo_jp asks {gap[i]:.4g} from the "
+                    f"reading, tolerance {self.tol[i]:.4g}; arm in FAULT",
+                )
+            ]
+        self.arm.servo_jp(goal, sent)
+        return []
+
+    def jaw_servo_jp(self, jaw_goal: float) -> list[tuple[str, str]]:
+        if not self.ready:
+            return self._refuse("jaw/servo_jp")
+        self.arm.jaw_servo_jp(jaw_goal)
+        return []
+
+    def step(self, t: float, dt: float) -> None:
+        """Advance homing and the arm from ``t - dt`` to ``t``."""
+        if self._homing_until is not None and t >= self._homing_until:
+            self._homing_until = None
+            self.is_homed = self.changed = True
+            self._warned = False
+        if self.state != ENABLED:
+            self.arm.mode = "hold"
+        self.arm.step(t, dt)

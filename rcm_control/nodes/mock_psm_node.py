@@ -1,9 +1,12 @@
 """mock_psm: stands in for the dVRK arm and its stereo endoscope (core: mock_psm, tracking.render).
 
-Subscribes servo_jv (the bridge topic), servo_jp (position, optional velocity feed-forward) and
-jaw/servo_jp; publishes measured_js (the erroneous readings), setpoint_js, jaw/measured_js,
-measured_cp and local/measured_cp (FK of the readings, as the dVRK does), stereo images and
-camera_info, and ground truth in a separate namespace.
+Subscribes servo_jv (the bridge topic), servo_jp (position, optional velocity feed-forward),
+jaw/servo_jp and state_command (crtk_msgs/StringStamped); publishes measured_js (the erroneous
+readings), setpoint_js (one publish period behind, as the console's), jaw/measured_js,
+measured_cp and local/measured_cp (FK of the readings, as the dVRK does), operating_state
+(crtk_msgs/OperatingState), warning, error and tool_type (latched std_msgs/String), stereo images
+and camera_info, and ground truth in a separate namespace. The console's state machine is
+rcm_control.mock_psm.MockConsole: servo commands move the arm only when ENABLED and homed.
 """
 
 from __future__ import annotations
@@ -12,15 +15,18 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from crtk_msgs.msg import OperatingState, StringStamped
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import String
 
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.config import param
 from rcm_control.exceptions import InputError
-from rcm_control.mock_psm import MockPsm, MockPsmConfig
+from rcm_control.mock_psm import ConsoleConfig, MockConsole, MockPsm, MockPsmConfig
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import KinematicsParams, now_s, report_dropped, run
 from rcm_control.nodes.params import declare_config, shipped_defaults
@@ -46,6 +52,13 @@ class MockPsmNodeParams:
     servo_jp_topic: str = param("in: servo_jp")
     jaw_servo_jp_topic: str = param("in: jaw/servo_jp")
     command_queue_depth: int = param("queue depth of the command subscriptions [-]", 1, 100)
+    state_command_topic: str = param("in: state_command (crtk_msgs/StringStamped)")
+    operating_state_topic: str = param("out: operating_state (crtk_msgs/OperatingState, latched)")
+    warning_topic: str = param("out: console warnings (std_msgs/String, latched)")
+    error_topic: str = param("out: console errors (std_msgs/String, latched)")
+    tool_type_topic: str = param("out: tool_type (std_msgs/String, latched)")
+    arm_name: str = param("the arm's name in console messages")
+    setpoint_lag: bool = param("setpoint_js one publish period behind, as the console's")
     base_frame_id: str = param("frame id of measured_cp")
     local_frame_id: str = param("frame id of local/measured_cp")
     stereo_rig: str = param("namespace of the stereo camera topics")
@@ -66,6 +79,9 @@ class MockPsmNode(Node):
         p = self.p = declare_config(self, MockPsmNodeParams, defaults)
         T_c_b_true, _ = load_hand_eye(p.camera_config)
         self.arm = MockPsm(kin, declare_config(self, MockPsmConfig, defaults), T_c_b_true)
+        self.console = MockConsole(
+            self.arm, declare_config(self, ConsoleConfig, defaults), p.arm_name
+        )
         self.rng = np.random.default_rng(p.seed)
         self.names = list(kin.joint_names)
         pub = self.create_publisher
@@ -77,6 +93,16 @@ class MockPsmNode(Node):
         self.pub_gt_js = pub(JointState, p.ground_truth_js_topic, 10)
         self.pub_gt_tip = pub(PoseStamped, p.ground_truth_tool_pose_topic, 10)
         self.pub_gt_jaw = pub(PoseStamped, p.ground_truth_jaw_tip_topic, 10)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub_state = pub(OperatingState, p.operating_state_topic, latched)
+        self.pub_console = {
+            "warning": pub(String, p.warning_topic, latched),
+            "error": pub(String, p.error_topic, latched),
+        }
+        pub(String, p.tool_type_topic, latched).publish(
+            String(data=self.console.cfg.console_tool_type)
+        )
+        self._setpoint = self.arm.q_read.copy()
         # physics and commands in one group, the camera in another: with the two-thread executor
         # of main() a slow render never delays measured_js
         arm_group, camera_group = (
@@ -90,6 +116,13 @@ class MockPsmNode(Node):
             (p.jaw_servo_jp_topic, self._on_jaw),
         ):
             self.create_subscription(JointState, topic, callback, depth, callback_group=arm_group)
+        self.create_subscription(
+            StringStamped,
+            p.state_command_topic,
+            self._on_state_command,
+            10,
+            callback_group=arm_group,
+        )
         self.cam = StereoCamera.from_config(p.camera_config)
         self.t_last = now_s(self)
         self.create_timer(1.0 / p.joint_rate_hz, self._physics, callback_group=arm_group)
@@ -109,22 +142,41 @@ class MockPsmNode(Node):
     def _on_servo_jv(self, msg: JointState, info: dict[str, int]) -> None:
         try:
             sent = cv.source_time_s(info)
-            self.arm.servo_jv(cv.joint_velocities(msg, self.kin), now_s(self), sent)
+            self._say(self.console.servo_jv(cv.joint_velocities(msg, self.kin), now_s(self), sent))
         except InputError as err:
             report_dropped(self, "servo_jv", err)
 
     def _on_servo_jp(self, msg: JointState, info: dict[str, int]) -> None:
         try:
             sent = cv.source_time_s(info)
-            self.arm.servo_jp(cv.joint_positions(msg, self.kin, "servo_jp"), sent)
+            self._say(self.console.servo_jp(cv.joint_positions(msg, self.kin, "servo_jp"), sent))
         except InputError as err:
             report_dropped(self, "servo_jp", err)
 
     def _on_jaw(self, msg: JointState) -> None:
         try:
-            self.arm.jaw_servo_jp(cv.scalar_joint(msg, "jaw", what="jaw/servo_jp"))
+            self._say(self.console.jaw_servo_jp(cv.scalar_joint(msg, "jaw", what="jaw/servo_jp")))
         except InputError as err:
             report_dropped(self, "jaw/servo_jp", err)
+
+    def _on_state_command(self, msg: StringStamped) -> None:
+        self._say(self.console.command(msg.string, now_s(self)))
+
+    def _say(self, messages: list[tuple[str, str]]) -> None:
+        for level, text in messages:
+            self.pub_console[level].publish(String(data=text))
+            log = self.get_logger()
+            (log.error if level == "error" else log.warning)(text)
+        self._publish_state()
+
+    def _publish_state(self) -> None:
+        c = self.console
+        if not c.changed:
+            return
+        c.changed = False
+        msg = OperatingState(state=c.state, is_homed=c.is_homed, is_busy=c.is_busy)
+        msg.header = cv.header(now_s(self))
+        self.pub_state.publish(msg)
 
     # timers -------------------------------------------------------------------
     def _physics(self) -> None:
@@ -134,9 +186,14 @@ class MockPsmNode(Node):
             return
         self.t_last = t
         arm = self.arm
-        arm.step(t, dt)
+        self.console.step(t, dt)
+        self._publish_state()
         self.pub_js.publish(cv.joint_state(t, self.names, arm.q_read, arm.last_velocity))
-        self.pub_sp.publish(cv.joint_state(t, self.names, arm.q_read))
+        # the console's setpoint_js lags the command by up to one publish period
+        if not self.p.setpoint_lag:
+            self._setpoint = arm.q_read
+        self.pub_sp.publish(cv.joint_state(t, self.names, self._setpoint))
+        self._setpoint = arm.q_read.copy()
         self.pub_jaw.publish(cv.joint_state(t, ["jaw"], [arm.jaw_read]))
         T_base_tip = arm.T_base_tip_read()
         self.pub_cp.publish(cv.pose_stamped(t, self.p.base_frame_id, T_base_tip))

@@ -93,3 +93,108 @@ def test_equal_send_times_are_not_stale():
     assert arm.servo_jp(Q0, sent=1.0)
     assert arm.servo_jv(YAW_V, 1.0, sent=1.0)
     assert arm.mode == "servo_jv"
+
+
+# ---------------------------------------------------------------------- the console state machine
+from rcm_control.exceptions import ConfigError  # noqa: E402
+from rcm_control.mock_psm import ConsoleConfig, MockConsole  # noqa: E402
+
+TOL = (0.2, 0.2, 0.02, 0.6, 0.6, 0.6)
+
+
+def make_console(state="DISABLED", homed=False, homing_s=0.5):
+    cfg = ConsoleConfig(
+        console_initial_state=state,
+        console_initial_homed=homed,
+        console_homing_time_s=homing_s,
+        console_tracking_error_tolerance=TOL,
+        console_tool_type="LARGE_NEEDLE_DRIVER:400006",
+    )
+    return MockConsole(make_arm(), cfg)
+
+
+def run(con, t, seconds, qdot=None):
+    for _ in range(round(seconds / DT)):
+        t += DT
+        if qdot is not None:
+            con.servo_jv(qdot, t, sent=t)
+        con.step(t, DT)
+    return t
+
+
+def test_disabled_at_start_refuses_servo_with_one_warning():
+    con = make_console()
+    assert (con.state, con.is_homed, con.is_busy) == ("DISABLED", False, False)
+    msgs = con.servo_jv(YAW_V, 0.0)
+    assert msgs and msgs[0][0] == "warning" and "not ready" in msgs[0][1]
+    assert con.servo_jv(YAW_V, 0.01) == []  # one warning per state, the refusal counted
+    assert con.refused_commands == 2
+    run(con, 0.0, 0.5, YAW_V)
+    assert con.arm.q_read[0] == 0.0
+
+
+def test_enable_home_takes_time_then_servo_moves():
+    con = make_console(homing_s=0.5)
+    assert con.command("enable", 0.0) == []
+    assert con.state == "ENABLED" and not con.ready
+    con.command("home", 0.0)
+    assert con.is_busy and not con.ready
+    t = run(con, 0.0, 0.4, YAW_V)
+    assert con.is_busy and con.arm.q_read[0] == 0.0
+    t = run(con, t, 0.11)
+    assert con.ready and con.is_homed and not con.is_busy
+    run(con, t, 1.0, YAW_V)
+    assert con.arm.q_read[0] == pytest.approx(0.05, abs=1e-9)
+
+
+def test_home_from_disabled_enables_first():
+    con = make_console(homing_s=0.0)
+    con.command("home", 0.0)
+    run(con, 0.0, 0.02)
+    assert con.ready
+
+
+@pytest.mark.parametrize("stop", ["pause", "disable"])
+def test_pause_and_disable_stop_the_arm_and_only_resume_or_enable_bring_it_back(stop):
+    con = make_console("ENABLED", True)
+    t = run(con, 0.0, 0.2, YAW_V)
+    y = con.arm.q_read[0]
+    assert y == pytest.approx(0.01, abs=1e-9)
+    con.command(stop, t)
+    assert con.state == ("PAUSED" if stop == "pause" else "DISABLED")
+    t = run(con, t, 0.5, YAW_V)
+    assert con.arm.q_read[0] == y
+    back = "resume" if stop == "pause" else "enable"
+    con.command(back, t)
+    run(con, t, 0.2, YAW_V)
+    assert con.arm.q_read[0] == pytest.approx(y + 0.01, abs=1e-9)
+
+
+def test_resume_refused_unless_paused_and_unknown_command_warns():
+    con = make_console("ENABLED", True)
+    assert con.command("resume", 0.0)[0][0] == "warning"
+    assert "unknown" in con.command("fly", 0.0)[0][1]
+    assert con.state == "ENABLED"
+
+
+def test_servo_jp_jump_trips_fault_with_an_error_naming_the_joint():
+    con = make_console("ENABLED", True)
+    goal = np.array(Q0)
+    goal[1] += 0.19  # inside the pitch tolerance
+    assert con.servo_jp(goal, sent=0.0) == []
+    run(con, 0.0, 0.5)
+    np.testing.assert_allclose(con.arm.q_read, goal, atol=1e-12)
+    goal[3] += 0.7  # roll jumps past its 0.6 rad tolerance
+    msgs = con.servo_jp(goal, sent=0.6)
+    assert con.state == "FAULT"
+    assert msgs[0][0] == "error" and "roll" in msgs[0][1] and "0.7" in msgs[0][1]
+    q = con.arm.q_read.copy()
+    run(con, 0.6, 0.3, YAW_V)
+    np.testing.assert_array_equal(con.arm.q_read, q)
+    con.command("enable", 1.0)
+    assert con.ready  # homing survives the fault
+
+
+def test_initial_state_must_be_disabled_or_enabled():
+    with pytest.raises(ConfigError, match="console_initial_state"):
+        make_console("FAULT")

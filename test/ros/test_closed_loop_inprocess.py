@@ -54,7 +54,11 @@ def loop(ros_context, executor):
 
     mock = MockPsmNode(
         context=ros_context,
-        parameter_overrides=[Parameter("camera_rate_hz", Parameter.Type.DOUBLE, 0.0)],
+        parameter_overrides=[
+            Parameter("camera_rate_hz", Parameter.Type.DOUBLE, 0.0),
+            Parameter("console_initial_state", Parameter.Type.STRING, "ENABLED"),
+            Parameter("console_initial_homed", Parameter.Type.BOOL, True),
+        ],
     )
     ctrl = ControllerNode(context=ros_context)
     probe = rclpy.create_node("probe_loop", context=ros_context)

@@ -20,7 +20,8 @@ from rcm_control.nodes.launch import NodeProcess, ros_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 NAMES = ["yaw", "pitch", "insertion", "roll", "wrist_pitch", "wrist_yaw"]
-MOCK_ARGS = ["-p", "camera_rate_hz:=0.0"]
+MOCK_ARGS = ["-p", "camera_rate_hz:=0.0", "-p", "console_initial_state:=ENABLED"]
+MOCK_ARGS += ["-p", "console_initial_homed:=true"]
 
 
 @pytest.fixture

@@ -94,6 +94,9 @@ def test_bridge_drives_the_mock_psm_servo_jp_path(ros_context, executor, spin_un
         parameter_overrides=[
             Parameter("camera_rate_hz", Parameter.Type.DOUBLE, 0.0),
             Parameter("servo_jv_topic", Parameter.Type.STRING, "/unused/servo_jv"),
+            Parameter("console_initial_state", Parameter.Type.STRING, "ENABLED"),
+            Parameter("console_initial_homed", Parameter.Type.BOOL, True),
+            Parameter("setpoint_lag", Parameter.Type.BOOL, False),
         ],
     )
     bridge = ServoJvBridgeNode(
