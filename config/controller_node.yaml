@@ -24,6 +24,14 @@ rcm_controller:
     diagnostics_topic: /diagnostics                   # out: diagnostic_msgs/DiagnosticArray
     diagnostics_period_s: 0.5                         # [s]
     status_period_s: 0.02                             # [s] status, goal_reached, error, jaw: 50 Hz and on change
+    # the console's arm state (CRTK): motion only while ENABLED, homed and not busy
+    operating_state_topic: /PSM1/operating_state      # in: crtk_msgs/OperatingState (transient_local)
+    arm_error_topic: /PSM1/error                      # in: std_msgs/String; any error stops motion
+    state_command_topic: /PSM1/state_command          # out: crtk_msgs/StringStamped
+    require_operating_state: true     # no motion until an operating_state arrives (false: consoles and
+                                      #   bags that publish none; the arm is then assumed ready)
+    enable_on_start: false            # true: send enable + home at start-up, as dVRK Python clients do
+    enable_timeout_s: 30.0            # [s] log an error if the arm is not ready this long after enable+home
     # supervisor (rcm_control/supervisor.py)
     joint_state_timeout_s: 0.1        # [s] measured_js older than this stops the arm (10 periods at 100 Hz)
     tracker_timeout_s: 0.6            # [s] tracker estimate older than this stops the arm (9 frames at 15 Hz;

@@ -8,6 +8,11 @@ This is the one core step the controller node calls at its fixed rate:
 Any missing, stale or out-of-order input, an unreachable goal, or a diverging error gives a zero
 velocity and a status that says why; nothing non-finite or out of limits leaves :meth:`step`
 (it goes through :func:`rcm_control.safety.make_safe`).
+
+With an :class:`ArmStateGate` the arm's console state gates motion too: the supervisor streams
+only while the arm is ENABLED, homed and not busy and no console error came since; otherwise
+zero velocity with status ``arm_not_ready``, and the goal is dropped, so that motion resumes only
+after the arm is back *and* a new goal comes.
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ class Status(enum.Enum):
     STALE_TRACKER = "stale_tracker"
     DIVERGED = "diverged"
     UNSAFE = "unsafe_command"
+    ARM_NOT_READY = "arm_not_ready"
 
     @property
     def moving(self) -> bool:
@@ -118,6 +124,47 @@ class InputClock:
         return self.age(now_s) <= self.timeout_s
 
 
+class ArmStateGate:
+    """Whether the console lets the arm move: its CRTK ``operating_state`` and ``error`` messages.
+
+    Ready when the last operating_state is ENABLED, homed and not busy, and no console error came
+    after it. Before any operating_state: ready only if ``require_operating_state`` is False (old
+    consoles and bags publish none).
+    """
+
+    def __init__(self, require_operating_state: bool) -> None:
+        self.require = require_operating_state
+        self.state: str | None = None
+        self.is_homed = self.is_busy = False
+        self.error: str | None = None
+
+    def on_operating_state(self, state: str, is_homed: bool, is_busy: bool) -> None:
+        self.state, self.is_homed, self.is_busy = state, bool(is_homed), bool(is_busy)
+        if self._state_ready():
+            self.error = None  # the arm is back: a later operating_state clears an error
+
+    def on_error(self, text: str) -> None:
+        self.error = text
+
+    def _state_ready(self) -> bool:
+        return self.state == "ENABLED" and self.is_homed and not self.is_busy
+
+    def why_not_ready(self) -> str | None:
+        """None when the arm may move, else the reason."""
+        if self.error is not None:
+            return f"console error: {self.error}"
+        if self.state is None:
+            return "no operating_state from the console yet" if self.require else None
+        if self._state_ready():
+            return None
+        parts = [f"arm {self.state}"]
+        if not self.is_homed:
+            parts.append("not homed")
+        if self.is_busy:
+            parts.append("busy")
+        return ", ".join(parts)
+
+
 class DivergenceMonitor:
     """Flags an error that stays ``margin`` above its best value for ``cycles`` consecutive cycles."""
 
@@ -190,8 +237,10 @@ class ControlSupervisor:
         limits: SafetyLimits,
         cfg: SupervisorConfig,
         T_c_bminus: FloatArray,
+        arm: ArmStateGate | None = None,
     ) -> None:
         self.kin, self.controller, self.limits, self.cfg = kin, controller, limits, cfg
+        self.arm = arm
         self.T_c_bminus = as_transform(T_c_bminus, "T_c_bminus")
         self.joints = InputClock("measured_js", cfg.joint_state_timeout_s)
         self.tracker = InputClock("tracker estimate", cfg.tracker_timeout_s)
@@ -233,6 +282,14 @@ class ControlSupervisor:
     def step(self, now_s: float, dt_s: float) -> SupervisedCommand:
         """One control cycle at time ``now_s`` [s] with period ``dt_s`` [s]."""
         zero = np.zeros(self.kin.n)
+        why = None if self.arm is None else self.arm.why_not_ready()
+        if why is not None:
+            dropped = self.T_c_goal is not None
+            if dropped:
+                self.T_c_goal = None
+                self.restart()
+            more = "; goal dropped, send a new one when the arm is back" if dropped else ""
+            return SupervisedCommand(zero, Status.ARM_NOT_READY, why + more)
         if self.q_read is None:
             return SupervisedCommand(zero, Status.WAITING_JOINTS, "no measured_js yet")
         if not self.joints.fresh(now_s):

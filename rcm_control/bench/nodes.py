@@ -105,6 +105,8 @@ def controller_latency_and_rate(rate_hz: float, domain_id: int) -> tuple[float, 
             "joint_state_timeout_s:=0.5",
             "-p",
             "divergence_cycles:=100000",
+            "-p",
+            "require_operating_state:=false",  # this script plays the arm, without a console
         ],
     ).start()
     ctx = Context()

@@ -1,7 +1,10 @@
 """rcm_controller: the chosen controller behind the safety supervisor, streaming servo_jv.
 
 Inputs: measured_js, jaw/measured_js, the tracker's lumped error and in-view corrections, a goal
-PoseStamped in the camera frame and a jaw goal. Every tick: one ``ControlSupervisor.step``.
+PoseStamped in the camera frame and a jaw goal, and the console's operating_state and error.
+Every tick: one ``ControlSupervisor.step``; it streams only while the arm is ENABLED, homed and not
+busy (rcm_control.supervisor.ArmStateGate). With ``enable_on_start`` it sends ``enable`` and
+``home`` on state_command once the console listens, as dVRK Python clients do, and waits.
 """
 
 from __future__ import annotations
@@ -11,9 +14,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from crtk_msgs.msg import OperatingState, StringStamped
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray, String
 
@@ -32,6 +37,7 @@ from rcm_control.nodes.common import KinematicsParams, now_s, report_dropped, ru
 from rcm_control.nodes.params import declare_config, shipped_defaults
 from rcm_control.safety import SafetyLimits
 from rcm_control.supervisor import (
+    ArmStateGate,
     ControlSupervisor,
     Status,
     SupervisedCommand,
@@ -67,6 +73,12 @@ class ControllerNodeParams:
     status_period_s: float = param(
         "status/goal_reached/error/jaw period, and on change [s]", 0.0, 10.0
     )
+    operating_state_topic: str = param("in: the console's operating_state (crtk_msgs)")
+    arm_error_topic: str = param("in: the console's error messages (std_msgs/String)")
+    state_command_topic: str = param("out: state_command (crtk_msgs/StringStamped)")
+    require_operating_state: bool = param("no motion before an operating_state arrives")
+    enable_on_start: bool = param("send enable and home on state_command at start-up")
+    enable_timeout_s: float = param("report a failed enable/home after this [s]", 0.1, 600.0)
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLER_NAMES:
@@ -95,12 +107,14 @@ class ControllerNode(Node):
         cfg = ControllerConfig.from_yaml(p.controllers_config)
         cfg = dataclasses.replace(cfg, alpha=p.gain_per_s * self.dt)
         ctrl = make_controller(p.controller, self.kin, cfg, T_c_bminus)
+        self.arm = ArmStateGate(p.require_operating_state)
         self.sup = ControlSupervisor(
             self.kin,
             ctrl,
             SafetyLimits.from_yaml(self.kin, p.controllers_config),
             sup_cfg,
             T_c_bminus,
+            self.arm,
         )
         self.known_frames = {p.camera_frame_id: np.eye(4)}
         self.jaw_goal: float | None = None
@@ -118,6 +132,16 @@ class ControllerNode(Node):
         self.create_subscription(JointState, p.in_view_correction_topic, self._on_correction, 10)
         self.create_subscription(PoseStamped, p.goal_topic, self._on_goal, 10)
         self.create_subscription(JointState, p.jaw_goal_topic, self._on_jaw_goal, 10)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(
+            OperatingState, p.operating_state_topic, self._on_operating_state, latched
+        )
+        self.create_subscription(String, p.arm_error_topic, self._on_arm_error, latched)
+        self.pub_state_cmd = self.create_publisher(StringStamped, p.state_command_topic, 10)
+        self._enable_sent_at: float | None = None
+        self._enable_reported = False
+        if p.enable_on_start:
+            self._enable_timer = self.create_timer(0.1, self._enable_and_home)
         self.create_timer(self.dt, self._tick)
         self.create_timer(p.diagnostics_period_s, self._diagnostics)
         self.ticks = 0
@@ -161,6 +185,43 @@ class ControllerNode(Node):
             self.get_logger().error(f"goal rejected: {err}")
             self.pub_status.publish(String(data=f"goal_rejected: {err}"))
 
+    def _on_operating_state(self, msg: OperatingState) -> None:
+        before = self.arm.why_not_ready()
+        self.arm.on_operating_state(msg.state, msg.is_homed, msg.is_busy)
+        if self.arm.why_not_ready() != before:
+            self.get_logger().info(
+                f"arm {msg.state}, homed {msg.is_homed}, busy {msg.is_busy}: "
+                + ("ready" if self.arm.why_not_ready() is None else "not ready")
+            )
+
+    def _on_arm_error(self, msg: String) -> None:
+        self.arm.on_error(msg.data)
+        self.get_logger().error(f"console error, stopping: {msg.data}")
+
+    def _enable_and_home(self) -> None:
+        """Start-up: enable + home once the console listens; report if the arm is not ready."""
+        t = now_s(self)
+        if self._enable_sent_at is None:
+            if self.pub_state_cmd.get_subscription_count() == 0:
+                return
+            if self.arm.state is not None and self.arm.why_not_ready() is None:
+                self._enable_timer.cancel()
+                return
+            for cmd in ("enable", "home"):
+                self.pub_state_cmd.publish(StringStamped(header=cv.header(t), string=cmd))
+            self._enable_sent_at = t
+            self.get_logger().info("sent enable and home on state_command")
+            return
+        why = self.arm.why_not_ready()
+        if why is None:
+            self.get_logger().info(f"arm ready {t - self._enable_sent_at:.2f} s after enable+home")
+            self._enable_timer.cancel()
+        elif t - self._enable_sent_at > self.p.enable_timeout_s and not self._enable_reported:
+            self._enable_reported = True
+            self.get_logger().error(
+                f"arm not ready {self.p.enable_timeout_s} s after enable+home: {why}"
+            )
+
     def _on_jaw_goal(self, msg: JointState) -> None:
         try:
             self.jaw_goal = cv.scalar_joint(msg, "jaw", what="jaw_goal")
@@ -199,6 +260,8 @@ class ControllerNode(Node):
         )
         st.values = [
             KeyValue(key="ticks", value=str(self.ticks)),
+            KeyValue(key="arm_state", value=str(self.arm.state)),
+            KeyValue(key="arm_ready", value=str(self.arm.why_not_ready() or "yes")),
             KeyValue(key="error_pos_m", value=f"{self.last.error_pos_m:.6f}"),
             KeyValue(key="error_rot_rad", value=f"{self.last.error_rot_rad:.6f}"),
         ]

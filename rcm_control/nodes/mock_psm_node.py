@@ -160,6 +160,7 @@ class MockPsmNode(Node):
             report_dropped(self, "jaw/servo_jp", err)
 
     def _on_state_command(self, msg: StringStamped) -> None:
+        self.console.changed = True  # the console answers every state command with its state
         self._say(self.console.command(msg.string, now_s(self)))
 
     def _say(self, messages: list[tuple[str, str]]) -> None:

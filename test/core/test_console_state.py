@@ -198,3 +198,113 @@ def test_servo_jp_jump_trips_fault_with_an_error_naming_the_joint():
 def test_initial_state_must_be_disabled_or_enabled():
     with pytest.raises(ConfigError, match="console_initial_state"):
         make_console("FAULT")
+
+
+# ---------------------------------------------------------------------- the controller's gate
+from rcm_control.controllers import ControllerConfig, make_controller  # noqa: E402
+from rcm_control.lumped_error import LumpedEstimate  # noqa: E402
+from rcm_control.safety import SafetyLimits  # noqa: E402
+from rcm_control.supervisor import (  # noqa: E402
+    ArmStateGate,
+    ControlSupervisor,
+    Status,
+    SupervisorConfig,
+)
+
+SUP_CFG = SupervisorConfig(
+    joint_state_timeout_s=0.05,
+    tracker_timeout_s=0.2,
+    goal_tolerance_m=5e-4,
+    goal_tolerance_rad=0.01,
+    divergence_margin_m=0.01,
+    divergence_cycles=20,
+    workspace_margin_m=0.005,
+)
+QS = np.array([0.1, -0.1, 0.12, 0.2, 0.1, -0.1])
+GOAL = KIN.tip_pose(QS + np.array([0.05, -0.03, 0.01, 0.1, 0.05, 0.05]))
+
+
+def gated(require=True):
+    ctrl = make_controller("rr", KIN, ControllerConfig.from_yaml(), np.eye(4))
+    gate = ArmStateGate(require)
+    sup = ControlSupervisor(KIN, ctrl, SafetyLimits.from_kinematics(KIN), SUP_CFG, np.eye(4), gate)
+    return sup, gate
+
+
+def tick(sup, t):
+    sup.on_joints(QS, t)
+    sup.on_estimate(LumpedEstimate.identity(KIN), t)
+    return sup.step(t, 0.005)
+
+
+def test_no_motion_before_enabled_and_homed():
+    sup, gate = gated()
+    sup.set_goal(GOAL)
+    out = tick(sup, 0.0)
+    assert out.status is Status.ARM_NOT_READY and not out.qdot.any()
+    assert "no operating_state" in out.reason
+    for state, homed, busy, why in (
+        ("DISABLED", False, False, "arm DISABLED, not homed"),
+        ("ENABLED", False, False, "arm ENABLED, not homed"),
+        ("ENABLED", True, True, "arm ENABLED, busy"),
+    ):
+        gate.on_operating_state(state, homed, busy)
+        out = tick(sup, 0.01)
+        assert out.status is Status.ARM_NOT_READY and not out.qdot.any()
+        assert out.reason.startswith(why), out.reason
+    gate.on_operating_state("ENABLED", True, False)
+    assert tick(sup, 0.02).status is Status.NO_GOAL  # the goal sent before was dropped
+    sup.set_goal(GOAL)
+    out = tick(sup, 0.03)
+    assert out.status is Status.OK and out.qdot.any()
+
+
+@pytest.mark.parametrize(
+    "event",
+    [
+        ("state", "DISABLED"),
+        ("state", "PAUSED"),
+        ("state", "FAULT"),
+        ("busy", None),
+        ("error", "PSM1: tracking error"),
+    ],
+)
+def test_stops_on_the_next_cycle_and_needs_a_new_goal_after_the_arm_is_back(event):
+    sup, gate = gated()
+    gate.on_operating_state("ENABLED", True, False)
+    sup.set_goal(GOAL)
+    assert tick(sup, 0.0).qdot.any()
+    kind, value = event
+    if kind == "state":
+        gate.on_operating_state(value, True, False)
+    elif kind == "busy":
+        gate.on_operating_state("ENABLED", True, True)
+    else:
+        gate.on_error(value)
+    out = tick(sup, 0.005)  # the very next cycle
+    assert out.status is Status.ARM_NOT_READY and not out.qdot.any()
+    assert "goal dropped" in out.reason
+    if kind == "error":
+        assert "console error: PSM1: tracking error" in out.reason
+    gate.on_operating_state("ENABLED", True, False)
+    out = tick(sup, 0.01)
+    assert out.status is Status.NO_GOAL and not out.qdot.any()
+    sup.set_goal(GOAL)
+    assert tick(sup, 0.015).qdot.any()
+
+
+def test_error_holds_until_a_ready_operating_state_comes():
+    sup, gate = gated()
+    gate.on_operating_state("ENABLED", True, False)
+    gate.on_error("PSM1: something")
+    assert tick(sup, 0.0).status is Status.ARM_NOT_READY
+    gate.on_operating_state("FAULT", True, False)
+    assert tick(sup, 0.01).status is Status.ARM_NOT_READY
+    gate.on_operating_state("ENABLED", True, False)
+    assert tick(sup, 0.02).status is Status.NO_GOAL
+
+
+def test_without_operating_state_the_switch_decides():
+    sup, _ = gated(require=False)
+    sup.set_goal(GOAL)
+    assert tick(sup, 0.0).status is Status.OK

@@ -29,7 +29,12 @@ NODES = ("mock_psm_node", "tracker_node", "controller_node")
 @pytest.fixture
 def processes(domain_id, tmp_path):
     procs = [
-        NodeProcess(f"rcm_control.nodes.{m}", domain_id, log_path=tmp_path / f"{m}.log")
+        NodeProcess(
+            f"rcm_control.nodes.{m}",
+            domain_id,
+            ["-p", "enable_on_start:=true"] if m == "controller_node" else [],
+            log_path=tmp_path / f"{m}.log",
+        )
         for m in NODES
     ]
     for p in procs:
