@@ -166,8 +166,10 @@ class MockPsmNode(Node):
     def _say(self, messages: list[tuple[str, str]]) -> None:
         for level, text in messages:
             self.pub_console[level].publish(String(data=text))
-            log = self.get_logger()
-            (log.error if level == "error" else log.warning)(text)
+            if level == "error":  # one severity per call site (rclpy's logger)
+                self.get_logger().error(text)
+            else:
+                self.get_logger().warning(text)
         self._publish_state()
 
     def _publish_state(self) -> None:

@@ -139,3 +139,159 @@ def test_crtk_messages_round_trip_across_processes_with_the_spec_type_hash(
         text = (HERE / "crtk_msgs" / "msg" / f"{name}.msg").read_text()
         ts.register(get_types_from_msg(text, f"crtk_msgs/msg/{name}"))
     assert rclpy_hash == ts.hash_rihs01("crtk_msgs/msg/OperatingState"), rclpy_hash
+
+
+# ---------------------------------------------------------------------- console mode, end to end
+CTRL_ARGS = ["-p", "rate_hz:=100.0", "-p", "enable_on_start:=false"]
+CYCLES = 2  # the controller must stop within this many control cycles of a state change
+MOVING = ("ok", "goal_reached")  # controller statuses that move the arm
+
+
+class User:
+    """Plays the user and the tracker: goals, state commands, an exact (identity) estimate."""
+
+    def __init__(self, ctx, executor):
+        from geometry_msgs.msg import TransformStamped
+        from std_msgs.msg import String
+
+        from rcm_control.camera import load_hand_eye
+        from rcm_control.kinematics import PsmKinematics
+        from rcm_control.nodes import conversions as cv
+
+        self.cv, self.kin = cv, PsmKinematics.from_config()
+        self.T_c_b = load_hand_eye()[1]
+        n = self.node = rclpy.create_node("console_user", context=ctx)
+        self.ex = executor
+        executor.add_node(n)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.q, self.state, self.status, self.errors, self.jv = None, None, "", [], []
+        n.create_subscription(JointState, "/PSM1/measured_js", self._on_js, 10)
+        n.create_subscription(OperatingState, "/PSM1/operating_state", self._on_state, latched)
+        n.create_subscription(String, "/PSM1/error", lambda m: self.errors.append(m.data), latched)
+        n.create_subscription(
+            String, "/rcm_controller/status", lambda m: setattr(self, "status", m.data), 10
+        )
+        n.create_subscription(JointState, "/PSM1/servo_jv", self._on_jv, 100)
+        self.pub_goal = n.create_publisher(
+            __import__("geometry_msgs.msg").msg.PoseStamped, "/rcm_controller/goal", 10
+        )
+        self.pub_cmd = n.create_publisher(StringStamped, "/PSM1/state_command", 10)
+        self.pub_jp = n.create_publisher(JointState, "/PSM1/servo_jp", 10)
+        self.pub_lumped = n.create_publisher(TransformStamped, "/rcm_tracker/lumped_error", 10)
+        self.pub_corr = n.create_publisher(JointState, "/rcm_tracker/in_view_correction", 10)
+        n.create_timer(0.02, self._estimate)
+
+    def _on_js(self, m):
+        self.q = np.array(m.position)
+
+    def _on_state(self, m):
+        self.state = (m.state, m.is_homed, m.is_busy, self.cv.stamp_to_s(m.header.stamp))
+
+    def _on_jv(self, m):
+        self.jv.append((self.cv.stamp_to_s(m.header.stamp), float(np.abs(m.velocity).max())))
+
+    def _estimate(self):
+        t = time.time()
+        self.pub_lumped.publish(self.cv.transform_stamped(t, "b-", "b+", np.eye(4)))
+        self.pub_corr.publish(
+            self.cv.corrections_to_msg(t, self.kin, np.zeros(self.kin.n_in), 0.0)
+        )
+
+    def spin(self, seconds=None, until=None, timeout=30.0):
+        end = time.monotonic() + (seconds if seconds is not None else timeout)
+        while time.monotonic() < end:
+            if until is not None and until():
+                return True
+            self.ex.spin_once(timeout_sec=0.005)
+        return until() if until is not None else True
+
+    def command(self, *cmds):
+        for c in cmds:
+            self.pub_cmd.publish(StringStamped(string=c))
+
+    def goal(self, dq):
+        q = self.q + np.asarray(dq)
+        self.pub_goal.publish(
+            self.cv.pose_stamped(0.0, "endoscope_left_optical", self.T_c_b @ self.kin.tip_pose(q))
+        )
+
+    def moving_commands_after(self, t_state):
+        return sum(1 for t, v in self.jv if t > t_state and v > 0.0)
+
+    def still(self, seconds):
+        q = self.q.copy()
+        self.spin(seconds)
+        return float(np.abs(self.q - q).max())
+
+
+@pytest.fixture
+def console_rig(domain_id, tmp_path):
+    procs = [
+        NodeProcess(
+            "rcm_control.nodes.mock_psm_node",
+            domain_id,
+            ["-p", "camera_rate_hz:=0.0"],
+            tmp_path / "mock.log",
+        ),
+        NodeProcess(
+            "rcm_control.nodes.controller_node", domain_id, CTRL_ARGS, tmp_path / "ctrl.log"
+        ),
+    ]
+    for p in procs:
+        p.start()
+    yield procs
+    for p in procs:
+        p.stop()
+
+
+def stop_reaction(u, trigger, expect_state):
+    """Trigger a stop while the arm moves; returns the moving commands sent after the change."""
+    assert u.spin(until=lambda: u.jv and u.jv[-1][1] > 0.0, timeout=10), u.status
+    trigger()
+    assert u.spin(until=lambda: u.state and u.state[0] == expect_state, timeout=5), u.state
+    t_change = u.state[3]
+    u.spin(0.3)
+    assert u.still(0.3) < 1e-9, "the arm moved after the stop"
+    return u.moving_commands_after(t_change)
+
+
+def test_controller_moves_only_when_the_console_lets_it(console_rig, ros_context, executor):
+    u = User(ros_context, executor)
+    assert u.spin(until=lambda: u.q is not None and u.state is not None, timeout=30)
+    assert u.state[:3] == ("DISABLED", False, False)
+    assert u.spin(until=lambda: u.status.startswith("arm_not_ready"), timeout=30), u.status
+    dq = [0.15, -0.1, 0.01, 0.3, 0.2, -0.2]
+    # a goal while DISABLED: nothing moves, and the goal does not survive
+    u.goal(dq)
+    assert u.still(1.0) == 0.0
+    assert u.status.startswith("arm_not_ready: arm DISABLED"), u.status
+    u.command("enable", "home")
+    assert u.spin(until=lambda: u.state[:3] == ("ENABLED", False, True), timeout=5), u.state
+    assert u.spin(until=lambda: u.state[:3] == ("ENABLED", True, False), timeout=5), u.state
+    assert u.spin(until=lambda: u.status.startswith("no_goal"), timeout=5), u.status
+    assert u.still(0.5) == 0.0 and not u.status.startswith(MOVING), u.status
+    reactions = {}
+    # pause, then resume: still until a new goal
+    u.goal(dq)
+    reactions["pause"] = stop_reaction(u, lambda: u.command("pause"), "PAUSED")
+    u.command("resume")
+    assert u.spin(until=lambda: u.state[0] == "ENABLED", timeout=5)
+    assert u.still(0.5) == 0.0 and not u.status.startswith(MOVING), u.status
+    # a servo_jp jump trips the mock's FAULT (with an error) and stops the controller
+    u.goal(dq)
+    jump = u.q + np.array([0.0, 0.0, 0.0, 0.7, 0.0, 0.0])  # roll 0.7 rad > 0.6 rad tolerance
+    reactions["fault"] = stop_reaction(
+        u, lambda: u.pub_jp.publish(JointState(name=NAMES, position=jump.tolist())), "FAULT"
+    )
+    assert u.spin(until=lambda: u.errors, timeout=5)
+    assert "tracking error on roll" in u.errors[-1]
+    assert u.status.startswith("arm_not_ready"), u.status
+    u.command("enable")
+    assert u.spin(until=lambda: u.state[0] == "ENABLED", timeout=5)
+    assert u.still(0.5) == 0.0 and not u.status.startswith(MOVING), u.status
+    # disable
+    u.goal(dq)
+    reactions["disable"] = stop_reaction(u, lambda: u.command("disable"), "DISABLED")
+    print("moving commands after the state change:", reactions)
+    assert all(n <= CYCLES for n in reactions.values()), reactions
+    assert all(p.running() for p in console_rig)
