@@ -14,6 +14,11 @@ rcm_recorder:
       - /PSM1/local/measured_cp
       - /PSM1/servo_jv
       - /PSM1/servo_jp
+      - /PSM1/operating_state       # crtk_msgs/msg/OperatingState (latched)
+      - /PSM1/state_command         # crtk_msgs/msg/StringStamped
+      - /PSM1/error                 # std_msgs/msg/String (latched), as warning and tool_type
+      - /PSM1/warning
+      - /PSM1/tool_type
       - /endoscope/left/image_raw
       - /endoscope/right/image_raw
       - /endoscope/left/camera_info

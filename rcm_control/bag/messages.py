@@ -8,6 +8,7 @@ with :mod:`rcm_control.bag.reader`, and build the tracker's output messages for
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -16,14 +17,48 @@ import numpy.typing as npt
 from rcm_control.bag.images import decode_compressed
 from rcm_control.bag.reader import image_array
 from rcm_control.exceptions import ImageEncodingError, InputError, JointNameError
+from rcm_control.interfaces import __file__ as _interfaces_init
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import make_transform, matrix_to_quat, quat_to_matrix
+from rcm_control.mock_psm import STATES as OPERATING_STATES
 from rcm_control.validation import as_transform, as_vector
 
 FloatArray = npt.NDArray[np.float64]
 NS_PER_S = 1_000_000_000
 #: Allowed deviation of a recorded quaternion's norm from 1 (as the nodes' conversions).
 QUATERNION_TOL = 1e-3
+
+
+#: The CRTK message types of the console's arm state, defined in rcm_control/interfaces/crtk_msgs.
+CRTK_TYPES = ("crtk_msgs/msg/OperatingState", "crtk_msgs/msg/StringStamped")
+_CRTK_MSG_DIR = Path(_interfaces_init).resolve().parent / "crtk_msgs" / "msg"
+
+
+def crtk_definitions() -> dict[str, str]:
+    """``pkg/msg/Name`` -> ros2msg text of the CRTK types, from the project's own .msg files."""
+    return {t: (_CRTK_MSG_DIR / f"{t.rsplit('/', 1)[1]}.msg").read_text() for t in CRTK_TYPES}
+
+
+def with_crtk_types(typestore: Any) -> Any:
+    """The rosbags type store with the CRTK types registered (bags that record the console)."""
+    from rosbags.typesys import get_types_from_msg
+
+    for msgtype, text in crtk_definitions().items():
+        if msgtype not in typestore.fielddefs:
+            typestore.register(get_types_from_msg(text, msgtype))
+    return typestore
+
+
+def operating_state(msg: Any, what: str = "operating_state") -> tuple[str, bool, bool]:
+    """``crtk_msgs/OperatingState`` -> (state, is_homed, is_busy).
+
+    Raises:
+        InputError: a state other than DISABLED, ENABLED, PAUSED, FAULT.
+    """
+    state = str(msg.state)
+    if state not in OPERATING_STATES:
+        raise InputError(f"{what}.state {state!r} is not one of {OPERATING_STATES}")
+    return state, bool(msg.is_homed), bool(msg.is_busy)
 
 
 def stamp_ns(header: Any) -> int:

@@ -36,7 +36,8 @@ from rosbags.interfaces import (
     QosTime,
 )
 
-from rcm_control.bag.writer import BagWriter, BagWriterConfig, parse_topic_list
+from rcm_control.bag.messages import with_crtk_types
+from rcm_control.bag.writer import BagWriter, BagWriterConfig, default_typestore, parse_topic_list
 from rcm_control.config import param
 from rcm_control.exceptions import BagError, ConfigError
 from rcm_control.nodes.common import report_dropped, run
@@ -106,7 +107,12 @@ class RecorderNode(Node):
         if name == AUTO_NAME:
             name = "rcm_" + datetime.now().strftime("%Y_%m_%d-%H_%M_%S")
         cfg = BagWriterConfig.from_params(dataclasses.asdict(p), NODE_NAME)
-        self.bag = BagWriter(Path(p.output_dir) / name, cfg, custom_data={"recorder": NODE_NAME})
+        self.bag = BagWriter(
+            Path(p.output_dir) / name,
+            cfg,
+            custom_data={"recorder": NODE_NAME},
+            typestore=with_crtk_types(default_typestore()),
+        )
         self.counts: dict[str, int] = {}
         self._failed: set[str] = set()
         self._subs: dict[str, Any] = {}

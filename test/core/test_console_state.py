@@ -308,3 +308,49 @@ def test_without_operating_state_the_switch_decides():
     sup, _ = gated(require=False)
     sup.set_goal(GOAL)
     assert tick(sup, 0.0).status is Status.OK
+
+
+# ---------------------------------------------------------------------- bags with the console state
+from rcm_control.bag.messages import operating_state, with_crtk_types  # noqa: E402
+from rcm_control.bag.reader import BagReader  # noqa: E402
+from rcm_control.bag.writer import BagWriter, BagWriterConfig, default_typestore  # noqa: E402
+from rcm_control.exceptions import InputError  # noqa: E402
+
+
+def test_console_state_topics_are_written_and_decoded(tmp_path):
+    ts = with_crtk_types(default_typestore())
+    T = ts.types
+    cfg = BagWriterConfig.from_yaml()
+    header = T["std_msgs/msg/Header"](
+        stamp=T["builtin_interfaces/msg/Time"](sec=5, nanosec=0), frame_id=""
+    )
+    with BagWriter(tmp_path / "bag", cfg, typestore=ts) as bag:
+        bag.add_topic("/PSM1/operating_state", "crtk_msgs/msg/OperatingState")
+        bag.add_topic("/PSM1/state_command", "crtk_msgs/msg/StringStamped")
+        for i, (state, homed, busy) in enumerate(
+            [("DISABLED", False, False), ("ENABLED", True, True)]
+        ):
+            m = T["crtk_msgs/msg/OperatingState"](
+                header=header, state=state, is_homed=homed, is_busy=busy
+            )
+            bag.write(
+                "/PSM1/operating_state",
+                10 + i,
+                ts.serialize_cdr(m, "crtk_msgs/msg/OperatingState"),
+            )
+        cmd = T["crtk_msgs/msg/StringStamped"](header=header, string="home")
+        bag.write("/PSM1/state_command", 20, ts.serialize_cdr(cmd, "crtk_msgs/msg/StringStamped"))
+    # a reader without the CRTK types registers them from the bag's embedded definitions
+    with BagReader(tmp_path / "bag") as r:
+        got = list(r.messages())
+    states = [operating_state(m.msg) for m in got if m.topic == "/PSM1/operating_state"]
+    assert states == [("DISABLED", False, False), ("ENABLED", True, True)]
+    assert [m.msg.string for m in got if m.topic == "/PSM1/state_command"] == ["home"]
+
+
+def test_operating_state_decoder_rejects_unknown_states():
+    class Msg:
+        state, is_homed, is_busy = "ON", True, False
+
+    with pytest.raises(InputError, match="'ON'"):
+        operating_state(Msg())

@@ -177,6 +177,7 @@ class User:
         )
         self.pub_cmd = n.create_publisher(StringStamped, "/PSM1/state_command", 10)
         self.pub_jp = n.create_publisher(JointState, "/PSM1/servo_jp", 10)
+        self.pub_jv = n.create_publisher(JointState, "/PSM1/servo_jv", 10)
         self.pub_lumped = n.create_publisher(TransformStamped, "/rcm_tracker/lumped_error", 10)
         self.pub_corr = n.create_publisher(JointState, "/rcm_tracker/in_view_correction", 10)
         n.create_timer(0.02, self._estimate)
@@ -295,3 +296,62 @@ def test_controller_moves_only_when_the_console_lets_it(console_rig, ros_context
     print("moving commands after the state change:", reactions)
     assert all(n <= CYCLES for n in reactions.values()), reactions
     assert all(p.running() for p in console_rig)
+
+
+def test_recorder_records_the_console_state(domain_id, ros_context, executor, tmp_path):
+    from rcm_control.bag.messages import operating_state
+    from rcm_control.bag.reader import BagReader
+
+    topics = "[/PSM1/operating_state, /PSM1/state_command, /PSM1/tool_type, /PSM1/warning]"
+    procs = [
+        NodeProcess(
+            "rcm_control.nodes.mock_psm_node", domain_id, ["-p", "camera_rate_hz:=0.0"]
+        ).start(),
+        NodeProcess(
+            "rcm_control.nodes.recorder_node",
+            domain_id,
+            [
+                "-p",
+                f"output_dir:={tmp_path}",
+                "-p",
+                "bag_name:=console",
+                "-p",
+                f"topics:={topics}",
+            ],
+            tmp_path / "recorder.log",
+        ).start(),
+    ]
+    try:
+        u = User(ros_context, executor)
+        assert u.spin(until=lambda: u.state is not None, timeout=30)
+        log = tmp_path / "recorder.log"
+
+        def recording(*topics):
+            text = log.read_text() if log.exists() else ""
+            return all(f"recording {t} " in text for t in topics)
+
+        # the recorder subscribes to each topic once it sees a publisher
+        assert u.spin(
+            until=lambda: recording("/PSM1/operating_state", "/PSM1/warning"), timeout=30
+        )
+        assert u.spin(until=lambda: u.pub_cmd.get_subscription_count() >= 2, timeout=30)
+        assert u.spin(until=lambda: u.pub_jv.get_subscription_count() >= 1, timeout=30)
+        u.pub_jv.publish(JointState(name=NAMES, velocity=[0.0] * 6))  # refused: DISABLED
+        u.spin(0.3)
+        u.command("enable", "home")
+        assert u.spin(until=lambda: u.state[:3] == ("ENABLED", True, False), timeout=10)
+        u.spin(1.0)
+    finally:
+        codes = [p.stop(10.0) for p in reversed(procs)]
+    assert codes == [0, 0], codes
+    with BagReader(tmp_path / "console") as r:
+        got = list(r.messages())
+    states = [operating_state(m.msg) for m in got if m.topic == "/PSM1/operating_state"]
+    assert states[0] == ("DISABLED", False, False) and states[-1] == ("ENABLED", True, False)
+    assert ("ENABLED", False, True) in states  # homing: busy
+    assert [m.msg.string for m in got if m.topic == "/PSM1/state_command"] == ["enable", "home"]
+    assert [m.msg.data for m in got if m.topic == "/PSM1/tool_type"] == [
+        "LARGE_NEEDLE_DRIVER:400006"
+    ]
+    warnings = [m.msg.data for m in got if m.topic == "/PSM1/warning"]
+    assert warnings and "servo_jv refused, arm not ready (state DISABLED" in warnings[0], warnings
