@@ -1,9 +1,10 @@
 """``rcm-demo``, the main job: mock PSM, tracker and controller as processes, a thread-grasp trial.
 
 For each controller of ``config/demo.yaml`` the three nodes are started on localhost (DDS on
-loopback, one domain id for the run), this process sends the approach and grasp goals of 20 thread
-points, scores every grasp from the mock's ground truth, and stops the nodes with SIGINT. Writes
-``report.json`` and ``report.md`` and the nodes' logs to ``--out``.
+loopback, one domain id for the run), this process enables and homes the arm on its
+``state_command`` as a user does (the mock starts DISABLED, as a console), sends the approach and
+grasp goals of 20 thread points, scores every grasp from the mock's ground truth, and stops the
+nodes with SIGINT. Writes ``report.json`` and ``report.md`` and the nodes' logs to ``--out``.
 """
 
 from __future__ import annotations
@@ -16,10 +17,12 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from crtk_msgs.msg import OperatingState, StringStamped
 from geometry_msgs.msg import PoseStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 
@@ -62,6 +65,27 @@ class DemoProbe(Node):
         self.create_subscription(
             PoseStamped, mock_params["ground_truth_jaw_tip_topic"], self._on_gt, 10
         )
+        # the user's side of the console: enable + home, then watch the arm's state
+        self.pub_state_cmd = self.create_publisher(
+            StringStamped, mock_params["state_command_topic"], 10
+        )
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.arm_state: tuple[str, bool, bool] | None = None
+        self.enable_sent = False
+        self.create_subscription(
+            OperatingState, mock_params["operating_state_topic"], self._on_arm_state, latched
+        )
+
+    def _on_arm_state(self, msg: OperatingState) -> None:
+        self.arm_state = (msg.state, msg.is_homed, msg.is_busy)
+
+    def enable_and_home(self) -> bool:
+        """Once the console listens, send enable + home (once); True when the arm is ready."""
+        if not self.enable_sent and self.pub_state_cmd.get_subscription_count() > 0:
+            for cmd in ("enable", "home"):
+                self.pub_state_cmd.publish(StringStamped(string=cmd))
+            self.enable_sent = True
+        return self.arm_state == ("ENABLED", True, False)
 
     def _on_reached(self, msg: Bool) -> None:
         if msg.data and not self.reached:
@@ -155,14 +179,18 @@ def run_trial(
         ex.add_node(probe)
         ready = spin_for(
             ex,
-            lambda: probe.T_c_jaw_tip is not None and probe.status.startswith("no_goal"),
+            lambda: (
+                probe.enable_and_home()
+                and probe.T_c_jaw_tip is not None
+                and probe.status.startswith("no_goal")
+            ),
             cfg.startup_timeout_s,
         )
         if not ready:
             dead = [p.name for p in procs if not p.running()]
             return [], (
                 f"{name}: nodes not ready after {cfg.startup_timeout_s} s "
-                f"(status {probe.status!r}, exited: {dead})"
+                f"(arm {probe.arm_state}, status {probe.status!r}, exited: {dead})"
             )
         for g in goals:
             t0 = time.monotonic()
