@@ -34,7 +34,7 @@ def stream_jp(arm, goal, t0, seconds):
 
 
 def test_servo_jp_then_servo_jv_with_late_servo_jp_moves_at_the_velocity():
-    """The reported case: a servo_jp queued behind the switch arrives after the first servo_jv."""
+    """A servo_jp queued behind the switch to servo_jv arrives after the first velocities."""
     arm = make_arm()
     t = stream_jp(arm, Q0, 0.0, 3.0)
     last_jp_sent = t

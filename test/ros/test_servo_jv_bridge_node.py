@@ -96,7 +96,6 @@ def test_bridge_drives_the_mock_psm_servo_jp_path(ros_context, executor, spin_un
             Parameter("servo_jv_topic", Parameter.Type.STRING, "/unused/servo_jv"),
             Parameter("console_initial_state", Parameter.Type.STRING, "ENABLED"),
             Parameter("console_initial_homed", Parameter.Type.BOOL, True),
-            Parameter("setpoint_lag", Parameter.Type.BOOL, False),
         ],
     )
     bridge = ServoJvBridgeNode(
