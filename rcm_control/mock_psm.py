@@ -7,6 +7,16 @@ e_jaw``. Three command paths, as the dVRK (plus the bridge topic): ``servo_jv`` 
 (held for ``command_timeout_s``, then zero), ``servo_jp`` positions (approached at the velocity
 limits, optional velocity feed-forward ignored, as a kinematic arm has no use for it) and
 ``jaw/servo_jp``. Time is explicit: :meth:`MockPsm.step` advances the arm by ``dt``.
+
+The last servo command *sent* sets the mode, as on the console, whatever order the two paths
+deliver them in: a command carries its send time ``sent`` (the node passes the DDS source
+timestamp, which unstamped messages have too), and one sent before the latest accepted servo
+command is stale and ignored (counted in ``stale_commands``). Without it a ``servo_jp`` still
+queued when a client switches to ``servo_jv`` arrives after the first velocities and drives the
+arm back to its old goal. Send times of publishers on different hosts compare only as well as the
+hosts' clocks agree.
+
+:class:`MockConsole` adds the console's arm state machine (CRTK operating states) around it.
 """
 
 from __future__ import annotations
