@@ -282,6 +282,7 @@ CRASH_SCRIPT = textwrap.dedent(
 
 
 @pytest.mark.parametrize("size", [0, 30_000], ids=["one_file", "split"])
+@pytest.mark.slow
 def test_crash_loses_at_most_one_flush_period_and_repairs(tmp_path, size):
     bag = tmp_path / "crash"
     n, flush_s, rate_hz = 1000, 0.5, 200.0

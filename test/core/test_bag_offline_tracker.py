@@ -48,6 +48,7 @@ def run(recording, out):
     return track_bag(path, out, kin, tracker, s, frame)
 
 
+@pytest.mark.slow
 def test_offline_tracker_beats_uncorrected_kinematics(recording, tmp_path):
     rep = run(recording, tmp_path / "out")
     _, uncorrected, _ = recording

@@ -131,6 +131,7 @@ def test_kinematics_rejects_zero_calls(tmp_path):
     assert not (tmp_path / "k.json").exists()
 
 
+@pytest.mark.slow
 def test_nodes_json_in_process_part(tmp_path):
     from rcm_control.bench.nodes import WARMUP_TICKS, main
 

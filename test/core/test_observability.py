@@ -109,6 +109,7 @@ def test_unknown_lumped_transform_never_adds_information(world):
     assert np.trace(info.free_E) < np.trace(info.known_E)
 
 
+@pytest.mark.slow
 def test_a_hidden_jaw_leaves_the_closed_form_of_a_rank_one_observation(world):
     """From t = 8 s one jaw (link n + 2) is behind the other and shows neither marker nor
     outline: only the other jaw's angle, yaw + jaw / 2, is seen. With the prior N(0, s^2 I)

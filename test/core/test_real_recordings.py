@@ -35,10 +35,13 @@ def _data_dir() -> Path | None:
 
 
 DATA = _data_dir()
-pytestmark = pytest.mark.skipif(
-    DATA is None or not (DATA / f"{BAGS[0]}.bag").is_file(),
-    reason="real dVRK recordings not found (set RCM_REAL_DVRK_DIR or provide ../shared/data/real-dvrk)",
-)
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        DATA is None or not (DATA / f"{BAGS[0]}.bag").is_file(),
+        reason="real dVRK recordings not found (set RCM_REAL_DVRK_DIR or provide ../shared/data/real-dvrk)",
+    ),
+]
 
 
 def _bag(name: str) -> Path:

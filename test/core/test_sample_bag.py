@@ -120,6 +120,7 @@ def test_sample_replay_tracker_accuracy(replayed):
     )
 
 
+@pytest.mark.slow
 def test_sample_replay_is_deterministic(replayed, tmp_path):
     """A second run over the first 2 s gives exactly the first run's outputs there."""
     _, out, settings = replayed
@@ -141,6 +142,7 @@ def test_sample_replay_is_deterministic(replayed, tmp_path):
     assert again == outputs(out, stop_ns=rep2.last_ns + 1)
 
 
+@pytest.mark.slow
 def test_generator_is_deterministic_per_seed(tmp_path):
     cfg = dataclasses.replace(CFG, duration_s=0.2)
     a = make_sample_bag(cfg, tmp_path / "a" / "bag")
@@ -187,6 +189,7 @@ def test_compressed_image_round_trip_and_errors():
         encode_jpeg(img[:, :, 0], 90)
 
 
+@pytest.mark.slow
 def test_corrupt_jpeg_is_reported_and_the_rest_tracked(tmp_path):
     """A frame whose JPEG does not decode counts as an error; every other frame is tracked."""
     small = make_sample_bag(dataclasses.replace(CFG, duration_s=0.5), tmp_path / "small")

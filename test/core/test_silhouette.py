@@ -167,6 +167,7 @@ def test_boundary_offset_finds_only_a_crossing_of_the_outlines_own_polarity():
     assert np.isnan(EdgeMap(em.distance, 100, 50, 6.0).boundary_offset(uv, n, 0.5)).all()
 
 
+@pytest.mark.slow
 def test_windowed_detection_matches_the_whole_image(world):
     """While tracking, markers and lines are searched in windows: same features as the full
     image (markers to 0.01 px, lines to Hough's cells)."""
@@ -287,6 +288,7 @@ def true_outline_offsets(world, field):
     return {k: np.asarray(v) for k, v in found.items()}
 
 
+@pytest.mark.slow
 def test_metalness_boundary_survives_jpeg_chroma_subsampling(world):
     """On the true outline, the 1/2 crossing of :func:`metalness` lies within 0.35 px of the
     model on raw and on JPEG (4:2:0) images (medians, measured -0.07 / -0.27 px; the outline

@@ -195,6 +195,7 @@ def test_likelihood_peaks_at_the_true_state(world):
 
 
 # ---------------------------------------------------------------------- filter behaviour
+@pytest.mark.slow
 def test_resampling_branch_runs_on_low_neff(world):
     """One particle at the truth among 49 at the calibrated hand-eye (centimetres off): N_eff
     collapses to about one, the filter resamples, and the survivors are the good one's copies.
@@ -235,6 +236,7 @@ def test_resampling_branch_runs_on_low_neff(world):
     assert again.n_eff == pytest.approx(50.0) and not again.resampled
 
 
+@pytest.mark.slow
 def test_filter_converges_on_a_short_seeded_sequence(world):
     kin, _cam, T_c_b, T_c_bminus, ren, _bench, _e = world
     trk = make_tracker(world, seed=3)
@@ -272,6 +274,7 @@ def test_images_without_the_tool_are_lost_never_confident(world):
         assert out.lost and out.confidence < trk.cfg.recovery.min_confidence
 
 
+@pytest.mark.slow
 def test_initialisation_from_markers_and_shaft_finds_the_pose(world):
     kin, _cam, T_c_b, T_c_bminus, ren, _bench, _e = world
     for seed, t in ((5, 0.0), (6, 4.0)):
@@ -296,6 +299,7 @@ def test_initialisation_from_markers_and_shaft_finds_the_pose(world):
         assert calibrated[0] > 0.05  # what E = I would give
 
 
+@pytest.mark.slow
 def test_initialisation_is_not_fooled_by_a_roll_flip(world):
     # at t = 10 s the cameras see two markers each and the shaft: a pose rolled ~100 deg about
     # the shaft, refined, explains half of the features, and on the coarse grid it outscores the
@@ -573,6 +577,7 @@ def test_output_filter_takes_the_newly_seen_jaw_in_at_once(world):
         assert late.max() < np.radians(2.0) and np.median(late) < np.radians(1.0), seed
 
 
+@pytest.mark.slow
 def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
     """A filter state rolled 10 deg about the shaft is not followed: the particles' mean lies
     far beyond the gate, the filter restarts from it (initial covariance), and the estimate
@@ -607,6 +612,7 @@ def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
         np.testing.assert_allclose(np.diag(trk.output_filter.state[2])[:6], np.square(sigma0))
 
 
+@pytest.mark.slow
 def test_output_filter_walk_is_scaled_only_while_the_drift_model_predicts_nothing(world):
     """``output_filter.walk_scale`` multiplies the filter's lumped random walk (not the
     corrections') until the drift model is active, then the walk is the particles' again."""
