@@ -18,6 +18,6 @@ rcm_bag_source:
     clock_topic: /clock
     tick_period_s: 0.001          # [s] wall period of the pacing timer (message timing jitter bound)
     qos_depth: 10                 # [messages] KEEP_LAST depth of each publisher (reliable)
-    wait_for_subscribers_s: 0.0   # [s] before starting, wait up to this long for subscribers on both image topics
+    wait_for_subscribers_s: 0.0   # [s] wait up to this long for subscribers on both image topics
     exit_when_done: true          # shut the node down after the last message (unless loop)
     strict: true                  # false = also serve truncated bags (what could be read)

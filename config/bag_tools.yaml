@@ -24,7 +24,7 @@ kinematics_check:
 # recorded measured_js with a constant lumped error in place of the tracker.
 controller_replay:
   setpoint_js: setpoint_js        # topic under /<arm>/ of the console's setpoints (the goals)
-  estimate_rate_hz: 30.0          # [Hz] rate at which the constant lumped estimate is fed (as a tracker would)
+  estimate_rate_hz: 30.0          # [Hz] rate of the constant lumped estimate (as a tracker's)
   # Goals: the console's setpoint_js through the model's FK into the camera frame, one every
   # goal_period_s; without setpoint_js, the pose of the first measured_js is held.
   goal_period_s: 0.1              # [s]

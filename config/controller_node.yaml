@@ -16,7 +16,7 @@ rcm_controller:
     in_view_correction_topic: /rcm_tracker/in_view_correction  # sensor_msgs/JointState
     goal_topic: /rcm_controller/goal                  # in: geometry_msgs/PoseStamped (camera frame)
     jaw_goal_topic: /rcm_controller/jaw_goal          # in: sensor_msgs/JointState, name jaw [rad]
-    tool_type_topic: /PSM1/tool_type                  # in: std_msgs/String (transient local), the console's tool
+    tool_type_topic: /PSM1/tool_type                  # in: std_msgs/String (transient local), tool name
     servo_jv_topic: /PSM1/servo_jv                    # out: sensor_msgs/JointState velocity
     jaw_servo_jp_topic: /PSM1/jaw/servo_jp            # out: jaw position in reading coordinates
     status_topic: /rcm_controller/status              # out: std_msgs/String (status: reason)

@@ -14,4 +14,4 @@ servo_jv_bridge:
     max_step_s: 0.02                 # [s] a late tick integrates the time since the last one, at most this
     setpoint_lag_s: 0.01             # [s] setpoint_js lags the command by up to one 100 Hz console period
     resync_speed_margin: 1.5         # [-] allowed extra gap: margin x (lag + tick + setpoint age) x speed
-                                     #     (8 rad/s: 0.02 + 1.5 x 0.025 x 8 = 0.32 rad at a 10 ms old setpoint)
+                                     #   (8 rad/s: 0.02 + 1.5 x 0.025 x 8 = 0.32 rad at a 10 ms old setpoint)

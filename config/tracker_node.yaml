@@ -9,7 +9,7 @@ rcm_tracker:
     sync_slop_s: 0.005                # [s] left/right images closer than this form a stereo pair
     joint_state_timeout_s: 0.1        # [s] an image needs a measured_js stamped this close to it
     joint_state_buffer: 100           # [messages] measured_js kept to match image stamps (1 s at 100 Hz)
-    camera_info_tolerance_px: 0.5     # [px] <rig>/<eye>/camera_info K and P must match camera_config this well
+    camera_info_tolerance_px: 0.5     # [px] camera_info K and P must match camera_config this well
     # topics
     left_image_topic: /endoscope/left/image_raw
     right_image_topic: /endoscope/right/image_raw
