@@ -31,15 +31,16 @@ import numpy.typing as npt
 
 from rcm_control.config import load_yaml, require
 from rcm_control.controllers import ControllerConfig, make_controller
-from rcm_control.controllers.chain import BatchChain
+from rcm_control.controllers.chain import BatchChain, ChainFrames
 from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import (
+    exp6_batch,
     interpolate_batch,
+    inverse_batch,
     position_orientation_error_batch,
 )
 from rcm_control.safety import SafetyLimits, make_safe_batch
-from rcm_control.sim.oracle import exact_lumped_batch
 from rcm_control.sim.plant import integrate_joints
 from rcm_control.validation import require_range
 
@@ -50,6 +51,8 @@ STUDIES = ("out_of_view", "full")
 _LEVEL_KEY_SCALE = 1000
 #: Levels [%] closer than this are the same level; sampling intervals may be empty by this much [rad, m].
 _LEVEL_TOL, _BOUND_TOL = 1e-9, 1e-12
+#: Last word of the seed of an episode's estimate noise (keeps the episode sampling unchanged).
+_NOISE_KEY = 1
 
 
 @dataclass(frozen=True)
@@ -313,6 +316,69 @@ def make_episodes(
 
 
 @dataclass(frozen=True)
+class TrackerErrors:
+    """Imperfections of the lumped-error estimate in the batched rollout (all zero: exact).
+
+    Attributes:
+        position_noise_m: std of the translation noise of T_bminus_bplus (per axis) [m].
+        rotation_noise_rad: std of the rotation noise of T_bminus_bplus (per axis) [rad].
+        latency_steps: the estimate used at step k is measured at step k - latency_steps
+            (the first measurement until then) [control steps].
+        period_steps: a measurement is taken every period_steps control steps and held in
+            between [control steps] (1: every step).
+
+    The noise is ``T @ exp6([n_p; n_r])`` as in :class:`rcm_control.sim.oracle.OracleTracker`,
+    drawn per episode from (seed, study, level, episode) alone.
+
+    Raises:
+        ConfigError: a value is negative, or period_steps < 1.
+    """
+
+    position_noise_m: float = 0.0
+    rotation_noise_rad: float = 0.0
+    latency_steps: int = 0
+    period_steps: int = 1
+
+    def __post_init__(self) -> None:
+        require_range("tracker.position_noise_m", self.position_noise_m, 0.0)
+        require_range("tracker.rotation_noise_rad", self.rotation_noise_rad, 0.0)
+        for key, lo in (("latency_steps", 0), ("period_steps", 1)):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ConfigError(f"tracker.{key}", v, f"must be an integer >= {lo}")
+
+    @property
+    def noisy(self) -> bool:
+        """Whether the estimate carries noise."""
+        return self.position_noise_m > 0.0 or self.rotation_noise_rad > 0.0
+
+    @property
+    def exact(self) -> bool:
+        """No noise, no latency, a measurement every step."""
+        return not self.noisy and self.latency_steps == 0 and self.period_steps == 1
+
+    def measured_step(self, k: int) -> int:
+        """The step whose measurement is used at step k (the newest one at least latency old)."""
+        j = k - self.latency_steps
+        return 0 if j <= 0 else (j // self.period_steps) * self.period_steps
+
+
+def estimate_noise(
+    proto: ProtocolConfig, study: str, episodes: Episodes, tracker: TrackerErrors, steps: int
+) -> FloatArray:
+    """Per-episode twists (E, steps, 6) ``[n_p; n_r]`` of the estimate noise, seeded per episode."""
+    out = np.empty((episodes.index.size, steps, 6))
+    for i, (lvl, ep) in enumerate(zip(episodes.level_percent, episodes.index, strict=True)):
+        ss = np.random.SeedSequence(
+            [proto.seed, STUDIES.index(study), round(lvl * _LEVEL_KEY_SCALE), int(ep), _NOISE_KEY]
+        )
+        rng = np.random.default_rng(ss)
+        out[i, :, :3] = rng.normal(0.0, tracker.position_noise_m, (steps, 3))
+        out[i, :, 3:] = rng.normal(0.0, tracker.rotation_noise_rad, (steps, 3))
+    return out
+
+
+@dataclass(frozen=True)
 class RolloutResult:
     """Per-episode metrics (E,) of one batch rollout, and the controller steps it ran."""
 
@@ -333,44 +399,80 @@ def rollout(
     proto: ProtocolConfig,
     ctrl_config: ControllerConfig,
     limits: SafetyLimits,
+    tracker: TrackerErrors | None = None,
 ) -> RolloutResult:
-    """Run all ``episodes`` of ``study`` with ``method`` at once (see the module docstring)."""
+    """Run all ``episodes`` of ``study`` with ``method`` at once (see the module docstring).
+
+    The FK of the true joints after a step serves both the step's metrics and the next step's
+    estimate, and the second pose error is skipped once the goal holds; both give the same
+    numbers as computing them again. ``tracker`` degrades the estimate (default: exact).
+    """
+    tracker = tracker or TrackerErrors()
     chain = BatchChain(kin)
     nb, E, dt = kin.n_out, episodes.q_start.shape[0], proto.dt_s
     upto = nb if study == "out_of_view" else kin.n
 
-    def frame_pose(q: FloatArray) -> FloatArray:
-        f = chain.forward(q, upto)
+    def frame_pose(f: ChainFrames) -> FloatArray:
         return proto.T_c_b @ (f.links[:, nb] if study == "out_of_view" else f.tip)
 
     ctrl = make_controller(method.controller, kin, method.config(ctrl_config, study), proto.T_c_b)
-    T_start, T_end = frame_pose(episodes.q_start), frame_pose(episodes.q_end)
+    T_start = frame_pose(chain.forward(episodes.q_start, upto))
+    T_end = frame_pose(chain.forward(episodes.q_end, upto))
     q, bias = episodes.q_start.copy(), episodes.bias.copy()
-    eye = np.eye(4)
+    noise = estimate_noise(proto, study, episodes, tracker, proto.steps) if tracker.noisy else None
+    idx = np.arange(E)
 
-    def estimate(q_true: FloatArray, q_read: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return exact_lumped_batch(chain, q_read, q_true, eye), q_true[:, nb:] - q_read[:, nb:]
+    def measure(
+        f_true: ChainFrames, q_true: FloatArray, q_read: FloatArray, k: int
+    ) -> tuple[FloatArray, FloatArray]:
+        """Exact lumped transform (eq. 3 with T_bminus_b = I) from the true FK, plus noise."""
+        T_b_nb = f_true.links[:, nb]
+        T = T_b_nb @ inverse_batch(chain.forward(q_read, nb).links[:, nb])
+        if noise is not None:
+            T = T @ exp6_batch(noise[idx, k])
+        return T, q_true[:, nb:] - q_read[:, nb:]
+
+    # Measurements by step, on the full episode axis (rows of finished episodes go stale).
+    history: dict[int, tuple[FloatArray, FloatArray]] = {}
+
+    def estimate(
+        f_true: ChainFrames, q_true: FloatArray, q_read: FloatArray, k: int
+    ) -> tuple[FloatArray, FloatArray]:
+        if tracker.exact:
+            return measure(f_true, q_true, q_read, k)
+        if k % tracker.period_steps == 0:
+            T, c = measure(f_true, q_true, q_read, k)
+            full_T, full_c = np.empty((E, 4, 4)), np.empty((E, kin.n - nb))
+            full_T[idx], full_c[idx] = T, c
+            history[k] = (full_T, full_c)
+        j = tracker.measured_step(k)
+        for old in [s for s in history if s < j]:
+            del history[old]
+        T, c = history[j]
+        return T[idx], c[idx]
 
     q_read = q - bias
-    ctrl.reset_batch(q_read, *estimate(q, q_read))
-    idx = np.arange(E)
+    f_true = chain.forward(q, upto)
+    ctrl.reset_batch(q_read, *estimate(f_true, q, q_read, 0))
     sum_p, sum_r = np.zeros(E), np.zeros(E)
     out_p, out_r = np.zeros(E), np.zeros(E)
     conv, steps = np.zeros(E, dtype=bool), np.zeros(E, dtype=np.intp)
     total = 0
     for k in range(proto.steps):
         s = min((k + 1) / proto.goal_steps, 1.0)
-        goal = T_end if s >= 1.0 else interpolate_batch(T_start, T_end, s)
+        holds = s >= 1.0
+        goal = T_end if holds else interpolate_batch(T_start, T_end, s)
         q_read = q - bias
-        out = ctrl.step_batch(q_read, *estimate(q, q_read), goal, dt)
+        out = ctrl.step_batch(q_read, *estimate(f_true, q, q_read, k), goal, dt)
         qdot, _ = make_safe_batch(out.qdot, q_read, limits, dt)
         q = integrate_joints(q, qdot, dt, kin.lower, kin.upper)
         total += idx.size
-        T_true = frame_pose(q)
+        f_true = chain.forward(q, upto)
+        T_true = frame_pose(f_true)
         ep, er = position_orientation_error_batch(T_true, goal)
         sum_p[idx] += ep**2
         sum_r[idx] += er**2
-        fp, fr = position_orientation_error_batch(T_true, T_end)
+        fp, fr = (ep, er) if holds else position_orientation_error_batch(T_true, T_end)
         done = (fp < proto.converged_position_m) & (fr < proto.converged_rotation_rad)
         last = k == proto.steps - 1
         rec = np.ones_like(done) if last else done
@@ -384,6 +486,7 @@ def rollout(
                 break
             idx, q, bias = idx[keep], q[keep], bias[keep]
             T_start, T_end = T_start[keep], T_end[keep]
+            f_true = ChainFrames(f_true.links[keep], f_true.tip[keep])
             ctrl.select(keep)
     n_steps = np.maximum(steps, 1)
     return RolloutResult(
