@@ -81,3 +81,55 @@ report:
   differ_absolute_mm: 3.0      # [mm] ... and by more than this (positions) ...
   differ_absolute_deg: 3.0     # [deg] ... or this (orientations)
   baseline_fail_mm: 10.0       # [mm] claim check: the baseline "fails" when its median final error exceeds this
+
+# Sweeps beyond the paper (rcm_control.sim.sweep, rcm-bench-study --sweep NAME): the protocol above
+# with one more factor. values/quick_values are the factor's levels (units: the factor's name).
+sweeps:
+  tracker_noise:
+    title: "Estimate noise (out-of-view chain, Ours(RR))"
+    study: out_of_view
+    methods: [rr]
+    factor: noise_scale          # [1] multiples of noise_scale_1
+    values: [0.0, 1.0, 4.0, 16.0, 64.0]
+    noise_scale_1:               # per-axis std of the tracked link-4 pose at scale 1: the tracker bench's
+      position_mm: 0.14          # [mm] median tip errors (0.21 mm, 0.57 deg, docs/tracker/bench.json)
+      rotation_deg: 0.37         # [deg] divided by 1.54, the median of |N(0, I_3)|
+    levels_percent: [0.0, 33.3, 66.7, 75.0, 83.3, 91.7, 100.0]  # [%]
+    episodes: 50                 # [1] per level and value
+    quick_values: [0.0, 64.0]
+    quick_levels_percent: [0.0, 33.3]  # [%]
+    quick_episodes: 4            # [1]
+  tracker_latency:
+    title: "Estimate latency (out-of-view chain, Ours(RR))"
+    study: out_of_view
+    methods: [rr]
+    factor: latency_steps        # [control steps] age of the lumped estimate (dt_s each)
+    values: [0, 1, 2, 4, 8, 16]
+    levels_percent: [0.0, 33.3, 66.7, 75.0, 83.3, 91.7, 100.0]  # [%]
+    episodes: 50                 # [1]
+    quick_values: [0, 16]
+    quick_levels_percent: [0.0, 66.7]  # [%]
+    quick_episodes: 4            # [1]
+  tracker_rate:
+    title: "Estimate update period (out-of-view chain, Ours(RR))"
+    study: out_of_view
+    methods: [rr]
+    factor: period_steps         # [control steps] the estimate is measured every k steps and held
+    values: [1, 2, 5, 10, 20]
+    levels_percent: [0.0, 33.3, 66.7, 75.0, 83.3, 91.7, 100.0]  # [%]
+    episodes: 50                 # [1]
+    quick_values: [1, 20]
+    quick_levels_percent: [0.0, 66.7]  # [%]
+    quick_episodes: 4            # [1]
+  arm_bound:
+    title: "The bound for two arms (out-of-view chain, Ours(RR))"
+    study: out_of_view
+    methods: [rr]
+    factor: arm                  # config/arm/<value>.yaml with its tool
+    values: [psm_classic, psm_si]
+    tools: {psm_classic: lnd_400006, psm_si: lnd_420006}
+    levels_percent: [0.0, 10.0, 20.0, 30.0, 40.0, 45.0, 50.0, 55.0, 60.0, 65.0, 70.0, 75.0, 80.0, 85.0, 90.0, 95.0, 100.0]  # [%]
+    episodes: 40                 # [1]
+    quick_values: [psm_classic, psm_si]
+    quick_levels_percent: [30.0]  # [%]
+    quick_episodes: 3            # [1]

@@ -108,11 +108,66 @@ def stable_pair(kin: PsmKinematics, q_true: FloatArray, q_read: FloatArray) -> b
     return in_stable_set(kin.paper_coordinates(q_true), kin.paper_coordinates(q_read))
 
 
+def pure_delay_gain_limit(delay_steps: int) -> float:
+    """Largest stable gain of ``x_{k+1} = x_k - alpha x_{k-d}``: ``2 sin(pi / (2 (2 d + 1)))``.
+
+    Raises:
+        InputError: delay_steps is not an integer >= 0.
+    """
+    d = _delay(delay_steps)
+    return 2.0 * math.sin(math.pi / (2.0 * (2 * d + 1)))
+
+
+def _delay(delay_steps: int) -> int:
+    if isinstance(delay_steps, bool) or not isinstance(delay_steps, int) or delay_steps < 0:
+        raise InputError(f"delay_steps must be an integer >= 0, got {delay_steps!r}")
+    return delay_steps
+
+
+def delayed_estimate_radius(mu: complex, alpha: float, delay_steps: int) -> float:
+    r"""Spectral radius of ``x_{k+1} = (1 - alpha) x_k - alpha (mu - 1) x_{k-d}``.
+
+    The linearised eq.-13 loop when the lumped estimate is ``d`` steps old and the readings are
+    current: the part of the pose seen through the readings is immediate, the part through the
+    lumped transform (``M - I``, ``mu`` an eigenvalue of :func:`M_matrix`) is late. The loop is
+    stable when the radius is < 1: the roots of
+    :math:`z^{d+1} - (1 - \alpha) z^d + \alpha (\mu - 1)`.
+
+    Raises:
+        InputError: delay_steps is not an integer >= 0.
+    """
+    d = _delay(delay_steps)
+    coeffs = np.zeros(d + 2, dtype=complex)
+    coeffs[0], coeffs[1] = 1.0, -(1.0 - alpha)
+    coeffs[-1] += alpha * (mu - 1.0)
+    return float(np.max(np.abs(np.roots(coeffs))))
+
+
+def latency_limit_steps(
+    q_true: FloatArray, q_read: FloatArray, alpha: float, max_delay_steps: int
+) -> int:
+    """Largest delay d <= max_delay_steps with every eigenvalue of M stable (-1: none is).
+
+    ``q_true`` and ``q_read`` are paper coordinates (4,) as for :func:`M_matrix`.
+    """
+    mus = np.linalg.eigvals(M_matrix(q_true, q_read))
+    best = -1
+    for d in range(_delay(max_delay_steps) + 1):
+        if all(delayed_estimate_radius(complex(m), alpha, d) < 1.0 for m in mus):
+            best = d
+        else:
+            break
+    return best
+
+
 __all__ = [
     "M_matrix",
+    "delayed_estimate_radius",
     "hessian",
     "in_stable_set",
     "is_positive_definite",
+    "latency_limit_steps",
+    "pure_delay_gain_limit",
     "roll_error_bound",
     "stable_pair",
     "tau_for",

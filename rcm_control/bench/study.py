@@ -2,6 +2,8 @@
 
 Example: ``rcm-bench-study --study both --jobs 2 --out out/study`` writes ``out/study/results.csv``,
 ``out/study/summary.md`` and ``out/study/error_vs_level.png``; ``--quick`` runs a small version.
+``rcm-bench-study --sweep tracker_latency --jobs 2 --out out/tracker_latency`` runs a sweep of
+``config/benchmark.yaml`` (:mod:`rcm_control.sim.sweep`).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from rcm_control.sim.report import (
     write_csv,
     write_summary,
 )
+from rcm_control.sim.sweep import load_sweeps, plot_sweep, summarise
 
 
 def parse_levels(text: str) -> list[float]:
@@ -67,6 +70,19 @@ def build_parser(proto: ProtocolConfig) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("out/study"))
     p.add_argument("--no-progress", action="store_true")
     p.add_argument(
+        "--sweep",
+        default=None,
+        help="run a sweep of config/benchmark.yaml (sweeps) instead: writes OUT/results.csv, "
+        "OUT/<sweep>.json and OUT/<sweep>.png (--quick: its small variant)",
+    )
+    p.add_argument(
+        "--plot-sweep",
+        type=Path,
+        default=None,
+        metavar="JSON",
+        help="redraw a sweep's figure (JSON -> the .png beside it) and exit",
+    )
+    p.add_argument(
         "--report-only",
         action="store_true",
         help="rewrite summary.md and the figure from OUT/results.csv and OUT/run.json (no rollouts)",
@@ -81,6 +97,54 @@ def write_report(out: Path, proto: ProtocolConfig, rep: ReportConfig, header: li
     plot_error_vs_level(rows, proto, out / "error_vs_level.png")
 
 
+def run_sweep(
+    args: argparse.Namespace, argv: list[str] | None, proto: ProtocolConfig, rep: ReportConfig
+) -> int:
+    """``--sweep NAME``: run it, write the rows, the summary JSON and the figure."""
+    try:
+        sweeps = load_sweeps()
+    except RcmError as err:
+        print(f"rcm-bench-study: {err}", file=sys.stderr)
+        return 2
+    if args.sweep not in sweeps:
+        print(
+            f"rcm-bench-study: unknown --sweep {args.sweep} (known: {sorted(sweeps)})",
+            file=sys.stderr,
+        )
+        return 2
+    sweep = sweeps[args.sweep]
+    items = sweep.items(args.seed, args.jobs, rep.min_chunk_episodes, quick=args.quick)
+    total = sum(len(it.levels_percent) * it.episodes for it in items)
+    bar = tqdm(total=total, unit="ep", disable=args.no_progress, desc=f"sweep {sweep.name}")
+    try:
+        result = run_benchmark(items, args.jobs, progress=bar.update)
+    except RcmError as err:
+        print(f"rcm-bench-study: {err}", file=sys.stderr)
+        return 2
+    finally:
+        bar.close()
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_csv(result.rows, args.out / "results.csv", (sweep.factor,))
+    data = summarise(result.rows, sweep, proto)
+    data["command"] = "rcm-bench-study " + " ".join(
+        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
+    )
+    data["seed"] = args.seed
+    data["episodes"] = len(result.rows)
+    data["controller_steps"] = result.controller_steps
+    data["jobs"] = args.jobs
+    data["wall_time_s"] = round(result.wall_time_s, 1)
+    path = args.out / f"{sweep.name}.json"
+    path.write_text(json.dumps(data, indent=1) + "\n")
+    plot_sweep(data, path.with_suffix(".png"))
+    print(
+        f"{len(result.rows)} episodes, {result.controller_steps} controller steps "
+        f"in {result.wall_time_s:.1f} s: "
+        f"{result.steps_per_second:,.0f} controller steps/s -> {path}"
+    )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``rcm-bench-study``."""
     try:
@@ -90,6 +154,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rcm-bench-study: {err}", file=sys.stderr)
         return 2
     args = build_parser(proto).parse_args(argv)
+    if args.plot_sweep is not None:
+        try:
+            data = json.loads(args.plot_sweep.read_text())
+            plot_sweep(data, args.plot_sweep.with_suffix(".png"))
+        except (OSError, KeyError, ValueError) as err:
+            print(f"rcm-bench-study: cannot plot {args.plot_sweep}: {err}", file=sys.stderr)
+            return 2
+        print(f"figure -> {args.plot_sweep.with_suffix('.png')}")
+        return 0
+    if args.sweep is not None:
+        return run_sweep(args, argv, proto, rep)
     if args.report_only:
         try:
             header = json.loads((args.out / "run.json").read_text())["header"]

@@ -21,9 +21,30 @@ import numpy as np
 from rcm_control.controllers import ControllerConfig
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.safety import SafetyLimits
-from rcm_control.sim.protocol import STUDIES, ProtocolConfig, make_episodes, rollout
+from rcm_control.sim.protocol import (
+    STUDIES,
+    ProtocolConfig,
+    TrackerErrors,
+    make_episodes,
+    rollout,
+)
 
 _MIN_TIME_S = 1e-9
+#: Row keys of every run; a sweep adds its factors (sorted by them first).
+_CSV_CORE = frozenset(
+    {
+        "study",
+        "controller",
+        "level_percent",
+        "episode",
+        "final_pos_mm",
+        "final_ori_deg",
+        "track_pos_mm",
+        "track_ori_deg",
+        "converged",
+        "steps",
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -37,6 +58,9 @@ class WorkItem:
     seed: int
     arm: str | None = None
     tool: str | None = None
+    tracker: TrackerErrors = dataclasses.field(default_factory=TrackerErrors)
+    #: Extra CSV columns of a sweep (factor name -> value), copied into every row.
+    factors: tuple[tuple[str, Any], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -61,7 +85,9 @@ def run_item(item: WorkItem) -> tuple[list[dict[str, Any]], int]:
     ctrl = ControllerConfig.from_yaml()
     limits = SafetyLimits.from_yaml(kin)
     episodes = make_episodes(kin, proto, item.study, item.levels_percent, item.episodes)
-    res = rollout(kin, item.study, proto.method(item.method), episodes, proto, ctrl, limits)
+    res = rollout(
+        kin, item.study, proto.method(item.method), episodes, proto, ctrl, limits, item.tracker
+    )
     rows = [
         {
             "study": item.study,
@@ -74,6 +100,7 @@ def run_item(item: WorkItem) -> tuple[list[dict[str, Any]], int]:
             "track_ori_deg": float(res.track_ori_deg[i]),
             "converged": bool(res.converged[i]),
             "steps": int(res.steps[i]),
+            **dict(item.factors),
         }
         for i in range(len(episodes.index))
     ]
@@ -137,6 +164,7 @@ def run_benchmark(
                     progress(len(r))
     rows.sort(
         key=lambda r: (
+            tuple(str(r[k]) for k in sorted(r) if k not in _CSV_CORE),
             STUDIES.index(r["study"]),
             r["controller"],
             r["level_percent"],

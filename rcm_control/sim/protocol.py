@@ -327,8 +327,11 @@ class TrackerErrors:
         period_steps: a measurement is taken every period_steps control steps and held in
             between [control steps] (1: every step).
 
-    The noise is ``T @ exp6([n_p; n_r])`` as in :class:`rcm_control.sim.oracle.OracleTracker`,
-    drawn per episode from (seed, study, level, episode) alone.
+    The noise is that of the tracked link-n_b pose: ``FK_nb(q_true) exp6([n_p; n_r])`` enters
+    eq. 3 in place of the true pose, so the controller sees its pose off by a body-frame twist
+    with per-axis stds ``position_noise_m`` and ``rotation_noise_rad`` (the tracker bench's
+    figures are of that pose). The twists are drawn per episode from (seed, study, level,
+    episode) alone.
 
     Raises:
         ConfigError: a value is negative, or period_steps < 1.
@@ -427,9 +430,9 @@ def rollout(
     ) -> tuple[FloatArray, FloatArray]:
         """Exact lumped transform (eq. 3 with T_bminus_b = I) from the true FK, plus noise."""
         T_b_nb = f_true.links[:, nb]
+        if noise is not None:  # the tracked link-n_b pose is off by a body-frame twist
+            T_b_nb = T_b_nb @ exp6_batch(noise[idx, k])
         T = T_b_nb @ inverse_batch(chain.forward(q_read, nb).links[:, nb])
-        if noise is not None:
-            T = T @ exp6_batch(noise[idx, k])
         return T, q_true[:, nb:] - q_read[:, nb:]
 
     # Measurements by step, on the full episode axis (rows of finished episodes go stale).

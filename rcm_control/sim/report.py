@@ -86,15 +86,14 @@ class ReportConfig:
         )
 
 
-def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
-    """Write ``results.csv`` (one row per episode, :data:`CSV_FIELDS`)."""
+def write_csv(rows: list[dict[str, Any]], path: Path, extra: tuple[str, ...] = ()) -> None:
+    """Write ``results.csv`` (one row per episode, :data:`CSV_FIELDS` plus ``extra`` columns)."""
+    fields = (*CSV_FIELDS, *extra)
     with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         for r in rows:
-            w.writerow(
-                {k: (f"{r[k]:.6g}" if isinstance(r[k], float) else r[k]) for k in CSV_FIELDS}
-            )
+            w.writerow({k: (f"{r[k]:.6g}" if isinstance(r[k], float) else r[k]) for k in fields})
 
 
 def read_csv(path: Path) -> list[dict[str, Any]]:
