@@ -124,7 +124,7 @@ def run_sweep(
     finally:
         bar.close()
     args.out.mkdir(parents=True, exist_ok=True)
-    write_csv(result.rows, args.out / "results.csv", (sweep.factor,))
+    write_csv(result.rows, args.out / "results.csv", (sweep.factor, "stable_at_goal"))
     data = summarise(result.rows, sweep, proto)
     data["command"] = "rcm-bench-study " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])

@@ -35,6 +35,8 @@ from rcm_control.exceptions import RcmError
 
 REPO = Path(__file__).resolve().parents[2]
 
+#: Sweeps of ``config/benchmark.yaml`` with a committed summary (``rcm-bench-tables --from-sweep``).
+SWEEP_NAMES = ("tracker_noise", "tracker_latency", "tracker_rate", "arm_bound")
 #: Result files the tables come from, relative to the repository root.
 SOURCES: dict[str, str] = {
     "study": "docs/benchmark/study.json",
@@ -45,6 +47,7 @@ SOURCES: dict[str, str] = {
     "nodes": "docs/bench/nodes.json",
     "bags": "docs/bench/bags.json",
     "sample_replay": "docs/bench/sample_replay.json",
+    **{f"sweep_{n}": f"docs/benchmark/{n}.json" for n in SWEEP_NAMES},
 }
 #: Sources whose absence leaves their tables as they are (with a warning) instead of failing.
 OPTIONAL_SOURCES = frozenset({"kinematics", "nodes", "bags", "sample_replay"})
@@ -534,6 +537,90 @@ def bench_table(name: str) -> Callable[[dict[str, Source]], str]:
     return render
 
 
+def table_sweep(name: str) -> Callable[[dict[str, Source]], str]:
+    """A sweep's table from its committed summary JSON.
+
+    Per (method, factor value) and level: converged episodes [%] and, in brackets, the median final
+    position error [mm]; then per arm (or once) the episodes whose goal pair lies in the stable
+    set of eq. 21 [%]; tau per arm; the run.
+    """
+
+    def render(s: dict[str, Source]) -> str:
+        src = s[f"sweep_{name}"]
+        cells = src.get("cells")
+        if not isinstance(cells, list) or not cells:
+            raise TableSourceError(src.path, "cells", "must be a non-empty list")
+        levels = sorted({float(c["level_percent"]) for c in cells})
+        keys: list[tuple[str, Any]] = []
+        for c in cells:
+            if (c["method"], c["value"]) not in keys:
+                keys.append((c["method"], c["value"]))
+        methods, factor = src.get("methods"), str(src.get("factor"))
+        pad = [""] * (len(levels) - 1)
+
+        def by_level(key: tuple[str, Any]) -> dict[float, dict[str, Any]]:
+            return {
+                float(c["level_percent"]): c for c in cells if (c["method"], c["value"]) == key
+            }
+
+        def show(c: dict[str, Any] | None, fmt: Callable[[dict[str, Any]], str]) -> str:
+            return "-" if c is None else fmt(c)
+
+        rows = []
+        for key in keys:
+            cl = by_level(key)
+            rows.append(
+                [str(methods.get(key[0], key[0])), str(key[1])]
+                + [
+                    show(
+                        cl.get(lv),
+                        lambda c: (
+                            f"{c['converged_percent']:.0f} ({_f(float(c['final_pos_mm']), 1)})"
+                        ),
+                    )
+                    for lv in levels
+                ]
+            )
+        for key in keys if factor == "arm" else keys[:1]:
+            cl = by_level(key)
+            rows.append(
+                ["goal pair in the stable set [%]", str(key[1]) if factor == "arm" else "all"]
+                + [
+                    show(cl.get(lv), lambda c: f"{c['stable_at_goal_percent']:.0f}")
+                    for lv in levels
+                ]
+            )
+        if factor == "arm":
+            taus = ", ".join(f"{k} {_f(float(t), 1)}" for k, t in src.get("tau_deg").items())
+            rows.append(["tau [deg]", taus, *pad, ""])
+        run = (
+            f"`{src.get('command')}`: {src.number('episodes'):.0f} episodes, "
+            f"{src.number('wall_time_s'):.1f} s on {src.number('jobs'):.0f} processes"
+        )
+        rows.append(["run", run, *pad, ""])
+        return _table(["method", factor, *[_level(lv) for lv in levels]], rows)
+
+    return render
+
+
+def condense_sweep(out_dir: Path, root: Path = REPO) -> Path:
+    """Copy a sweep run's ``<name>.json`` and ``<name>.png`` from ``out_dir`` into docs/benchmark.
+
+    Raises:
+        TableSourceError: no known sweep's JSON in ``out_dir``.
+    """
+    for name in SWEEP_NAMES:
+        src = out_dir / f"{name}.json"
+        if src.is_file():
+            dest = root / SOURCES[f"sweep_{name}"]
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dest)
+            if src.with_suffix(".png").is_file():
+                shutil.copyfile(src.with_suffix(".png"), dest.with_suffix(".png"))
+            return dest
+    raise TableSourceError(str(out_dir), None, f"no sweep JSON ({', '.join(SWEEP_NAMES)})")
+
+
 # ---------------------------------------------------------------------- registry
 @dataclass(frozen=True)
 class Table:
@@ -563,6 +650,7 @@ TABLES: dict[str, Table] = {
     "nodes": Table(("nodes",), bench_table("nodes")),
     "bags": Table(("bags",), bench_table("bags")),
     "sample-replay": Table(("sample_replay",), bench_table("sample_replay")),
+    **{f"sweep-{n}": Table((f"sweep_{n}",), table_sweep(n)) for n in SWEEP_NAMES},
 }
 
 
@@ -718,11 +806,21 @@ def main(argv: list[str] | None = None) -> int:
         metavar="OUT",
         help="first condense the study run in OUT into docs/benchmark/study.json",
     )
+    ap.add_argument(
+        "--from-sweep",
+        type=Path,
+        metavar="OUT",
+        action="append",
+        default=[],
+        help="first copy the sweep run in OUT (rcm-bench-study --sweep) into docs/benchmark",
+    )
     ap.add_argument("--root", type=Path, default=REPO, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     try:
         if args.from_study is not None:
             print(f"wrote {condense_study(args.from_study, args.root)}")
+        for out_dir in args.from_sweep:
+            print(f"wrote {condense_sweep(out_dir, args.root)}")
         out = update(args.root, write=not args.check)
     except (TableSourceError, MarkerError) as e:
         print(f"rcm-bench-tables: {e}", file=sys.stderr)

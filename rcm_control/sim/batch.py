@@ -28,6 +28,7 @@ from rcm_control.sim.protocol import (
     make_episodes,
     rollout,
 )
+from rcm_control.stability import stable_pair
 
 _MIN_TIME_S = 1e-9
 #: Row keys of every run; a sweep adds its factors (sorted by them first).
@@ -43,6 +44,7 @@ _CSV_CORE = frozenset(
         "track_ori_deg",
         "converged",
         "steps",
+        "stable_at_goal",
     }
 )
 
@@ -104,6 +106,13 @@ def run_item(item: WorkItem) -> tuple[list[dict[str, Any]], int]:
         }
         for i in range(len(episodes.index))
     ]
+    if (
+        item.factors
+    ):  # sweeps: whether the goal's (true, read) pair lies in the stable set of eq. 21
+        for i, r in enumerate(rows):
+            r["stable_at_goal"] = stable_pair(
+                kin, episodes.q_end[i], episodes.q_end[i] - episodes.bias[i]
+            )
     return rows, res.controller_steps
 
 

@@ -187,7 +187,11 @@ def tau_deg(sweep: Sweep, value: Any) -> float:
 def summarise(
     rows: Sequence[dict[str, Any]], sweep: Sweep, proto: ProtocolConfig
 ) -> dict[str, Any]:
-    """Per (factor value, method, level): medians of the final errors, converged share, |e4|/tau."""
+    """Per (factor value, method, level): medians of the final errors, converged share, |e4|/tau.
+
+    ``stable_at_goal_percent``: the share of episodes whose goal (true, read) pair lies in the set
+    where eq. 13 is proven stable (:func:`rcm_control.stability.stable_pair`).
+    """
     roll_max_deg = math.degrees(proto.e_max[3])
     cells = []
     values = sorted({r[sweep.factor] for r in rows}, key=lambda v: (str(type(v)), v))
@@ -217,6 +221,12 @@ def summarise(
                             100.0 * sum(bool(r["converged"]) for r in mine) / len(mine), 2
                         ),
                         "median_steps": float(np.median([r["steps"] for r in mine])),
+                        "stable_at_goal_percent": round(
+                            100.0
+                            * sum(r["stable_at_goal"] in (True, "True") for r in mine)
+                            / len(mine),
+                            2,
+                        ),
                     }
                 )
     return {
