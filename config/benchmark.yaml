@@ -133,3 +133,14 @@ sweeps:
     quick_values: [psm_classic, psm_si]
     quick_levels_percent: [30.0]  # [%]
     quick_episodes: 3            # [1]
+  tool_5dof:
+    title: "The 5-DoF tool in the full chain (Classic arm)"
+    study: full
+    methods: [ik, rr]
+    factor: tool                 # config/tool/<value>.yaml on the arm of config/kinematics.yaml
+    values: [lnd_400006, single_wrist_5dof]
+    levels_percent: [0.0, 33.3, 66.7, 83.3, 100.0]  # [%]
+    episodes: 20                 # [1]
+    quick_values: [single_wrist_5dof]
+    quick_levels_percent: [0.0]  # [%]
+    quick_episodes: 2            # [1]

@@ -36,7 +36,7 @@ from rcm_control.exceptions import RcmError
 REPO = Path(__file__).resolve().parents[2]
 
 #: Sweeps of ``config/benchmark.yaml`` with a committed summary (``rcm-bench-tables --from-sweep``).
-SWEEP_NAMES = ("tracker_noise", "tracker_latency", "tracker_rate", "arm_bound")
+SWEEP_NAMES = ("tracker_noise", "tracker_latency", "tracker_rate", "arm_bound", "tool_5dof")
 #: Result files the tables come from, relative to the repository root.
 SOURCES: dict[str, str] = {
     "study": "docs/benchmark/study.json",
@@ -581,10 +581,11 @@ def table_sweep(name: str) -> Callable[[dict[str, Source]], str]:
                     for lv in levels
                 ]
             )
-        for key in keys if factor == "arm" else keys[:1]:
+        per_robot = factor in ("arm", "tool")
+        for key in [k for k in keys if k[0] == keys[0][0]] if per_robot else keys[:1]:
             cl = by_level(key)
             rows.append(
-                ["goal pair in the stable set [%]", str(key[1]) if factor == "arm" else "all"]
+                ["goal pair in the stable set [%]", str(key[1]) if per_robot else "all"]
                 + [
                     show(cl.get(lv), lambda c: f"{c['stable_at_goal_percent']:.0f}")
                     for lv in levels

@@ -3,7 +3,8 @@
 A sweep (``sweeps`` in ``config/benchmark.yaml``) runs one study over error levels for some
 methods and, for each value of its factor, degrades one thing: the lumped-error estimate
 (``noise_scale``: noise in multiples of the tracker bench's figures; ``latency_steps``;
-``period_steps``) or the arm (``arm``: another arm and tool). The episode samples are those of
+``period_steps``) or the robot (``arm``: another arm and its tool; ``tool``: another tool on the
+default arm). The episode samples are those of
 the protocol (seeded by seed, study, level, episode), so the factor is the only difference
 between the values. :func:`summarise` condenses the rows into the JSON behind the docs' table
 and figure.
@@ -27,7 +28,7 @@ from rcm_control.sim.protocol import STUDIES, ProtocolConfig, TrackerErrors
 from rcm_control.stability import tau_for
 from rcm_control.validation import require_range
 
-FACTORS = ("noise_scale", "latency_steps", "period_steps", "arm")
+FACTORS = ("noise_scale", "latency_steps", "period_steps", "arm", "tool")
 _INT_FACTORS = ("latency_steps", "period_steps")
 
 
@@ -65,6 +66,8 @@ class Sweep:
 
     def arm_tool(self, value: Any) -> tuple[str | None, str | None]:
         """The arm and tool at one factor value (None: config/kinematics.yaml)."""
+        if self.factor == "tool":
+            return None, str(value)
         if self.factor != "arm":
             return None, None
         return str(value), dict(self.tools)[str(value)]

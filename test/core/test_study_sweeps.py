@@ -27,6 +27,7 @@ def test_sweeps_load_and_map_their_factor() -> None:
     assert arm.arm_tool("psm_si") == ("psm_si", "lnd_420006")
     assert tau_deg(arm, "psm_si") == pytest.approx(54.6, abs=0.05)
     assert tau_deg(arm, "psm_classic") == pytest.approx(75.6, abs=0.05)
+    assert sweeps["tool_5dof"].arm_tool("single_wrist_5dof") == (None, "single_wrist_5dof")
     items = sweeps["tracker_latency"].items(1, 2, 600, quick=True)
     assert {it.factors for it in items} == {(("latency_steps", 0),), (("latency_steps", 16),)}
     assert {it.tracker.latency_steps for it in items} == {0, 16}
