@@ -144,3 +144,25 @@ sweeps:
     quick_values: [single_wrist_5dof]
     quick_levels_percent: [0.0]  # [%]
     quick_episodes: 2            # [1]
+  cable:
+    title: "Cable hysteresis and drift of the out-of-view readings (Ours(RR))"
+    study: out_of_view
+    methods: [rr]
+    factor: cable_scale          # [1] multiples of cable_scale_1
+    values: [0.0, 1.0, 4.0, 16.0]
+    cable_scale_1:               # ASSUMED magnitudes: no citable per-joint dVRK figure in the shared references
+      hysteresis:                # reading lags the motion by this (direction of the last motion)
+        yaw_deg: 0.5             # [deg]
+        pitch_deg: 0.5           # [deg]
+        insertion_mm: 0.5        # [mm]
+        roll_deg: 1.0            # [deg]
+      drift:                     # slow growth of the reading error's magnitude
+        yaw_deg_per_s: 0.01      # [deg/s]
+        pitch_deg_per_s: 0.01    # [deg/s]
+        insertion_mm_per_s: 0.01 # [mm/s]
+        roll_deg_per_s: 0.02     # [deg/s]
+    levels_percent: [0.0, 33.3, 66.7, 75.0, 83.3, 91.7]  # [%]
+    episodes: 40                 # [1]
+    quick_values: [16.0]
+    quick_levels_percent: [0.0]  # [%]
+    quick_episodes: 2            # [1]

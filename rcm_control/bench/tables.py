@@ -36,7 +36,14 @@ from rcm_control.exceptions import RcmError
 REPO = Path(__file__).resolve().parents[2]
 
 #: Sweeps of ``config/benchmark.yaml`` with a committed summary (``rcm-bench-tables --from-sweep``).
-SWEEP_NAMES = ("tracker_noise", "tracker_latency", "tracker_rate", "arm_bound", "tool_5dof")
+SWEEP_NAMES = (
+    "tracker_noise",
+    "tracker_latency",
+    "tracker_rate",
+    "cable",
+    "arm_bound",
+    "tool_5dof",
+)
 #: Result files the tables come from, relative to the repository root.
 SOURCES: dict[str, str] = {
     "study": "docs/benchmark/study.json",

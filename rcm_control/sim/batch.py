@@ -23,6 +23,7 @@ from rcm_control.kinematics import PsmKinematics
 from rcm_control.safety import SafetyLimits
 from rcm_control.sim.protocol import (
     STUDIES,
+    CableErrors,
     ProtocolConfig,
     TrackerErrors,
     make_episodes,
@@ -61,6 +62,7 @@ class WorkItem:
     arm: str | None = None
     tool: str | None = None
     tracker: TrackerErrors = dataclasses.field(default_factory=TrackerErrors)
+    cable: CableErrors = dataclasses.field(default_factory=CableErrors)
     #: Extra CSV columns of a sweep (factor name -> value), copied into every row.
     factors: tuple[tuple[str, Any], ...] = ()
 
@@ -88,7 +90,15 @@ def run_item(item: WorkItem) -> tuple[list[dict[str, Any]], int]:
     limits = SafetyLimits.from_yaml(kin)
     episodes = make_episodes(kin, proto, item.study, item.levels_percent, item.episodes)
     res = rollout(
-        kin, item.study, proto.method(item.method), episodes, proto, ctrl, limits, item.tracker
+        kin,
+        item.study,
+        proto.method(item.method),
+        episodes,
+        proto,
+        ctrl,
+        limits,
+        item.tracker,
+        item.cable,
     )
     rows = [
         {

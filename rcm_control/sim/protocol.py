@@ -366,6 +366,42 @@ class TrackerErrors:
         return 0 if j <= 0 else (j // self.period_steps) * self.period_steps
 
 
+@dataclass(frozen=True)
+class CableErrors:
+    """Reading errors of the out-of-view joints that are not constant (all zero: none).
+
+    ``q_read = q_true - bias - h * s_k - r * t * sign(bias)``: ``s_k`` (+-1, 0 until the joint
+    first moves) is the direction of the joint's last motion (hysteresis: the reading lags the
+    motion by ``h``), ``r`` a drift rate that grows the error magnitude (sign +1 where the bias is
+    0) and ``t = k dt``. Per out-of-view joint (yaw, pitch, insertion, roll).
+
+    Attributes:
+        hysteresis: (n_b,) half-widths ``h`` [rad, rad, m, rad].
+        drift_per_s: (n_b,) drift rates ``r`` [rad/s, rad/s, m/s, rad/s].
+
+    Raises:
+        ConfigError: a value is negative or not finite, or the lengths differ from 4.
+    """
+
+    hysteresis: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    drift_per_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        for key in ("hysteresis", "drift_per_s"):
+            v = getattr(self, key)
+            if len(v) != 4:
+                raise ConfigError(
+                    f"cable.{key}", v, "needs 4 values (yaw, pitch, insertion, roll)"
+                )
+            for x in v:
+                require_range(f"cable.{key}", x, 0.0)
+
+    @property
+    def active(self) -> bool:
+        """Whether any error is non-zero."""
+        return any(self.hysteresis) or any(self.drift_per_s)
+
+
 def estimate_noise(
     proto: ProtocolConfig, study: str, episodes: Episodes, tracker: TrackerErrors, steps: int
 ) -> FloatArray:
@@ -403,6 +439,7 @@ def rollout(
     ctrl_config: ControllerConfig,
     limits: SafetyLimits,
     tracker: TrackerErrors | None = None,
+    cable: CableErrors | None = None,
 ) -> RolloutResult:
     """Run all ``episodes`` of ``study`` with ``method`` at once (see the module docstring).
 
@@ -411,6 +448,7 @@ def rollout(
     numbers as computing them again. ``tracker`` degrades the estimate (default: exact).
     """
     tracker = tracker or TrackerErrors()
+    cable = cable or CableErrors()
     chain = BatchChain(kin)
     nb, E, dt = kin.n_out, episodes.q_start.shape[0], proto.dt_s
     upto = nb if study == "out_of_view" else kin.n
@@ -423,6 +461,17 @@ def rollout(
     T_end = frame_pose(chain.forward(episodes.q_end, upto))
     q, bias = episodes.q_start.copy(), episodes.bias.copy()
     noise = estimate_noise(proto, study, episodes, tracker, proto.steps) if tracker.noisy else None
+    hyst = np.zeros(kin.n)
+    hyst[:nb] = cable.hysteresis
+    drift = np.zeros((E, kin.n))
+    drift[:, :nb] = np.where(bias[:, :nb] < 0.0, -1.0, 1.0) * np.array(cable.drift_per_s)
+    direction = np.zeros((E, kin.n))
+
+    def read(q_true: FloatArray, k: int) -> FloatArray:
+        if not cable.active:
+            return q_true - bias
+        return q_true - bias - hyst * direction - drift * (k * dt)
+
     idx = np.arange(E)
 
     def measure(
@@ -454,7 +503,7 @@ def rollout(
         T, c = history[j]
         return T[idx], c[idx]
 
-    q_read = q - bias
+    q_read = read(q, 0)
     f_true = chain.forward(q, upto)
     ctrl.reset_batch(q_read, *estimate(f_true, q, q_read, 0))
     sum_p, sum_r = np.zeros(E), np.zeros(E)
@@ -465,10 +514,14 @@ def rollout(
         s = min((k + 1) / proto.goal_steps, 1.0)
         holds = s >= 1.0
         goal = T_end if holds else interpolate_batch(T_start, T_end, s)
-        q_read = q - bias
+        q_read = read(q, k)
         out = ctrl.step_batch(q_read, *estimate(f_true, q, q_read, k), goal, dt)
         qdot, _ = make_safe_batch(out.qdot, q_read, limits, dt)
-        q = integrate_joints(q, qdot, dt, kin.lower, kin.upper)
+        q_new = integrate_joints(q, qdot, dt, kin.lower, kin.upper)
+        if cable.active:
+            dq = q_new - q
+            direction = np.where(np.abs(dq) > 0.0, np.sign(dq), direction)
+        q = q_new
         total += idx.size
         f_true = chain.forward(q, upto)
         T_true = frame_pose(f_true)
@@ -488,6 +541,7 @@ def rollout(
             if keep.size == 0:
                 break
             idx, q, bias = idx[keep], q[keep], bias[keep]
+            drift, direction = drift[keep], direction[keep]
             T_start, T_end = T_start[keep], T_end[keep]
             f_true = ChainFrames(f_true.links[keep], f_true.tip[keep])
             ctrl.select(keep)

@@ -3,7 +3,8 @@
 A sweep (``sweeps`` in ``config/benchmark.yaml``) runs one study over error levels for some
 methods and, for each value of its factor, degrades one thing: the lumped-error estimate
 (``noise_scale``: noise in multiples of the tracker bench's figures; ``latency_steps``;
-``period_steps``) or the robot (``arm``: another arm and its tool; ``tool``: another tool on the
+``period_steps``), the out-of-view readings (``cable_scale``: hysteresis and drift) or the robot
+(``arm``: another arm and its tool; ``tool``: another tool on the
 default arm). The episode samples are those of
 the protocol (seeded by seed, study, level, episode), so the factor is the only difference
 between the values. :func:`summarise` condenses the rows into the JSON behind the docs' table
@@ -14,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,11 +25,11 @@ from rcm_control.config import load_yaml, require
 from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.sim.batch import WorkItem, plan
-from rcm_control.sim.protocol import STUDIES, ProtocolConfig, TrackerErrors
+from rcm_control.sim.protocol import STUDIES, CableErrors, ProtocolConfig, TrackerErrors
 from rcm_control.stability import tau_for
 from rcm_control.validation import require_range
 
-FACTORS = ("noise_scale", "latency_steps", "period_steps", "arm", "tool")
+FACTORS = ("noise_scale", "latency_steps", "period_steps", "arm", "tool", "cable_scale")
 _INT_FACTORS = ("latency_steps", "period_steps")
 
 
@@ -50,6 +51,17 @@ class Sweep:
     position_noise_m: float = 0.0
     rotation_noise_rad: float = 0.0
     tools: tuple[tuple[str, str], ...] = ()
+    cable_1: CableErrors = field(default_factory=CableErrors)
+
+    def cable(self, value: Any) -> CableErrors:
+        """The joint-reading errors at one factor value (``cable_scale``: multiples of cable_1)."""
+        if self.factor != "cable_scale":
+            return CableErrors()
+        v = float(value)
+        return CableErrors(
+            tuple(v * x for x in self.cable_1.hysteresis),
+            tuple(v * x for x in self.cable_1.drift_per_s),
+        )
 
     def tracker(self, value: Any) -> TrackerErrors:
         """The estimate's imperfections at one factor value."""
@@ -95,6 +107,7 @@ class Sweep:
                         arm,
                         tool,
                         self.tracker(v),
+                        self.cable(v),
                         ((self.factor, v),),
                     )
                 )
@@ -133,7 +146,7 @@ def load_sweeps(name: str = "benchmark") -> dict[str, Sweep]:
                 isinstance(x, bool) or not isinstance(x, int) or x < 0 for x in v
             ):
                 raise ConfigError(f"{where}.{key}", v, "must be integers >= 0")
-            if factor == "noise_scale":
+            if factor in ("noise_scale", "cable_scale"):
                 v = tuple(require_range(f"{where}.{key}", x, 0.0) for x in v)
             return v
 
@@ -155,6 +168,20 @@ def load_sweeps(name: str = "benchmark") -> dict[str, Sweep]:
             if missing:
                 raise ConfigError(f"{where}.tools", missing, "every arm needs its tool")
         noise = d.get("noise_scale_1") or {}
+        cab = d.get("cable_scale_1") or {}
+
+        def per_joint(
+            key: str, suffix: str, where: str = where, cab: Any = cab
+        ) -> tuple[float, ...]:
+            """yaw/pitch/roll in deg, insertion in mm (``suffix``: "" or "_per_s") -> rad, m."""
+            part = cab.get(key) or {}
+            out = []
+            for j in ("yaw", "pitch", "insertion", "roll"):
+                name = f"{j}_{'mm' if j == 'insertion' else 'deg'}{suffix}"
+                x = require_range(f"{where}.cable_scale_1.{key}.{name}", part.get(name, 0.0), 0.0)
+                out.append(1e-3 * x if j == "insertion" else math.radians(x))
+            return tuple(out)
+
         out[str(sname)] = Sweep(
             name=str(sname),
             title=str(require(d, "title", where)),
@@ -177,6 +204,7 @@ def load_sweeps(name: str = "benchmark") -> dict[str, Sweep]:
                 )
             ),
             tools=tools,
+            cable_1=CableErrors(per_joint("hysteresis", ""), per_joint("drift", "_per_s")),
         )
     return out
 

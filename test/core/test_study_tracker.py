@@ -12,7 +12,13 @@ from rcm_control.controllers import ControllerConfig
 from rcm_control.exceptions import ConfigError, InputError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.safety import SafetyLimits
-from rcm_control.sim.protocol import ProtocolConfig, TrackerErrors, make_episodes, rollout
+from rcm_control.sim.protocol import (
+    CableErrors,
+    ProtocolConfig,
+    TrackerErrors,
+    make_episodes,
+    rollout,
+)
 from rcm_control.stability import (
     delayed_estimate_radius,
     latency_limit_steps,
@@ -155,3 +161,31 @@ def test_noise_sets_the_final_error_floor() -> None:
     assert np.median(quiet.final_pos_mm) < 0.05 * predicted_mm
     # 40 samples: the median's relative spread is about 0.1; 0.7..1.4 is several of those.
     assert 0.7 * predicted_mm < np.median(res.final_pos_mm) < 1.4 * predicted_mm
+
+
+def test_cable_errors_validation() -> None:
+    with pytest.raises(ConfigError):
+        CableErrors(hysteresis=(0.0, 0.0, 0.0))
+    with pytest.raises(ConfigError):
+        CableErrors(drift_per_s=(0.0, -1.0, 0.0, 0.0))
+    assert not CableErrors().active and CableErrors(hysteresis=(0.0, 0.0, 0.0, 0.01)).active
+
+
+@pytest.mark.slow
+def test_cable_errors_act_on_the_readings() -> None:
+    """Hysteresis without bias is absorbed by the exact estimate (same convergence, other
+    numbers); a roll drift that carries |e4| past 90 deg within the episode breaks RR."""
+    kin, proto, ctrl, lim = _setup()
+    rr = proto.method("rr")
+    eps = make_episodes(kin, proto, "out_of_view", [0.0], 6)
+    h = CableErrors(hysteresis=(0.01, 0.01, 0.001, 0.02))
+    a = rollout(kin, "out_of_view", rr, eps, proto, ctrl, lim)
+    b = rollout(kin, "out_of_view", rr, eps, proto, ctrl, lim, cable=h)
+    np.testing.assert_array_equal(a.converged, b.converged)
+    assert not np.array_equal(a.final_pos_mm, b.final_pos_mm)
+    eps = make_episodes(kin, proto, "out_of_view", [66.7], 10)
+    drift = CableErrors(drift_per_s=(0.0, 0.0, 0.0, math.radians(2.0)))  # +60 deg in 30 s
+    still = rollout(kin, "out_of_view", rr, eps, proto, ctrl, lim)
+    drifting = rollout(kin, "out_of_view", rr, eps, proto, ctrl, lim, cable=drift)
+    assert still.converged.sum() >= 7
+    assert drifting.converged.sum() <= still.converged.sum() - 3
