@@ -3,16 +3,16 @@ protocol:
   episodes: 50                 # [1] random start/end configurations per error level
   levels: 51                   # [1] test i = 1..levels applies e = +-(i-1)/(levels-1) * e_max
   table_levels_percent: [0.0, 33.3, 66.7, 83.3, 100.0]  # [%] columns of Tables I/II
-  add_table_levels: true       # also run the table levels that are not on the 51-level grid (33.3, 66.7, 83.3)
+  add_table_levels: true       # also run the table levels off the 51-level grid (33.3, 66.7, 83.3)
   threshold_percent: 83.3      # [%] level at which |e_4| reaches tau = 75 deg (marked in the figure)
-  e_max:                       # worst-case out-of-view reading errors (paper: [0 deg, 53 deg, 0.1835 m, 90 deg])
+  e_max:                       # worst-case out-of-view reading errors (paper: 0, 53 deg, 0.1835 m, 90 deg)
     yaw_deg: 0.0               # [deg]
     pitch_deg: 53.0            # [deg]
     insertion_m: 0.1835        # [m]
     roll_deg: 90.0             # [deg]
   steps: 600                   # [1] control steps per episode
   goal_steps: 60               # [1] the goal moves from start to end pose during the first steps, then holds
-  dt_s: 0.1                    # [s] simulator step (qdot = -(alpha/dt)(...) moves alpha of the error per step)
+  dt_s: 0.1                    # [s] simulator step (qdot = -(alpha/dt)(...): alpha of the error per step)
   converged_position_mm: 1.0   # [mm] converged: within this distance of the final goal ...
   converged_rotation_deg: 0.5  # [deg] ... and this angle (the episode then ends)
   seed: 20250101               # [1] root seed of the episode sampling
@@ -20,11 +20,11 @@ protocol:
   converged_median_deg: 1.0    # [deg] ... and orientation error below this counts as "converges"
 
 sampling:
-  insertion_lower_m: 0.0565    # [m] lower insertion limit of the sampled true and read joints (0.0565 + 0.1835 = 0.24 upper)
+  insertion_lower_m: 0.0565    # [m] lower insertion limit of sampled joints (+ 0.1835 = 0.24 upper)
   roll_range_rad: [-3.141592653589793, 3.141592653589793]  # [rad] sampled roll range (joint limit +-4.54)
   in_view_range_fraction: 0.9  # [1] in-view joints sampled in this fraction of their range (full-chain study)
 
-camera:                        # true (and calibrated: no hand-eye error in this study) base pose in the camera
+camera:                        # true (= calibrated: no hand-eye error here) base pose in the camera
   position_m: [0.0, 0.0, 0.15] # [m] RCM in the camera frame
   rpy_rad: [3.141592653589793, 0.0, 0.0]  # [rad] roll-pitch-yaw of the base in the camera frame
 
@@ -76,11 +76,11 @@ quick:                         # rcm-bench-study --quick
   levels_percent: [0.0, 33.3, 66.7, 83.3, 100.0]  # [%]
 
 report:
-  min_chunk_episodes: 600      # [1] a (study, method) is split into up to --jobs work items of at least this many episodes
+  min_chunk_episodes: 600      # [1] smallest work item of a (study, method) split over --jobs
   differ_relative: 0.5         # [1] summary: a cell "differs" when |ours - paper| > this * paper ...
   differ_absolute_mm: 3.0      # [mm] ... and by more than this (positions) ...
   differ_absolute_deg: 3.0     # [deg] ... or this (orientations)
-  baseline_fail_mm: 10.0       # [mm] claim check: the baseline "fails" when its median final error exceeds this
+  baseline_fail_mm: 10.0       # [mm] claim check: the baseline "fails" above this median final error
 
 # Sweeps beyond the paper (rcm_control.sim.sweep, rcm-bench-study --sweep NAME): the protocol above
 # with one more factor. values/quick_values are the factor's levels (units: the factor's name).
@@ -128,7 +128,8 @@ sweeps:
     factor: arm                  # config/arm/<value>.yaml with its tool
     values: [psm_classic, psm_si]
     tools: {psm_classic: lnd_400006, psm_si: lnd_420006}
-    levels_percent: [0.0, 10.0, 20.0, 30.0, 40.0, 45.0, 50.0, 55.0, 60.0, 65.0, 70.0, 75.0, 80.0, 85.0, 90.0, 95.0, 100.0]  # [%]
+    levels_percent: [0.0, 10.0, 20.0, 30.0, 40.0, 45.0, 50.0, 55.0, 60.0, 65.0, 70.0, 75.0, 80.0, 85.0,
+                     90.0, 95.0, 100.0]  # [%]
     episodes: 40                 # [1]
     quick_values: [psm_classic, psm_si]
     quick_levels_percent: [30.0]  # [%]
@@ -150,7 +151,7 @@ sweeps:
     methods: [rr]
     factor: cable_scale          # [1] multiples of cable_scale_1
     values: [0.0, 1.0, 4.0, 16.0]
-    cable_scale_1:               # ASSUMED magnitudes: no citable per-joint dVRK figure in the shared references
+    cable_scale_1:               # ASSUMED magnitudes: no citable per-joint dVRK figure found
       hysteresis:                # reading lags the motion by this (direction of the last motion)
         yaw_deg: 0.5             # [deg]
         pitch_deg: 0.5           # [deg]

@@ -220,6 +220,7 @@ class ControllerNode(Node):
             self.pub_jaw.publish(cv.joint_state(t, ["jaw"], jaw))
         except InputError as err:
             report_dropped(self, "jaw goal", err)
+
     def _on_operating_state(self, msg: OperatingState) -> None:
         before = self.arm.why_not_ready()
         self.arm.on_operating_state(msg.state, msg.is_homed, msg.is_busy)
