@@ -132,7 +132,11 @@ def test_crtk_messages_round_trip_across_processes_with_the_spec_type_hash(
         rclpy_hash = str(info[0].topic_type_hash)
     finally:
         proc.terminate()
-        proc.wait(10)
+        try:  # the round trip is the test, not how fast a loaded machine tears DDS down
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
     # the hash of the CRTK definition computed independently (rosbags)
     ts = get_typestore(Stores.ROS2_JAZZY)
     for name in ("OperatingState", "StringStamped"):

@@ -24,7 +24,12 @@ LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 def test_jaw_goal_step_is_sent_as_a_ramp(ros_context, executor, spin_until):
     mock = MockPsmNode(
         context=ros_context,
-        parameter_overrides=[Parameter("camera_rate_hz", Parameter.Type.DOUBLE, 0.0)],
+        parameter_overrides=[
+            Parameter("camera_rate_hz", Parameter.Type.DOUBLE, 0.0),
+            # the console's arm already enabled and homed: this test is about the jaw
+            Parameter("console_initial_state", Parameter.Type.STRING, "ENABLED"),
+            Parameter("console_initial_homed", Parameter.Type.BOOL, True),
+        ],
     )
     ctrl = ControllerNode(context=ros_context)
     probe = rclpy.create_node("probe_jaw", context=ros_context)
