@@ -52,8 +52,8 @@ study: venv
 
 # Kinematics call times and the nodes' tick times, latency and rates.
 bench: venv
-	$(PY) -m rcm_control.bench.kinematics
-	$(PY) -m rcm_control.bench.nodes
+	$(PY) -m rcm_control.bench.kinematics --json docs/bench/kinematics.json
+	$(PY) -m rcm_control.bench.nodes --json docs/bench/nodes.json
 
 # The tables of docs/ regenerated from the committed benchmark JSON.
 docs-tables: venv
