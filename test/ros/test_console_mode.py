@@ -340,6 +340,12 @@ def test_recorder_records_the_console_state(domain_id, ros_context, executor, tm
         )
         assert u.spin(until=lambda: u.pub_cmd.get_subscription_count() >= 2, timeout=30)
         assert u.spin(until=lambda: u.pub_jv.get_subscription_count() >= 1, timeout=30)
+        # the recorder's operating_state subscription matched too (this user's and the
+        # recorder's), so the latched DISABLED reaches it before the first state command
+        assert u.spin(
+            until=lambda: u.node.count_subscribers("/PSM1/operating_state") >= 2, timeout=30
+        )
+        u.spin(1.0)
         u.pub_jv.publish(JointState(name=NAMES, velocity=[0.0] * 6))  # refused: DISABLED
         u.spin(0.3)
         u.command("enable", "home")
