@@ -1,6 +1,7 @@
 """Hand-eye registration files: the three formats, detection, checks, the live base frame."""
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,19 @@ from rcm_control.registration import (
     load_registration,
 )
 
-REAL_FILE = Path("/work/shared/data/real-dvrk/PSM2_registration_opencv.json")
+
+def _real_file() -> Path:
+    """The real registration in ``$RCM_REAL_DVRK_DIR`` or a ``shared/data/real-dvrk`` beside the repo."""
+    name = "PSM2_registration_opencv.json"
+    if os.environ.get("RCM_REAL_DVRK_DIR"):
+        return Path(os.environ["RCM_REAL_DVRK_DIR"]) / name
+    for parent in Path(__file__).resolve().parents:
+        if (parent / "shared" / "data" / "real-dvrk" / name).is_file():
+            return parent / "shared" / "data" / "real-dvrk" / name
+    return Path("shared/data/real-dvrk") / name  # absent: the test says so and skips
+
+
+REAL_FILE = _real_file()
 CHECKS = RegistrationChecks.from_yaml()
 # PSM base 12 cm in front of the camera, tilted: a plausible T_cam_base
 T_CV = make_transform(exp3(np.array([0.4, -1.1, 2.3])), np.array([0.03, -0.05, 0.11]))
