@@ -29,25 +29,12 @@ from rcm_control.sim.protocol import (
     make_episodes,
     rollout,
 )
+from rcm_control.sim.report import CSV_FIELDS
 from rcm_control.stability import stable_pair
 
 _MIN_TIME_S = 1e-9
 #: Row keys of every run; a sweep adds its factors (sorted by them first).
-_CSV_CORE = frozenset(
-    {
-        "study",
-        "controller",
-        "level_percent",
-        "episode",
-        "final_pos_mm",
-        "final_ori_deg",
-        "track_pos_mm",
-        "track_ori_deg",
-        "converged",
-        "steps",
-        "stable_at_goal",
-    }
-)
+_CSV_CORE = frozenset((*CSV_FIELDS, "stable_at_goal"))
 
 
 @dataclass(frozen=True)
