@@ -67,6 +67,7 @@ def test_right_model_recovers_the_base_transform(tmp_path, kin, fmt, legacy):
     assert not rep.wrong_model and rep.candidates == []
 
 
+@pytest.mark.slow
 def test_wrong_tool_is_caught_and_the_right_one_named(tmp_path, kin_si_tool, capsys):
     path = tmp_path / "si.bag"
     write_recording(path, kin_si_tool, T_frame_base=T_ECM_BASE, n=150)

@@ -103,6 +103,7 @@ def reference_rollout(
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("study", "method"),
     [("out_of_view", "rr"), ("full", "rr"), ("out_of_view", "ik"), ("full", "baseline")],

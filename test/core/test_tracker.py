@@ -255,6 +255,7 @@ def test_filter_converges_on_a_short_seeded_sequence(world):
     assert max(errors[15:]) < 0.006
 
 
+@pytest.mark.slow
 def test_images_without_the_tool_are_lost_never_confident(world):
     _kin, _cam, T_c_b, _T_c_bminus, ren, _bench, _e = world
     trk = make_tracker(world, seed=4)
