@@ -44,5 +44,9 @@ rcm_bag_benchmark:
 rcm_replay_offline:
   ros__parameters:
     pair_buffer: 4                # [-] unpaired images kept per eye while waiting for the other one
+    # the recorded bags' image topics (the live tracker subscribes to {rig}/{eye}/{image} instead)
+    left_image_topic: /endoscope/left/image_raw
+    right_image_topic: /endoscope/right/image_raw
+    sync_slop_s: 0.005            # [s] left/right images closer than this form a stereo pair
     ground_truth_tool_pose_topic: /ground_truth/PSM1/tool_pose   # reference pose (camera frame)
     match_slop_s: 0.005           # [s] an output is compared with the reference nearest in time within this

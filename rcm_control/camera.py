@@ -251,30 +251,31 @@ def load_hand_eye(path: str | os.PathLike[str] = "camera") -> tuple[FloatArray, 
 
 
 def check_camera_info(
-    cam: StereoCamera, eye: str, width: int, height: int, K: Any, P: Any, tol_px: float
+    cam: StereoCamera, eye: str, width: int, height: int, P: Any, tol_px: float
 ) -> None:
-    """Check a received camera_info against the configured calibration of ``eye``.
+    """Check a received camera_info's rectified projection against the configured pair.
+
+    Only P (the rectified projection, with the baseline in the right ``P[0,3]``) is compared: K
+    and D describe the raw camera and differ from P on a calibrated rig.
 
     Args:
         cam: the configured stereo pair.
         eye: "left" or "right".
         width: image width [px].
         height: image height [px].
-        K: (9,) or (3, 3) intrinsics [px].
         P: (12,) or (3, 4) projection matrix [px].
-        tol_px: allowed difference of every K and P entry [px].
+        tol_px: allowed difference of every P entry [px] (``P[0,3]``: [px m] scaled alike).
 
     Raises:
-        InputError: naming the first field that differs and both values.
+        InputError: naming the field that differs and both values.
     """
     if (int(width), int(height)) != (cam.width, cam.height):
         msg = f"{eye} camera_info size {width}x{height} != configured {cam.width}x{cam.height}"
         raise InputError(msg)
-    for name, got, want in (("K", K, cam.K), ("P", P, cam.P(eye))):
-        got_a = np.asarray(got, dtype=np.float64).reshape(np.shape(want))
-        if not np.all(np.abs(got_a - want) <= tol_px):
-            raise InputError(
-                f"{eye} camera_info {name} {got_a.round(3).tolist()} differs from the "
-                f"configured {np.asarray(want).round(3).tolist()} by more than "
-                f"{tol_px} px"
-            )
+    want = cam.P(eye)
+    got = np.asarray(P, dtype=np.float64).reshape(3, 4)
+    if not np.all(np.abs(got - want) <= tol_px):
+        raise InputError(
+            f"{eye} camera_info P {got.round(3).tolist()} differs from the configured "
+            f"{want.round(3).tolist()} by more than {tol_px} px"
+        )
