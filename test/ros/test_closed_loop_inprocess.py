@@ -169,13 +169,21 @@ def test_tracker_drops_images_while_camera_info_disagrees(
             Parameter("camera_config", Parameter.Type.STRING, str(other)),
         ],
     )
-    tracker = TrackerNode(context=ros_context)
+    # camera_config mode (camera_info P checked against the file), on the mock's image topic
+    image = mock.pub_img["left"].topic_name.rsplit("/", 1)[-1]
+    tracker = TrackerNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("camera_model", Parameter.Type.STRING, "camera_config"),
+            Parameter("image", Parameter.Type.STRING, image),
+        ],
+    )
     pairs = []  # stereo pairs that reached the tracker's processing step
     process = tracker._process
     tracker._process = lambda *a: (pairs.append(a[0]), process(*a))
     for n in (mock, tracker):
         executor.add_node(n)
     assert spin_until(executor, lambda: "left" in tracker.camera_mismatch, 30)
-    assert "K" in tracker.camera_mismatch["left"]
+    assert "P" in tracker.camera_mismatch["left"]
     assert spin_until(executor, lambda: len(pairs) >= 10, 60)  # waited for, not slept
     assert tracker.frames == 0  # every pair dropped while the calibration disagrees
