@@ -61,6 +61,7 @@ setup(
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/config/arm", glob("config/arm/*.yaml")),
         ("share/" + package_name + "/config/tool", glob("config/tool/*.yaml")),
+        ("share/" + package_name + "/config/rigs", glob("config/rigs/*.yaml")),
     ],
     install_requires=INSTALL_REQUIRES,
     extras_require={
@@ -87,6 +88,7 @@ setup(
             "rcm-bag = rcm_control.bag.cli:main",
             "rcm-replay = rcm_control.bag.replay_cli:main",
             "rcm-kinematics-demo = rcm_control.examples.lumped_error_demo:main",
+            "rcm-rig-check = rcm_control.nodes.rig_check_node:main",
             # benchmarks: rcm-bench-<what>, all in rcm_control/bench/
             "rcm-bench-study = rcm_control.bench.study:main",
             "rcm-bench-tracker = rcm_control.bench.tracker:main",
