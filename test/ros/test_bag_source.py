@@ -85,7 +85,10 @@ def test_live_tracker_runs_on_the_served_sample(
         Image, "/endoscope/right/image_raw", lambda m: images.append((m.encoding, m.height)), 50
     )
     log = tmp_path / "tracker.log"
-    tracker = NodeProcess("rcm_control.nodes.tracker_node", domain_id, log_path=log).start()
+    # the bag source serves <rig>/<eye>/image_raw (the recorded rectified renders)
+    tracker = NodeProcess(
+        "rcm_control.nodes.tracker_node", domain_id, ["-p", "image:=image_raw"], log_path=log
+    ).start()
     try:
         # the source starts once the tracker subscribes to the left images
         src = source(
