@@ -23,6 +23,15 @@ names), never guessed: a file that fits more than one format, or whose name and 
 raises :class:`RegistrationFormatError`. The loaded transform is checked (a proper rotation within
 ``rotation_tolerance``, RCM-to-camera distance in ``[min_distance_m, max_distance_m]``, both from
 ``config/registration.yaml``).
+
+Live base frame (:func:`live_base_frame`, the tracker node's ``live_base_frame: true``): with the
+registration's dVRK copy pasted into the console as the arm's ``base-frame`` (reference frame the
+camera), the console reports ``measured_cp`` in the camera frame (dVRK convention) and
+``local/measured_cp`` in the arm's own base, so ``F @ measured_cp @ inverse(local/measured_cp)``
+is ``T_cam_base`` now, following the ECM when it moves. It assumes both poses come from the same
+console cycle (equal stamps), one rigid base transform between them (the SUJ/registration base
+frame), and that the camera is the reference frame; with any other reference frame (``ECM`` from
+``suj-fixed.json`` with no camera registration) the product is ``T_ref_base``, not the hand-eye.
 """
 
 from __future__ import annotations
