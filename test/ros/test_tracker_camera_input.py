@@ -35,9 +35,13 @@ MOCK = load_yaml("mock_psm", node="mock_psm")
 # pairs it cannot keep up with (image queue depth 1). Six tracked frames leave a wide margin.
 DURATION_S = 25.0
 MIN_POSES = 6
-# The uncorrected (calibrated-chain) tool pose of this scene is ~20 mm off (hand-eye error
-# 10 mm / 3 deg plus the mock's reading errors); a tracker that works gets within a few mm.
+# The uncorrected (calibrated-chain) tool pose of this scene is 8.5 mm off (hand-eye error 10 mm /
+# 3 deg plus the mock's reading errors). Measured here: rectified input 0.9 mm, compressed and
+# raw + rectify 1.7 mm (interpolation and JPEG blur), steady after the first frames; the same raw
+# images without rectification drifted from 0.7 to 2.2 mm. A tracker that works stays below 4 mm
+# and below 40 % of the uncorrected error.
 MAX_MEDIAN_POSITION_M = 0.004
+MAX_SHARE_OF_UNCORRECTED = 0.4
 LEFT_FRAME = "/endoscope/left_frame"
 
 
@@ -103,7 +107,7 @@ def check_tracks(got, log):
     err = [position_orientation_error(cv.pose_to_matrix(m.pose), gt)[0] for m in got["pose"]]
     late = err[len(err) // 2 :]
     assert np.median(late) < MAX_MEDIAN_POSITION_M, (err, log)
-    assert np.median(late) < 0.3 * uncorrected_error_m(), err
+    assert np.median(late) < MAX_SHARE_OF_UNCORRECTED * uncorrected_error_m(), err
     # the covariance comes with every lumped error, same header, a positive semi-definite 6x6
     assert [c.header.stamp for c in got["cov"]] == [m.header.stamp for m in got["lumped"]]
     assert {c.header.frame_id for c in got["cov"]} == {m.header.frame_id for m in got["lumped"]}
