@@ -5,6 +5,7 @@ MODE:
   rect        rendered (rectified) bgr8 images on /endoscope/{eye}/image_rect_color;
   compressed  the same as JPEG on .../image_rect_color/compressed (right eye PNG);
   raw         the rendered images distorted with OpenCV on .../image_raw (rectify: true undoes it);
+  bayer       as rect, as bayer_rggb8 mosaics over best-effort QoS;
   bad_baseline  as rect, but the right P[0,3] has the wrong sign.
 camera_info is calibrated-style in every mode: raw K != P, D != 0, R != I; P is the rendered
 pair's. The right stamp is the left one plus the skew. measured_js and jaw/measured_js (100 Hz)
@@ -55,9 +56,23 @@ def distortion_maps(eye: str, P: np.ndarray, w: int, h: int):
     return rect[..., 0], rect[..., 1]
 
 
+def bayer_rggb(t: float, frame: str, bgr: np.ndarray):
+    """A bayer_rggb8 sensor_msgs/Image of a BGR image (R G / G B cells)."""
+    h, w = bgr.shape[:2]
+    m = np.empty((h, w), np.uint8)
+    m[0::2, 0::2] = bgr[0::2, 0::2, 2]
+    m[0::2, 1::2] = bgr[0::2, 1::2, 1]
+    m[1::2, 0::2] = bgr[1::2, 0::2, 1]
+    m[1::2, 1::2] = bgr[1::2, 1::2, 0]
+    msg = cv.array_to_image(t, frame, bgr)
+    msg.encoding, msg.step = "bayer_rggb8", w
+    msg.data = m.tobytes()
+    return msg
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("mode", choices=("rect", "compressed", "raw", "bad_baseline"))
+    ap.add_argument("mode", choices=("rect", "compressed", "raw", "bayer", "bad_baseline"))
     ap.add_argument("duration", type=float)
     ap.add_argument("--skew-ms", type=float, default=4.0)
     ap.add_argument("--rate-hz", type=float, default=10.0)
@@ -87,7 +102,10 @@ def main() -> int:
 
     rclpy.init()
     node = rclpy.create_node("calibrated_stereo_publisher")
-    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    reliability = (
+        ReliabilityPolicy.BEST_EFFORT if a.mode == "bayer" else ReliabilityPolicy.RELIABLE
+    )
+    qos = QoSProfile(depth=10, reliability=reliability)
     img_pubs, info_pubs = {}, {}
     for eye in ("left", "right"):
         topic = f"/endoscope/{eye}/{name}"
@@ -138,6 +156,8 @@ def main() -> int:
                         fmt, buf = encoded[eye]
                         msg = CompressedImage(header=cv.header(t + dt, frame), format=fmt)
                         msg.data = buf.tobytes()
+                    elif a.mode == "bayer":
+                        msg = bayer_rggb(t + dt, frame, images[eye])
                     else:
                         msg = cv.array_to_image(t + dt, frame, images[eye])
                     img_pubs[eye].publish(msg)

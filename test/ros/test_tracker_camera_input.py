@@ -36,7 +36,7 @@ MOCK = load_yaml("mock_psm", node="mock_psm")
 DURATION_S = 25.0
 MIN_POSES = 6
 # The uncorrected (calibrated-chain) tool pose of this scene is 8.5 mm off (hand-eye error 10 mm /
-# 3 deg plus the mock's reading errors). Measured here: rectified input 0.9 mm, compressed and
+# 3 deg plus the mock's reading errors). Measured here: rectified input 0.9 mm, bayer over best effort 1.4 mm, compressed and
 # raw + rectify 1.7 mm (interpolation and JPEG blur), steady after the first frames; the same raw
 # images without rectification drifted from 0.7 to 2.2 mm. A tracker that works stays below 4 mm
 # and below 40 % of the uncorrected error.
@@ -139,6 +139,14 @@ def test_tracks_on_raw_distorted_images_with_rectify(
 ):
     params = {"image": "image_raw", "rectify": True}
     got, log = run("raw", params, executor, spin_until, ros_context, domain_id, tmp_path)
+    check_tracks(got, log)
+
+
+def test_tracks_on_bayer_images_over_best_effort_qos(
+    executor, spin_until, ros_context, domain_id, tmp_path
+):
+    params = {"image_qos": "best_effort"}
+    got, log = run("bayer", params, executor, spin_until, ros_context, domain_id, tmp_path)
     check_tracks(got, log)
 
 
