@@ -36,10 +36,10 @@ MOCK = load_yaml("mock_psm", node="mock_psm")
 DURATION_S = 25.0
 MIN_POSES = 6
 # The uncorrected (calibrated-chain) tool pose of this scene is 8.5 mm off (hand-eye error 10 mm /
-# 3 deg plus the mock's reading errors). Measured here: rectified input 0.9 mm, bayer over best effort 1.4 mm, compressed and
-# raw + rectify 1.7 mm (interpolation and JPEG blur), steady after the first frames; the same raw
-# images without rectification drifted from 0.7 to 2.2 mm. A tracker that works stays below 4 mm
-# and below 40 % of the uncorrected error.
+# 3 deg plus the mock's reading errors). Measured here: rectified input 0.9 mm, bayer over best
+# effort 1.4 mm, compressed and raw + rectify 1.7 mm (interpolation and JPEG blur), steady after
+# the first frames; the same raw images without rectification drifted from 0.7 to 2.2 mm. A
+# tracker that works stays below 4 mm and below 40 % of the uncorrected error.
 MAX_MEDIAN_POSITION_M = 0.004
 MAX_SHARE_OF_UNCORRECTED = 0.4
 LEFT_FRAME = "/endoscope/left_frame"
