@@ -36,6 +36,7 @@ rcm_tracker:
     measured_js_topic: /PSM1/measured_js
     jaw_measured_js_topic: /PSM1/jaw/measured_js
     tool_type_topic: /PSM1/tool_type
+    tool_type_wait_s: 2.0             # [s] no output until the console's tool_type arrives, or this long after start-up
     measured_cp_topic: /PSM1/measured_cp
     local_measured_cp_topic: /PSM1/local/measured_cp
     lumped_error_topic: /rcm_tracker/lumped_error              # out: TransformStamped b- -> b+

@@ -38,6 +38,10 @@ Image8 = npt.NDArray[np.uint8]
 T = TypeVar("T")
 
 EYES = ("left", "right")
+#: The last row of a projection matrix must be [0 0 1 0] to within this [-].
+P_ROW_TOLERANCE = 1e-9
+#: Decimals of the camera_info values compared to decide whether the maps must be rebuilt.
+KEY_DECIMALS = 9
 #: Distortion models OpenCV can undo: camera_info name -> OpenCV family.
 DISTORTION_MODELS = {
     "plumb_bob": "pinhole",
@@ -167,7 +171,10 @@ class CameraInfoData:
             self.width,
             self.height,
             self.distortion_model,
-            *(tuple(np.round(a, 9).reshape(-1)) for a in (self.K, self.D, self.R, self.P)),
+            *(
+                tuple(np.round(a, KEY_DECIMALS).reshape(-1))
+                for a in (self.K, self.D, self.R, self.P)
+            ),
         )
 
     @property
@@ -206,7 +213,7 @@ def stereo_model(
         P = info.P
         if abs(P[0, 1]) > tol:
             raise CameraInfoError(info.eye, "P[0,1]", float(P[0, 1]), "skew must be 0")
-        if np.abs(P[2] - [0.0, 0.0, 1.0, 0.0]).max() > 1e-9:
+        if np.abs(P[2] - [0.0, 0.0, 1.0, 0.0]).max() > P_ROW_TOLERANCE:
             raise CameraInfoError(info.eye, "P[2,:]", P[2].tolist(), "must be [0 0 1 0]")
         if abs(P[1, 3]) > tol:
             raise CameraInfoError(

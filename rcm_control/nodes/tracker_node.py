@@ -43,7 +43,7 @@ from rcm_control.config import param
 from rcm_control.exceptions import ConfigError, InputError, RcmError
 from rcm_control.linalg import position_orientation_error
 from rcm_control.nodes import conversions as cv
-from rcm_control.nodes.common import KinematicsParams, now_s, report_dropped, run
+from rcm_control.nodes.common import LOG_THROTTLE_S, KinematicsParams, now_s, report_dropped, run
 from rcm_control.nodes.params import declare_config, shipped_defaults
 from rcm_control.registration import dvrk_to_opencv, live_base_frame, load_registration
 from rcm_control.stereo_input import (
@@ -119,6 +119,9 @@ class TrackerNodeParams:
     measured_js_topic: str = param("in: measured_js")
     jaw_measured_js_topic: str = param("in: jaw/measured_js")
     tool_type_topic: str = param("in: the console's tool name (std_msgs/String, latched)")
+    tool_type_wait_s: float = param(
+        "no output until tool_type arrives or this long after start-up [s]", 0.0, 60.0
+    )
     measured_cp_topic: str = param("in (live base): measured_cp")
     local_measured_cp_topic: str = param("in (live base): local/measured_cp")
     lumped_error_topic: str = param("out: lumped error")
@@ -175,6 +178,8 @@ class TrackerNode(Node):
         self.jaw = ReadingHistory("jaw/measured_js", p.joint_state_buffer, p.joint_state_timeout_s)
         self.pending: tuple[float, Any, Any] | None = None
         self.tool_error: str | None = None
+        self.tool_name: str | None = None
+        self.t_start = now_s(self)
         self.cp: dict[str, tuple[float, np.ndarray]] = {}
         self.frames = 0
         self.t_first: float | None = None
@@ -251,6 +256,7 @@ class TrackerNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_tool_type(self, msg: String) -> None:
+        self.tool_name = msg.data
         try:
             check_tool(msg.data, self.kin_params.tool)
             self.tool_error = None
@@ -365,6 +371,10 @@ class TrackerNode(Node):
 
     def _process(self, t: float, left: Any, right: Any) -> None:
         problems = [self.tool_error] if self.tool_error else []
+        if self.tool_name is None and now_s(self) - self.t_start < self.p.tool_type_wait_s:
+            problems.append(
+                f"waiting up to {self.p.tool_type_wait_s} s for the console's tool_type"
+            )
         problems += list(self.camera_mismatch.values())
         if self.tracker is None and not problems:
             problems.append("no camera model yet (waiting for both camera_info)")
@@ -385,7 +395,8 @@ class TrackerNode(Node):
             return
         if self.jaw.newest_s is None:
             self.get_logger().warning(
-                "no jaw/measured_js received: jaw reading 0 rad assumed", throttle_duration_sec=5.0
+                "no jaw/measured_js received: jaw reading 0 rad assumed",
+                throttle_duration_sec=LOG_THROTTLE_S,
             )
         self.last_out, self.last_conf = out, conf
         self.frames += 1

@@ -30,10 +30,12 @@ from rcm_control.nodes.launch import NodeProcess, ros_env
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 PUBLISHER = str(Path(__file__).with_name("calibrated_stereo_publisher.py"))
 MOCK = load_yaml("mock_psm", node="mock_psm")
-# 10 Hz stereo for 25 s of wall time. The tracker's first frame takes seconds on a loaded
-# 2-core machine (3.6 s measured in test_bag_source), later ones a few hundred ms; it drops the
-# pairs it cannot keep up with (image queue depth 1). Six tracked frames leave a wide margin.
-DURATION_S = 25.0
+# 10 Hz stereo for 20 s of wall time (10 s where nothing must come out). The tracker's first
+# frame takes seconds on a loaded 2-core machine (3.6 s measured in test_bag_source), later ones
+# a few hundred ms; it drops the pairs it cannot keep up with (image queue depth 1). Six tracked
+# frames leave a wide margin.
+DURATION_S = 20.0
+NEGATIVE_DURATION_S = 10.0
 MIN_POSES = 6
 # The uncorrected (calibrated-chain) tool pose of this scene is 8.5 mm off (hand-eye error 10 mm /
 # 3 deg plus the mock's reading errors). Measured here: rectified input 0.9 mm, bayer over best
@@ -55,7 +57,10 @@ def uncorrected_error_m() -> float:
     )[0]
 
 
-def run(mode, params, executor, spin_until, ros_context, domain_id, tmp_path, tool_type=None):
+def run(
+    mode, params, executor, spin_until, ros_context, domain_id, tmp_path, tool_type=None,
+    duration_s=DURATION_S,
+):  # fmt: skip
     """Publisher + tracker processes; the probe collects the tracker's outputs."""
     import rclpy
 
@@ -80,13 +85,13 @@ def run(mode, params, executor, spin_until, ros_context, domain_id, tmp_path, to
     log = tmp_path / f"tracker_{mode}.log"
     tracker = NodeProcess("rcm_control.nodes.tracker_node", domain_id, args, log_path=log).start()
     pub = subprocess.Popen(
-        [sys.executable, PUBLISHER, mode, str(DURATION_S)],
+        [sys.executable, PUBLISHER, mode, str(duration_s)],
         env=ros_env(domain_id),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
     )
     try:
-        deadline = time.monotonic() + DURATION_S + 90.0
+        deadline = time.monotonic() + duration_s + 90.0
         while pub.poll() is None and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         spin_until(executor, lambda: False, 1.0)  # the last outputs
@@ -153,7 +158,10 @@ def test_tracks_on_bayer_images_over_best_effort_qos(
 def test_inconsistent_camera_info_stops_the_tracker_with_the_named_error(
     executor, spin_until, ros_context, domain_id, tmp_path
 ):
-    got, _log = run("bad_baseline", {}, executor, spin_until, ros_context, domain_id, tmp_path)
+    got, _log = run(
+        "bad_baseline", {}, executor, spin_until, ros_context, domain_id, tmp_path,
+        duration_s=NEGATIVE_DURATION_S,
+    )  # fmt: skip
     assert got["pose"] == []
     msg = got["diag"][-1].status[0].message
     assert "right camera_info P[0,3]" in msg and "baseline" in msg and "<= 0" in msg, msg
@@ -164,7 +172,7 @@ def test_wrong_console_tool_stops_the_tracker_naming_both(
 ):
     got, _log = run(
         "rect", {}, executor, spin_until, ros_context, domain_id, tmp_path,
-        tool_type="LARGE_NEEDLE_DRIVER:420006",
+        tool_type="LARGE_NEEDLE_DRIVER:420006", duration_s=NEGATIVE_DURATION_S,
     )  # fmt: skip
     assert got["pose"] == []
     msg = got["diag"][-1].status[0].message
