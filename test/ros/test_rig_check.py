@@ -77,9 +77,9 @@ def test_rig_check_on_the_mock_disabled_then_enabled_and_homed(
         for command in ("enable", "home"):
             pub.publish(StringStamped(string=command))
             spin_until(executor, lambda: False, 0.3)
-        assert spin_until(
-            executor, lambda: states[-1].is_homed and not states[-1].is_busy, 20
-        ), states[-1]
+        assert spin_until(executor, lambda: states[-1].is_homed and not states[-1].is_busy, 20), (
+            states[-1]
+        )
         code, lines, out = rig_check(domain_id, "-p", f"image:={image}")
         assert code == 0, out
         assert "all checks passed" in out
