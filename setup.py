@@ -82,6 +82,7 @@ setup(
             "rcm_recorder = rcm_control.nodes.recorder_node:main",
             "rcm_bag_player = rcm_control.nodes.bag_player_node:main",
             "rcm_bag_source = rcm_control.nodes.bag_source_node:main",
+            "rcm_relay = rcm_control.nodes.relay_node:main",
             # tools: rcm-<what>
             "rcm-demo = rcm_control.demo.runner:main",
             "rcm-bag = rcm_control.bag.cli:main",

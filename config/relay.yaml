@@ -1,0 +1,22 @@
+# rcm_relay node: a transport fault between two processes (fault campaign). Units in brackets.
+# The fault is active while the last message on <active_topic> was true; outside it the relay
+# forwards every message unchanged (a few hundred microseconds later).
+rcm_relay:
+  ros__parameters:
+    topic_in: /PSM1/measured_js_raw          # subscribed
+    topic_out: /PSM1/measured_js             # published
+    message_type: sensor_msgs/msg/JointState # <package>/msg/<Type>
+    qos_depth: 10                            # [messages] both sides
+    best_effort: false                       # reliable (false) or best-effort QoS, both sides
+    active_topic: /rcm_relay/active          # std_msgs/Bool: fault on (true) / off (false)
+    active_at_start: false                   # fault active before any message on active_topic
+    release_period_s: 0.0005                 # [s] timer that sends what is due
+    # the fault (rcm_control/relay.py RelayConfig)
+    mode: disturb                            # disturb | stop | freeze
+    delay_s: 0.0                             # [s] added latency
+    delay_jitter_s: 0.0                      # [s] uniform extra latency in [0, jitter)
+    drop_fraction: 0.0                       # [-] share dropped
+    duplicate_fraction: 0.0                  # [-] share sent twice
+    reorder_fraction: 0.0                    # [-] share held back behind the next message
+    stamp_offset_s: 0.0                      # [s] added to header stamps (clock ahead > 0)
+    seed: 1                                  # [-]

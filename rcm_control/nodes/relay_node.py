@@ -1,0 +1,113 @@
+"""rcm_relay: a transport fault on one topic between two processes (core: relay).
+
+Subscribes ``topic_in`` and republishes on ``topic_out`` what :class:`rcm_control.relay.Relay`
+releases: delayed, dropped, duplicated, reordered, re-stamped or frozen while the fault is active
+(``active_topic``, std_msgs/Bool), unchanged otherwise. The fault campaign remaps a publisher's
+topic to ``topic_in`` and lets the relay publish the name the subscribers use.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from dataclasses import dataclass
+from typing import Any
+
+from builtin_interfaces.msg import Time
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Bool
+
+from rcm_control.config import param
+from rcm_control.exceptions import ConfigError
+from rcm_control.nodes.common import now_s, run
+from rcm_control.nodes.params import declare_config, shipped_defaults
+from rcm_control.relay import Relay, RelayConfig, RelayCounts
+
+NODE_NAME = "rcm_relay"
+_NS_PER_S = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class RelayNodeParams:
+    """Topics, type and QoS of the relay node."""
+
+    topic_in: str = param("in: the publisher's topic")
+    topic_out: str = param("out: the subscribers' topic")
+    message_type: str = param("<package>/msg/<Type>")
+    qos_depth: int = param("history depth of both sides [messages]", 1, 1000)
+    best_effort: bool = param("best-effort QoS on both sides (else reliable)")
+    active_topic: str = param("in: std_msgs/Bool, the fault on or off")
+    active_at_start: bool = param("fault active before any message on active_topic")
+    release_period_s: float = param("period of the timer sending what is due [s]", 1e-4, 1.0)
+
+
+def message_class(name: str) -> type:
+    """The Python class of ``<package>/msg/<Type>``.
+
+    Raises:
+        ConfigError: malformed name or no such message.
+    """
+    parts = name.split("/")
+    if len(parts) != 3 or parts[1] != "msg" or not all(parts):
+        raise ConfigError("message_type", name, "must be <package>/msg/<Type>")
+    try:
+        return getattr(importlib.import_module(f"{parts[0]}.msg"), parts[2])
+    except (ImportError, AttributeError) as err:
+        raise ConfigError("message_type", name, f"no such message type ({err})") from err
+
+
+def shifted(stamp: Time, offset_s: float) -> Time:
+    """``stamp`` + ``offset_s`` [s], clamped at zero."""
+    ns = max(0, stamp.sec * _NS_PER_S + stamp.nanosec + round(offset_s * _NS_PER_S))
+    return Time(sec=ns // _NS_PER_S, nanosec=ns % _NS_PER_S)
+
+
+class RelayNode(Node):
+    """One topic through :class:`Relay`."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        defaults = shipped_defaults("relay", NODE_NAME)
+        p = self.p = declare_config(self, RelayNodeParams, defaults)
+        self.relay: Relay[Any] = Relay(declare_config(self, RelayConfig, defaults))
+        self.relay.set_active(p.active_at_start)
+        msg_type = message_class(p.message_type)
+        reliability = (
+            ReliabilityPolicy.BEST_EFFORT if p.best_effort else ReliabilityPolicy.RELIABLE
+        )
+        qos = QoSProfile(depth=p.qos_depth, reliability=reliability)
+        self.pub = self.create_publisher(msg_type, p.topic_out, qos)
+        self.create_subscription(msg_type, p.topic_in, self._on_msg, qos)
+        self.create_subscription(Bool, p.active_topic, self._on_active, 10)
+        self.create_timer(p.release_period_s, self._release)
+
+    def _on_msg(self, msg: Any) -> None:
+        self.relay.receive(msg, now_s(self))
+        self._release()
+
+    def _on_active(self, msg: Bool) -> None:
+        if bool(msg.data) != self.relay.active:
+            self.get_logger().info(
+                f"fault {'on' if msg.data else 'off'} on {self.p.topic_out}: {self.relay.cfg}"
+            )
+        self.relay.set_active(bool(msg.data))
+
+    def _release(self) -> None:
+        for r in self.relay.due(now_s(self)):
+            msg = r.payload
+            header = getattr(msg, "header", None)
+            if header is not None and (r.frozen or r.stamp_offset_s):
+                header.stamp = shifted(r.stamp_from.header.stamp, r.stamp_offset_s)
+            self.pub.publish(msg)
+
+    def counts(self) -> RelayCounts:
+        return dataclasses.replace(self.relay.counts)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(RelayNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

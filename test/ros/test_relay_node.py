@@ -1,0 +1,87 @@
+"""The fault relay as a process: transparent when off; delays, re-stamps, freezes and stops when on."""
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+
+from rcm_control.nodes import conversions as cv
+from rcm_control.nodes.launch import NodeProcess
+
+pytestmark = pytest.mark.ros
+NAMES = ["yaw", "pitch", "insertion", "roll", "wrist_pitch", "wrist_yaw"]
+DELAY_S = 0.2
+OFFSET_S = -0.5
+
+
+def test_relay_process_applies_its_fault_only_while_active(
+    ros_context, executor, spin_until, domain_id, tmp_path
+):
+    import rclpy
+
+    relay = NodeProcess(
+        "rcm_control.nodes.relay_node",
+        domain_id,
+        ros_args=[
+            "-p",
+            "topic_in:=/relay_test/in",
+            "-p",
+            "topic_out:=/relay_test/out",
+            "-p",
+            "active_topic:=/relay_test/active",
+            "-p",
+            f"delay_s:={DELAY_S}",
+            "-p",
+            f"stamp_offset_s:={OFFSET_S}",
+        ],
+        log_path=tmp_path / "relay.log",
+    ).start()
+    try:
+        probe = rclpy.create_node("relay_probe", context=ros_context)
+        executor.add_node(probe)
+        got: list[tuple[float, JointState]] = []
+
+        def now() -> float:
+            return probe.get_clock().now().nanoseconds * 1e-9
+
+        probe.create_subscription(
+            JointState, "/relay_test/out", lambda m: got.append((now(), m)), 50
+        )
+        pub = probe.create_publisher(JointState, "/relay_test/in", 50)
+        active = probe.create_publisher(Bool, "/relay_test/active", 10)
+        assert spin_until(
+            executor,
+            lambda: pub.get_subscription_count() > 0 and active.get_subscription_count() > 0,
+            20,
+        ), (tmp_path / "relay.log").read_text()
+        sent: dict[float, float] = {}  # position[0] -> send time
+
+        def send(i: int) -> None:
+            t = now()
+            sent[float(i)] = t
+            pub.publish(cv.joint_state(t, NAMES, np.full(6, float(i))))
+
+        # off: every message through, stamps unchanged, little latency
+        for i in range(10):
+            send(i)
+            executor.spin_once(timeout_sec=0.02)
+        assert spin_until(executor, lambda: len(got) >= 10, 10)
+        off = got[:10]
+        assert [m.position[0] for _, m in off] == list(range(10))
+        for t_rx, m in off:
+            assert cv.stamp_to_s(m.header.stamp) == pytest.approx(sent[m.position[0]], abs=1e-6)
+            assert t_rx - sent[m.position[0]] < DELAY_S / 2
+        # on: delayed by DELAY_S, stamps moved by OFFSET_S
+        active.publish(Bool(data=True))
+        spin_until(executor, lambda: False, 0.5)
+        for i in range(100, 110):
+            send(i)
+            executor.spin_once(timeout_sec=0.02)
+        assert spin_until(executor, lambda: len(got) >= 20, 10)
+        for t_rx, m in got[10:20]:
+            assert m.position[0] >= 100
+            assert t_rx - sent[m.position[0]] >= DELAY_S - 0.01
+            stamp = cv.stamp_to_s(m.header.stamp)
+            assert stamp == pytest.approx(sent[m.position[0]] + OFFSET_S, abs=1e-6)
+    finally:
+        assert relay.stop() == 0
