@@ -1,6 +1,6 @@
 # rcm_relay node: a transport fault between two processes (fault campaign). Units in brackets.
-# The fault is active while the last message on <active_topic> was true; outside it the relay
-# forwards every message unchanged (a few hundred microseconds later).
+# A JSON mapping of fault settings on <control_topic> (std_msgs/String) starts a fault, an empty
+# string clears it; outside a fault the relay forwards every message unchanged.
 rcm_relay:
   ros__parameters:
     topic_in: /PSM1/measured_js_raw          # subscribed
@@ -8,10 +8,10 @@ rcm_relay:
     message_type: sensor_msgs/msg/JointState # <package>/msg/<Type>
     qos_depth: 10                            # [messages] both sides
     best_effort: false                       # reliable (false) or best-effort QoS, both sides
-    active_topic: /rcm_relay/active          # std_msgs/Bool: fault on (true) / off (false)
+    control_topic: /rcm_relay/control        # std_msgs/String: JSON settings = fault on, "" = off
     active_at_start: false                   # fault active before any message on active_topic
     release_period_s: 0.0005                 # [s] timer that sends what is due
-    # the fault (rcm_control/relay.py RelayConfig)
+    # the fault's default settings (rcm_control/relay.py RelayConfig); control messages override them
     mode: disturb                            # disturb | stop | freeze
     delay_s: 0.0                             # [s] added latency
     delay_jitter_s: 0.0                      # [s] uniform extra latency in [0, jitter)

@@ -117,8 +117,14 @@ class Relay(Generic[P]):
         self._last: P | None = None
         self._frozen: P | None = None
 
-    def set_active(self, active: bool) -> None:
-        """Start or clear the fault. Starting a FREEZE fault freezes the last payload seen."""
+    def set_active(self, active: bool, cfg: RelayConfig | None = None) -> None:
+        """Start (with ``cfg``, default the current settings) or clear the fault.
+
+        Starting a FREEZE fault freezes the last payload seen.
+        """
+        if cfg is not None:
+            self.cfg = cfg
+            self.rng = np.random.default_rng(cfg.seed)
         if active and not self.active:
             self._frozen = self._last
         if not active and self._held is not None:

@@ -2,7 +2,12 @@
 
 Subscribes ``topic_in`` and republishes on ``topic_out`` what :class:`rcm_control.relay.Relay`
 releases: delayed, dropped, duplicated, reordered, re-stamped or frozen while the fault is active
-(``active_topic``, std_msgs/Bool), unchanged otherwise. The fault campaign remaps a publisher's
+(``control_topic``), unchanged otherwise.
+
+Control messages (std_msgs/String): an empty string clears the fault; otherwise a JSON mapping of
+:class:`~rcm_control.relay.RelayConfig` settings (``{"mode": "stop"}``, ``{"delay_s": 0.05}``) starts
+it, the unnamed settings taken from the node's parameters. A malformed message is logged naming
+the bad value and changes nothing. The fault campaign remaps a publisher's
 topic to ``topic_in`` and lets the relay publish the name the subscribers use.
 """
 
@@ -10,19 +15,20 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import json
 from dataclasses import dataclass
 from typing import Any
 
 from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Bool
+from std_msgs.msg import String
 
 from rcm_control.config import param
 from rcm_control.exceptions import ConfigError
 from rcm_control.nodes.common import now_s, run
 from rcm_control.nodes.params import declare_config, shipped_defaults
-from rcm_control.relay import Relay, RelayConfig, RelayCounts
+from rcm_control.relay import Relay, RelayConfig, RelayCounts, relay_config
 
 NODE_NAME = "rcm_relay"
 _NS_PER_S = 1_000_000_000
@@ -37,7 +43,7 @@ class RelayNodeParams:
     message_type: str = param("<package>/msg/<Type>")
     qos_depth: int = param("history depth of both sides [messages]", 1, 1000)
     best_effort: bool = param("best-effort QoS on both sides (else reliable)")
-    active_topic: str = param("in: std_msgs/Bool, the fault on or off")
+    control_topic: str = param("in: std_msgs/String, JSON fault settings, empty: off")
     active_at_start: bool = param("fault active before any message on active_topic")
     release_period_s: float = param("period of the timer sending what is due [s]", 1e-4, 1.0)
 
@@ -70,7 +76,8 @@ class RelayNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         defaults = shipped_defaults("relay", NODE_NAME)
         p = self.p = declare_config(self, RelayNodeParams, defaults)
-        self.relay: Relay[Any] = Relay(declare_config(self, RelayConfig, defaults))
+        self.base_cfg = declare_config(self, RelayConfig, defaults)
+        self.relay: Relay[Any] = Relay(self.base_cfg)
         self.relay.set_active(p.active_at_start)
         msg_type = message_class(p.message_type)
         reliability = (
@@ -79,19 +86,28 @@ class RelayNode(Node):
         qos = QoSProfile(depth=p.qos_depth, reliability=reliability)
         self.pub = self.create_publisher(msg_type, p.topic_out, qos)
         self.create_subscription(msg_type, p.topic_in, self._on_msg, qos)
-        self.create_subscription(Bool, p.active_topic, self._on_active, 10)
+        self.create_subscription(String, p.control_topic, self._on_control, 10)
         self.create_timer(p.release_period_s, self._release)
 
     def _on_msg(self, msg: Any) -> None:
         self.relay.receive(msg, now_s(self))
         self._release()
 
-    def _on_active(self, msg: Bool) -> None:
-        if bool(msg.data) != self.relay.active:
-            self.get_logger().info(
-                f"fault {'on' if msg.data else 'off'} on {self.p.topic_out}: {self.relay.cfg}"
-            )
-        self.relay.set_active(bool(msg.data))
+    def _on_control(self, msg: String) -> None:
+        if not msg.data.strip():
+            self.relay.set_active(False)
+            self.get_logger().info(f"fault off on {self.p.topic_out}")
+            return
+        try:
+            overrides = json.loads(msg.data)
+            if not isinstance(overrides, dict):
+                raise ConfigError("relay control", msg.data, "must be a JSON mapping")
+            cfg = relay_config(overrides, self.base_cfg)
+        except (ValueError, ConfigError) as err:  # json.JSONDecodeError is a ValueError
+            self.get_logger().error(f"ignored control message {msg.data!r}: {err}")
+            return
+        self.relay.set_active(True, cfg)
+        self.get_logger().info(f"fault on on {self.p.topic_out}: {cfg}")
 
     def _release(self) -> None:
         for r in self.relay.due(now_s(self)):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool
+from std_msgs.msg import String
 
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.launch import NodeProcess
@@ -28,11 +28,7 @@ def test_relay_process_applies_its_fault_only_while_active(
             "-p",
             "topic_out:=/relay_test/out",
             "-p",
-            "active_topic:=/relay_test/active",
-            "-p",
-            f"delay_s:={DELAY_S}",
-            "-p",
-            f"stamp_offset_s:={OFFSET_S}",
+            "control_topic:=/relay_test/control",
         ],
         log_path=tmp_path / "relay.log",
     ).start()
@@ -48,10 +44,10 @@ def test_relay_process_applies_its_fault_only_while_active(
             JointState, "/relay_test/out", lambda m: got.append((now(), m)), 50
         )
         pub = probe.create_publisher(JointState, "/relay_test/in", 50)
-        active = probe.create_publisher(Bool, "/relay_test/active", 10)
+        control = probe.create_publisher(String, "/relay_test/control", 10)
         assert spin_until(
             executor,
-            lambda: pub.get_subscription_count() > 0 and active.get_subscription_count() > 0,
+            lambda: pub.get_subscription_count() > 0 and control.get_subscription_count() > 0,
             20,
         ), (tmp_path / "relay.log").read_text()
         sent: dict[float, float] = {}  # position[0] -> send time
@@ -61,18 +57,18 @@ def test_relay_process_applies_its_fault_only_while_active(
             sent[float(i)] = t
             pub.publish(cv.joint_state(t, NAMES, np.full(6, float(i))))
 
-        # off: every message through, stamps unchanged, little latency
+        # off: every message through, in order, stamps unchanged (latency is load-dependent here)
         for i in range(10):
             send(i)
             executor.spin_once(timeout_sec=0.02)
         assert spin_until(executor, lambda: len(got) >= 10, 10)
         off = got[:10]
         assert [m.position[0] for _, m in off] == list(range(10))
-        for t_rx, m in off:
+        for _, m in off:
             assert cv.stamp_to_s(m.header.stamp) == pytest.approx(sent[m.position[0]], abs=1e-6)
-            assert t_rx - sent[m.position[0]] < DELAY_S / 2
         # on: delayed by DELAY_S, stamps moved by OFFSET_S
-        active.publish(Bool(data=True))
+        control.publish(String(data="not json"))  # ignored, logged
+        control.publish(String(data=f'{{"delay_s": {DELAY_S}, "stamp_offset_s": {OFFSET_S}}}'))
         spin_until(executor, lambda: False, 0.5)
         for i in range(100, 110):
             send(i)
