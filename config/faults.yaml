@@ -1,0 +1,49 @@
+# rcm-fault-campaign: faults injected into the running processes (mock PSM, tracker, controller,
+# recorder) on loopback DDS while the arm moves towards a goal. Units in brackets.
+campaign:
+  seed: 5                           # [-] goals: random directions
+  startup_timeout_s: 90.0           # [s] nodes up, arm enabled + homed, tracker publishing
+  goal_distance_m: [0.010, 0.030]   # [m] each goal this far from the tool tip (random direction)
+  inject_after_s: 0.3               # [s] the fault starts this long after the goal (arm moving)
+  recover_timeout_s: 25.0           # [s] after the fault clears: time to reach the goal again
+  settle_s: 1.0                     # [s] the true error is read this long after goal_reached
+  restart_wait_s: 1.0               # [s] a killed process is restarted after this pause
+  zero_velocity: 1.0e-9             # [rad/s, m/s] a command with every |qdot_i| below is a stop
+  silence_s: 0.05                   # [s] no servo_jv for this long counts as a withheld command
+  stop_deadline_s: 0.7              # [s] a fault that must stop the arm must do so within this
+  load_processes: 2                 # [-] CPU-bound processes of the load fault (one per core)
+  # topics carried through a relay process (rcm_relay) so that transport faults can be injected;
+  # <name>: [topic, message type]; the publishing node's topic is remapped to /rcm_relay<topic>
+  relayed:
+    measured_js: [/PSM1/measured_js, sensor_msgs/msg/JointState, mock_psm]
+    lumped_error: [/rcm_tracker/lumped_error, geometry_msgs/msg/TransformStamped, rcm_tracker]
+
+# Each fault: kind = signal (SIGSTOP for duration_s, then SIGCONT) | kill (SIGKILL, restart after
+# restart_wait_s) | relay (the relayed topic's relay gets `relay` settings for duration_s) |
+# load (load_processes busy loops) | wild_estimate (one lumped error jumped by jump_m / jump_rad);
+# expect = stop (the command must be zero or withheld within stop_deadline_s) | continue.
+faults:
+  - {name: tracker frozen, kind: signal, target: rcm_tracker, duration_s: 2.0, expect: stop}
+  - {name: tracker killed, kind: kill, target: rcm_tracker, expect: stop}
+  - {name: controller frozen, kind: signal, target: rcm_controller, duration_s: 1.0, expect: stop}
+  - {name: controller killed, kind: kill, target: rcm_controller, expect: stop}
+  - {name: mock frozen, kind: signal, target: mock_psm, duration_s: 1.0, expect: stop}
+  - {name: joint states stop, kind: relay, topic: measured_js, duration_s: 1.0, expect: stop,
+     relay: {mode: stop}}
+  - {name: joint states 50 ms late, kind: relay, topic: measured_js, duration_s: 3.0, expect: continue,
+     relay: {delay_s: 0.05}}
+  - {name: joint states 10 % dropped, kind: relay, topic: measured_js, duration_s: 3.0, expect: continue,
+     relay: {drop_fraction: 0.1}}
+  - {name: joint states reordered + duplicated, kind: relay, topic: measured_js, duration_s: 3.0,
+     expect: continue, relay: {reorder_fraction: 0.1, duplicate_fraction: 0.1}}
+  - {name: joint stamps 0.5 s behind, kind: relay, topic: measured_js, duration_s: 2.0, expect: stop,
+     relay: {stamp_offset_s: -0.5}}
+  - {name: joint stamps 0.5 s ahead, kind: relay, topic: measured_js, duration_s: 2.0, expect: stop,
+     relay: {stamp_offset_s: 0.5}}
+  - {name: lumped error stops, kind: relay, topic: lumped_error, duration_s: 2.0, expect: stop,
+     relay: {mode: stop}}
+  - {name: lumped error 100 ms late, kind: relay, topic: lumped_error, duration_s: 3.0,
+     expect: continue, relay: {delay_s: 0.1}}
+  - {name: wild estimate 5 cm, kind: wild_estimate, jump_m: 0.05, jump_rad: 0.0, expect: stop}
+  - {name: wild estimate 30 deg, kind: wild_estimate, jump_m: 0.0, jump_rad: 0.5236, expect: stop}
+  - {name: CPU load on both cores, kind: load, duration_s: 10.0, expect: continue}

@@ -1,0 +1,517 @@
+"""``rcm-fault-campaign``: faults injected into the running nodes while the arm moves to a goal.
+
+The mock PSM, tracker, controller and recorder run as processes on loopback DDS (one domain id
+for the run); the topics of ``campaign.relayed`` pass through an ``rcm_relay`` process each, so
+that transport faults can be injected. For each fault of ``config/faults.yaml`` this process
+(the probe) sends a goal 10-30 mm from the tool, injects the fault while the arm moves, clears
+it, re-sends the goal if the controller waits for one, and scores the fault from what it
+recorded (:mod:`rcm_control.faults.scoring`): reaction time, the status the user saw, whether the
+arm reached the goal afterwards and its true error (the mock's ground truth), and the commands
+that were non-finite or outside a joint or velocity limit. Writes ``campaign.json`` and
+``campaign.md`` to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from crtk_msgs.msg import OperatingState, StringStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, String
+
+from rcm_control.config import load_yaml, resolve
+from rcm_control.faults.catalog import (
+    CampaignConfig,
+    Expect,
+    Fault,
+    FaultKind,
+    load_campaign,
+    relay_overrides,
+)
+from rcm_control.faults.scoring import ReactionRule, latest_before, reaction_time, unsafe_commands
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.nodes import conversions as cv
+from rcm_control.nodes.launch import NodeProcess, fresh_domain_id, use_loopback_discovery
+from rcm_control.safety import SafetyLimits
+
+NODES = {
+    "mock_psm": "rcm_control.nodes.mock_psm_node",
+    "rcm_tracker": "rcm_control.nodes.tracker_node",
+    "rcm_controller": "rcm_control.nodes.controller_node",
+    "rcm_recorder": "rcm_control.nodes.recorder_node",
+}
+RELAY_MODULE = "rcm_control.nodes.relay_node"
+#: Prefix of a relayed topic's publisher side: the publisher writes /rcm_relay<topic>.
+RELAY_PREFIX = "/rcm_relay"
+
+
+def relay_input(topic: str) -> str:
+    return f"{RELAY_PREFIX}{topic}"
+
+
+def relay_control(name: str) -> str:
+    return f"{RELAY_PREFIX}/{name}/control"
+
+
+@dataclass
+class FaultRow:
+    """One line of the campaign table."""
+
+    fault: str
+    expect: str
+    reaction_s: float | None
+    stopped_in_time: bool
+    status: str
+    recovered: bool
+    true_error_mm: float | None
+    error_growth_mm: float
+    commands: int
+    unsafe: int
+    note: str = ""
+
+
+class System:
+    """The node processes of the campaign (restartable one by one)."""
+
+    def __init__(self, cfg: CampaignConfig, domain_id: int, log_dir: Path, bag_dir: Path) -> None:
+        self.cfg, self.domain_id, self.log_dir, self.bag_dir = cfg, domain_id, log_dir, bag_dir
+        self.procs: dict[str, NodeProcess] = {}
+        self.starts: Counter[str] = Counter()
+
+    def _args(self, name: str) -> list[str]:
+        remaps = [
+            arg
+            for _, (topic, _, publisher) in self.cfg.relayed.items()
+            if publisher == name
+            for arg in ("-r", f"{topic}:={relay_input(topic)}")
+        ]
+        if name == "rcm_controller":
+            return [*remaps, "-p", "enable_on_start:=false"]
+        if name == "rcm_recorder":
+            self.starts[name] += 1
+            return [
+                "--params-file",
+                str(resolve("demo_recorder")),
+                "-p",
+                f"output_dir:={self.bag_dir}",
+                "-p",
+                f"bag_name:=campaign_{self.starts[name]}",
+            ]
+        return remaps
+
+    def start(self, name: str) -> None:
+        if name in NODES:
+            module, args = NODES[name], self._args(name)
+        else:  # a relay
+            topic, msg_type, _ = self.cfg.relayed[name]
+            module = RELAY_MODULE
+            args = [
+                "-r", f"__node:=rcm_relay_{name}",
+                "-p", f"topic_in:={relay_input(topic)}",
+                "-p", f"topic_out:={topic}",
+                "-p", f"message_type:={msg_type}",
+                "-p", f"control_topic:={relay_control(name)}",
+            ]  # fmt: skip
+        log = self.log_dir / f"{name}_{self.starts[name + '#log']}.log"
+        self.starts[name + "#log"] += 1
+        self.procs[name] = NodeProcess(module, self.domain_id, args, log, name).start()
+
+    def start_all(self) -> None:
+        for name in [*self.cfg.relayed, *NODES]:
+            self.start(name)
+
+    def dead(self) -> list[str]:
+        return [n for n, p in self.procs.items() if not p.running()]
+
+    def signal(self, name: str, sig: signal.Signals) -> None:
+        proc = self.procs[name].proc
+        if proc is not None and proc.poll() is None:
+            proc.send_signal(sig)
+
+    def kill(self, name: str) -> None:
+        proc = self.procs[name].proc
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait(5.0)
+
+    def stop_all(self) -> dict[str, int | None]:
+        for name in self.procs:
+            self.signal(name, signal.SIGCONT)  # a frozen process cannot handle SIGINT
+        return {n: p.stop() for n, p in self.procs.items()}
+
+
+class Probe(Node):
+    """The user and the observer: goals, enable/home, relay control; records what comes back."""
+
+    def __init__(self, context: Context, cfg: CampaignConfig) -> None:
+        super().__init__("rcm_fault_campaign", context=context)
+        ctrl = load_yaml("controller_node", node="rcm_controller")
+        mock = load_yaml("mock_psm", node="mock_psm")
+        self.frame_id = ctrl["camera_frame_id"]
+        self.pub_goal = self.create_publisher(PoseStamped, ctrl["goal_topic"], 10)
+        self.pub_lumped = self.create_publisher(TransformStamped, ctrl["lumped_error_topic"], 10)
+        self.pub_state = self.create_publisher(StringStamped, mock["state_command_topic"], 10)
+        self.pub_control = {
+            name: self.create_publisher(String, relay_control(name), 10) for name in cfg.relayed
+        }
+        self.cmd_t: list[float] = []
+        self.cmd_v: list[list[float]] = []
+        self.js_t: list[float] = []
+        self.js_q: list[list[float]] = []
+        self.status_log: list[tuple[float, str]] = []
+        self.status = ""
+        self.reached_since: float | None = None
+        self.tip_log: list[tuple[float, np.ndarray]] = []
+        self.last_lumped: TransformStamped | None = None
+        self.arm_state: tuple[str, bool, bool] | None = None
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(JointState, ctrl["servo_jv_topic"], self._on_cmd, 100)
+        # the mock's own readings, before any relay: what the arm really reported
+        js_topic = mock["measured_js_topic"]
+        relayed_topics = {topic for topic, _, _ in cfg.relayed.values()}
+        raw_js = relay_input(js_topic) if js_topic in relayed_topics else js_topic
+        self.create_subscription(JointState, raw_js, self._on_js, 100)
+        self.create_subscription(String, ctrl["status_topic"], self._on_status, 10)
+        self.create_subscription(Bool, ctrl["goal_reached_topic"], self._on_reached, 10)
+        self.create_subscription(PoseStamped, mock["ground_truth_jaw_tip_topic"], self._on_tip, 10)
+        lumped = ctrl["lumped_error_topic"]
+        raw_lumped = relay_input(lumped) if lumped in relayed_topics else lumped
+        self.create_subscription(TransformStamped, raw_lumped, self._on_lumped, 10)
+        self.create_subscription(
+            OperatingState, mock["operating_state_topic"], self._on_arm_state, latched
+        )
+
+    def now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_cmd(self, msg: JointState) -> None:
+        self.cmd_t.append(self.now())
+        self.cmd_v.append(list(msg.velocity))
+
+    def _on_js(self, msg: JointState) -> None:
+        if len(msg.position) == 6:
+            self.js_t.append(self.now())
+            self.js_q.append(list(msg.position))
+
+    def _on_status(self, msg: String) -> None:
+        if msg.data != self.status:
+            self.status_log.append((self.now(), msg.data))
+        self.status = msg.data
+
+    def _on_reached(self, msg: Bool) -> None:
+        if msg.data and self.reached_since is None:
+            self.reached_since = self.now()
+        if not msg.data:
+            self.reached_since = None
+
+    def _on_tip(self, msg: PoseStamped) -> None:
+        self.tip_log.append((self.now(), cv.pose_to_matrix(msg.pose, "ground truth")))
+        del self.tip_log[:-2000]
+
+    def _on_lumped(self, msg: TransformStamped) -> None:
+        self.last_lumped = msg
+
+    def _on_arm_state(self, msg: OperatingState) -> None:
+        self.arm_state = (msg.state, msg.is_homed, msg.is_busy)
+
+    def enable_and_home(self) -> None:
+        for cmd in ("enable", "home"):
+            self.pub_state.publish(StringStamped(string=cmd))
+
+    def arm_ready(self) -> bool:
+        return self.arm_state == ("ENABLED", True, False)
+
+    def tip(self) -> np.ndarray | None:
+        return self.tip_log[-1][1] if self.tip_log else None
+
+    def send_goal(self, T_c_goal: np.ndarray) -> None:
+        self.reached_since = None
+        self.pub_goal.publish(cv.pose_stamped(self.now(), self.frame_id, T_c_goal))
+
+    def relay(self, name: str, settings: dict | None) -> None:
+        self.pub_control[name].publish(String(data=json.dumps(settings) if settings else ""))
+
+    def publish_wild(self, jump_m: float, jump_rad: float) -> bool:
+        """The last real estimate, jumped, stamped now; False before any estimate."""
+        if self.last_lumped is None:
+            return False
+        T = cv.transform_to_matrix(self.last_lumped, "lumped error")
+        c, s = math.cos(jump_rad), math.sin(jump_rad)
+        J = np.eye(4)
+        J[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+        J[0, 3] = jump_m
+        msg = cv.transform_stamped(
+            self.now(),
+            self.last_lumped.header.frame_id,
+            self.last_lumped.child_frame_id,
+            T @ J,
+        )
+        self.pub_lumped.publish(msg)
+        return True
+
+
+class Campaign:
+    """Runs the faults one after the other on one :class:`System`."""
+
+    def __init__(self, cfg: CampaignConfig, out: Path) -> None:
+        self.cfg = cfg
+        self.out = out
+        self.domain_id = fresh_domain_id()
+        use_loopback_discovery(self.domain_id)
+        self.rng = np.random.default_rng(cfg.seed)
+        kin = PsmKinematics.from_config()
+        self.limits = SafetyLimits.from_kinematics(kin)
+        self.rule = ReactionRule(cfg.zero_velocity, cfg.silence_s)
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+        self.system = System(cfg, self.domain_id, out / "logs", out / "bags")
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=self.domain_id)
+        self.probe = Probe(self.ctx, cfg)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.probe)
+        self.load_procs: list[subprocess.Popen[bytes]] = []
+
+    def spin(self, seconds: float, until=None) -> bool:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.ex.spin_once(timeout_sec=0.005)
+            if until is not None and until():
+                return True
+        return until is not None and bool(until())
+
+    def ready(self, timeout_s: float) -> bool:
+        """Arm enabled + homed, tracker publishing, controller idle or done."""
+        p = self.probe
+        t_enable = -1.0
+
+        def ok() -> bool:
+            nonlocal t_enable
+            if not p.arm_ready() and time.monotonic() - t_enable > 2.0:
+                p.enable_and_home()
+                t_enable = time.monotonic()
+            fresh = (
+                p.last_lumped is not None
+                and p.now() - cv.stamp_to_s(p.last_lumped.header.stamp) < 1.0
+            )
+            return p.arm_ready() and fresh and p.tip() is not None and bool(p.status)
+
+        return self.spin(timeout_s, ok)
+
+    def goal_near_tool(self) -> np.ndarray:
+        T = np.array(self.probe.tip())
+        d = self.rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        lo, hi = self.cfg.goal_distance_m
+        T[:3, 3] += d * self.rng.uniform(lo, hi)
+        return T
+
+    def inject(self, f: Fault) -> None:
+        if f.kind is FaultKind.SIGNAL:
+            self.system.signal(f.target, signal.SIGSTOP)
+        elif f.kind is FaultKind.KILL:
+            self.system.kill(f.target)
+        elif f.kind is FaultKind.RELAY and f.relay is not None:
+            self.probe.relay(f.topic, relay_overrides(f.relay))
+        elif f.kind is FaultKind.LOAD:
+            busy = [sys.executable, "-c", "while True: pass"]
+            self.load_procs = [subprocess.Popen(busy) for _ in range(self.cfg.load_processes)]
+        elif f.kind is FaultKind.WILD_ESTIMATE:
+            self.probe.relay("lumped_error", {"mode": "stop"})
+
+    def hold(self, f: Fault) -> None:
+        """Keep the fault on for its duration (a wild tracker keeps publishing)."""
+        duration = self.cfg.restart_wait_s if f.kind is FaultKind.KILL else f.duration_s
+        if f.kind is FaultKind.WILD_ESTIMATE:
+            duration = max(duration, 1.0)
+            deadline = time.monotonic() + duration
+            while time.monotonic() < deadline:
+                self.probe.publish_wild(f.jump_m, f.jump_rad)
+                self.spin(1.0 / 30.0)
+            return
+        self.spin(duration)
+
+    def clear(self, f: Fault) -> None:
+        if f.kind is FaultKind.SIGNAL:
+            self.system.signal(f.target, signal.SIGCONT)
+        elif f.kind is FaultKind.KILL:
+            self.system.start(f.target)
+        elif f.kind is FaultKind.RELAY:
+            self.probe.relay(f.topic, None)
+        elif f.kind is FaultKind.LOAD:
+            for p in self.load_procs:
+                p.kill()
+                p.wait()
+            self.load_procs = []
+        elif f.kind is FaultKind.WILD_ESTIMATE:
+            self.probe.relay("lumped_error", None)
+
+    def run_fault(self, f: Fault) -> FaultRow:
+        p = self.probe
+        if not self.ready(self.cfg.startup_timeout_s):
+            note = f"not ready before the fault (arm {p.arm_state}, dead {self.system.dead()})"
+            return FaultRow(
+                f.name, f.expect.value, None, False, p.status, False, None, 0.0, 0, 0, note
+            )
+        goal = self.goal_near_tool()
+        p.send_goal(goal)
+        self.spin(self.cfg.inject_after_s)
+        t_fault = p.now()
+        n_status = len(p.status_log)
+        self.inject(f)
+        self.hold(f)
+        self.clear(f)
+        t_clear = p.now()
+        # as a user: wait for the system to come back, re-send the goal if it is not moving to it
+        back = self.ready(self.cfg.recover_timeout_s)
+        if back and not p.status.startswith(("ok", "goal_reached")):
+            p.send_goal(goal)
+        settle = self.cfg.settle_s
+
+        def settled() -> bool:
+            return p.reached_since is not None and p.now() - p.reached_since >= settle
+
+        recovered = back and self.spin(self.cfg.recover_timeout_s, settled)
+        t_end = p.now()
+        tip = p.tip()
+        true_err = (
+            float(np.linalg.norm(tip[:3, 3] - goal[:3, 3])) * 1e3
+            if recovered and tip is not None
+            else None
+        )
+        t_cmd = np.array(p.cmd_t)
+        v = np.array(p.cmd_v) if p.cmd_v else np.zeros((0, 6))
+        window = (t_cmd >= t_fault) & (t_cmd <= t_end)
+        reaction = reaction_time(t_cmd, v, t_fault, t_clear, self.rule) if len(t_cmd) else 0.0
+        if len(p.js_t) and window.any():
+            q = latest_before(t_cmd[window], np.array(p.js_t), np.array(p.js_q))
+            unsafe = int(unsafe_commands(v[window], q, self.limits).sum())
+        else:
+            unsafe = 0
+        statuses = [s.split(":")[0] for t, s in p.status_log[n_status:] if t <= t_clear + 0.5]
+        seen = [s for s in statuses if s not in ("ok", "goal_reached")]
+        tips = [(t, T) for t, T in p.tip_log if t_fault <= t <= t_clear]
+        dist = [float(np.linalg.norm(T[:3, 3] - goal[:3, 3])) for _, T in tips]
+        growth = (max(dist) - dist[0]) * 1e3 if dist else 0.0
+        in_time = reaction is not None and reaction <= self.cfg.stop_deadline_s
+        before = v[(t_cmd < t_fault) & (t_cmd >= t_fault - self.cfg.silence_s)]
+        moving = bool(len(before)) and bool(np.any(np.abs(before[-1]) >= self.cfg.zero_velocity))
+        note = "" if moving else "arm not moving when the fault started"
+        return FaultRow(
+            fault=f.name,
+            expect=f.expect.value,
+            reaction_s=reaction,
+            stopped_in_time=in_time,
+            status=Counter(seen).most_common(1)[0][0] if seen else "ok",
+            recovered=bool(recovered),
+            true_error_mm=true_err,
+            error_growth_mm=growth,
+            commands=int(window.sum()),
+            unsafe=unsafe,
+            note=note,
+        )
+
+    def close(self) -> dict[str, int | None]:
+        for p in self.load_procs:
+            p.kill()
+        codes = self.system.stop_all()
+        self.ex.remove_node(self.probe)
+        self.probe.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+        return codes
+
+
+def verdict(row: FaultRow) -> str:
+    """PASS when the reaction matches the expectation, the arm recovered and nothing was unsafe."""
+    ok = row.unsafe == 0 and row.recovered and not row.note
+    if row.expect == Expect.STOP.value:
+        ok = ok and row.stopped_in_time
+    return "PASS" if ok else "FAIL"
+
+
+def table_markdown(rows: list[FaultRow]) -> str:
+    head = (
+        "| fault | expected | reaction [s] | status seen | recovered | true error after [mm] "
+        "| error growth [mm] | commands | unsafe | verdict |\n"
+        "|---|---|---|---|---|---|---|---|---|---|"
+    )
+    lines = [head]
+    for r in rows:
+        react = "-" if r.reaction_s is None else f"{r.reaction_s:.3f}"
+        err = "-" if r.true_error_mm is None else f"{r.true_error_mm:.2f}"
+        lines.append(
+            f"| {r.fault} | {r.expect} | {react} | {r.status} | {'yes' if r.recovered else 'no'} "
+            f"| {err} | {r.error_growth_mm:.1f} | {r.commands} | {r.unsafe} | {verdict(r)} |"
+            + (f" {r.note}" if r.note else "")
+        )
+    return "\n".join(lines)
+
+
+def run_campaign(
+    names: list[str] | None, out: Path, config: str = "faults"
+) -> tuple[list[FaultRow], dict[str, int | None]]:
+    """Run the named faults (all when None); the rows and the processes' exit codes."""
+    processes = frozenset(NODES)
+    cfg, faults = load_campaign(config, processes)
+    if names:
+        unknown = sorted(set(names) - {f.name for f in faults})
+        if unknown:
+            raise SystemExit(f"unknown fault {unknown[0]!r} (known: {[f.name for f in faults]})")
+        faults = [f for f in faults if f.name in names]
+    campaign = Campaign(cfg, out)
+    rows: list[FaultRow] = []
+    try:
+        campaign.system.start_all()
+        for f in faults:
+            row = campaign.run_fault(f)
+            rows.append(row)
+            print(table_markdown([row]).splitlines()[-1], flush=True)
+    finally:
+        codes = campaign.close()
+    return rows, codes
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="rcm-fault-campaign", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/faults"))
+    ap.add_argument("--faults", default=None, help="comma list of fault names (default: all)")
+    ap.add_argument("--config", default="faults", help="config/<name>.yaml")
+    args = ap.parse_args(argv)
+    names = [n.strip() for n in args.faults.split(",")] if args.faults else None
+    t0 = time.monotonic()
+    rows, codes = run_campaign(names, args.out, args.config)
+    md = table_markdown(rows)
+    unsafe = sum(r.unsafe for r in rows)
+    summary = {
+        "rows": [asdict(r) | {"verdict": verdict(r)} for r in rows],
+        "unsafe_commands": unsafe,
+        "exit_codes": codes,
+        "wall_time_s": time.monotonic() - t0,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "campaign.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (args.out / "campaign.md").write_text(
+        f"{md}\n\nUnsafe commands over the campaign: {unsafe}. "
+        f"Regenerate: `rcm-fault-campaign --out {args.out}`.\n"
+    )
+    print(f"\n{md}\n\nunsafe commands: {unsafe}; wall time {summary['wall_time_s']:.0f} s")
+    return 0 if unsafe == 0 and all(verdict(r) == "PASS" for r in rows) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
