@@ -17,9 +17,11 @@ campaign:
   relayed:
     measured_js: [/PSM1/measured_js, sensor_msgs/msg/JointState, mock_psm]
     lumped_error: [/rcm_tracker/lumped_error, geometry_msgs/msg/TransformStamped, rcm_tracker]
+    left_image: [/endoscope/left/image_rect_color, sensor_msgs/msg/Image, mock_psm]
+    right_image: [/endoscope/right/image_rect_color, sensor_msgs/msg/Image, mock_psm]
 
 # Each fault: kind = signal (SIGSTOP for duration_s, then SIGCONT) | kill (SIGKILL, restart after
-# restart_wait_s) | relay (the relayed topic's relay gets `relay` settings for duration_s) |
+# restart_wait_s) | relay (the relays of `topics` get `relay` settings, config/relay.yaml, for duration_s) |
 # load (load_processes busy loops) | wild_estimate (one lumped error jumped by jump_m / jump_rad);
 # expect = stop (the command must be zero or withheld within stop_deadline_s) | continue.
 faults:
@@ -28,22 +30,44 @@ faults:
   - {name: controller frozen, kind: signal, target: rcm_controller, duration_s: 1.0, expect: stop}
   - {name: controller killed, kind: kill, target: rcm_controller, expect: stop}
   - {name: mock frozen, kind: signal, target: mock_psm, duration_s: 1.0, expect: stop}
-  - {name: joint states stop, kind: relay, topic: measured_js, duration_s: 1.0, expect: stop,
+  - {name: joint states stop, kind: relay, topics: measured_js, duration_s: 1.0, expect: stop,
      relay: {mode: stop}}
-  - {name: joint states 50 ms late, kind: relay, topic: measured_js, duration_s: 3.0, expect: continue,
+  - {name: joint states 50 ms late, kind: relay, topics: measured_js, duration_s: 3.0, expect: continue,
      relay: {delay_s: 0.05}}
-  - {name: joint states 10 % dropped, kind: relay, topic: measured_js, duration_s: 3.0, expect: continue,
+  - {name: joint states 10 % dropped, kind: relay, topics: measured_js, duration_s: 3.0, expect: continue,
      relay: {drop_fraction: 0.1}}
-  - {name: joint states reordered + duplicated, kind: relay, topic: measured_js, duration_s: 3.0,
+  - {name: joint states reordered + duplicated, kind: relay, topics: measured_js, duration_s: 3.0,
      expect: continue, relay: {reorder_fraction: 0.1, duplicate_fraction: 0.1}}
-  - {name: joint stamps 0.5 s behind, kind: relay, topic: measured_js, duration_s: 2.0, expect: stop,
+  - {name: joint stamps 0.5 s behind, kind: relay, topics: measured_js, duration_s: 2.0, expect: stop,
      relay: {stamp_offset_s: -0.5}}
-  - {name: joint stamps 0.5 s ahead, kind: relay, topic: measured_js, duration_s: 2.0, expect: stop,
+  - {name: joint stamps 0.5 s ahead, kind: relay, topics: measured_js, duration_s: 2.0, expect: stop,
      relay: {stamp_offset_s: 0.5}}
-  - {name: lumped error stops, kind: relay, topic: lumped_error, duration_s: 2.0, expect: stop,
+  - {name: lumped error stops, kind: relay, topics: lumped_error, duration_s: 2.0, expect: stop,
      relay: {mode: stop}}
-  - {name: lumped error 100 ms late, kind: relay, topic: lumped_error, duration_s: 3.0,
+  - {name: lumped error 100 ms late, kind: relay, topics: lumped_error, duration_s: 3.0,
      expect: continue, relay: {delay_s: 0.1}}
+  - {name: joint reading NaN, kind: relay, topics: measured_js, duration_s: 1.0, expect: stop,
+     relay: {corrupt: nan, corrupt_index: 3}}
+  - {name: joint names swapped, kind: relay, topics: measured_js, duration_s: 1.0, expect: stop,
+     relay: {corrupt: wrong_names, corrupt_index: 0}}
+  - {name: joint reading short, kind: relay, topics: measured_js, duration_s: 1.0, expect: stop,
+     relay: {corrupt: short}}
+  - {name: roll reading jumps 5 deg, kind: relay, topics: measured_js, duration_s: 2.0, expect: stop,
+     relay: {corrupt: jump, corrupt_index: 3, corrupt_size: 0.0873}}
+  - {name: camera frames stop, kind: relay, topics: [left_image, right_image], duration_s: 2.0,
+     expect: stop, relay: {mode: stop}}
+  - {name: left camera stops, kind: relay, topics: left_image, duration_s: 2.0, expect: stop,
+     relay: {mode: stop}}
+  - {name: camera frozen, kind: relay, topics: [left_image, right_image], duration_s: 2.0,
+     expect: stop, relay: {mode: freeze}}
+  - {name: black frames 1 s, kind: relay, topics: [left_image, right_image], duration_s: 1.0,
+     expect: stop, relay: {corrupt: black}}
+  - {name: saturated frames 1 s, kind: relay, topics: [left_image, right_image], duration_s: 1.0,
+     expect: stop, relay: {corrupt: saturated}}
+  - {name: blurred frames 2 s, kind: relay, topics: [left_image, right_image], duration_s: 2.0,
+     expect: continue, relay: {corrupt: blur, corrupt_size: 7.0}}
+  - {name: recorder killed, kind: kill, target: rcm_recorder, expect: continue}
+  - {name: mock killed, kind: kill, target: mock_psm, expect: stop}
   - {name: wild estimate 5 cm, kind: wild_estimate, jump_m: 0.05, jump_rad: 0.0, expect: stop}
   - {name: wild estimate 30 deg, kind: wild_estimate, jump_m: 0.0, jump_rad: 0.5236, expect: stop}
   - {name: CPU load on both cores, kind: load, duration_s: 10.0, expect: continue}

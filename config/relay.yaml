@@ -19,4 +19,8 @@ rcm_relay:
     duplicate_fraction: 0.0                  # [-] share sent twice
     reorder_fraction: 0.0                    # [-] share held back behind the next message
     stamp_offset_s: 0.0                      # [s] added to header stamps (clock ahead > 0)
+    corrupt: none                            # none | black | saturated | blur (Image) |
+                                             #   nan | jump | wrong_names | short (JointState)
+    corrupt_index: 0                         # [-] the joint a joint corruption hits
+    corrupt_size: 0.0                        # [rad or m] jump of that joint, or [px] blur kernel
     seed: 1                                  # [-]

@@ -22,6 +22,7 @@ import numpy as np
 
 from rcm_control.config import from_mapping, load_yaml, param
 from rcm_control.exceptions import ConfigError
+from rcm_control.faults.corrupt import Corruption
 
 P = TypeVar("P")
 
@@ -52,6 +53,9 @@ class RelayConfig:
     stamp_offset_s: float = param(
         "added to header stamps: a clock ahead (>0) or behind [s]", -60.0, 60.0
     )
+    corrupt: str = param("payload corruption, see faults/corrupt.py Corruption (none: off)")
+    corrupt_index: int = param("joint index of a joint corruption [-]", 0, 63)
+    corrupt_size: float = param("jump of a joint [rad or m], or blur kernel [px]", -10.0, 100.0)
     seed: int = param("seed of the relay's random choices [-]", 0, 2**31 - 1)
 
     def __post_init__(self) -> None:
@@ -60,6 +64,15 @@ class RelayConfig:
         except ValueError as err:
             known = [m.value for m in RelayMode]
             raise ConfigError("relay.mode", self.mode, f"unknown mode (known: {known})") from err
+        try:
+            Corruption(self.corrupt)
+        except ValueError as err:
+            known = [c.value for c in Corruption]
+            raise ConfigError("relay.corrupt", self.corrupt, f"unknown (known: {known})") from err
+
+    @property
+    def corruption(self) -> Corruption:
+        return Corruption(self.corrupt)
 
     @property
     def relay_mode(self) -> RelayMode:
@@ -181,6 +194,10 @@ class Relay(Generic[P]):
             out.append(Release(payload, stamp_from, offset))
         self.counts.sent += len(out)
         return out
+
+    def corruption(self) -> Corruption:
+        """The corruption to apply to what :meth:`due` releases now (NONE outside a fault)."""
+        return self.cfg.corruption if self.active else Corruption.NONE
 
     def pending(self) -> int:
         """Messages waiting for release (including one held back for reordering)."""

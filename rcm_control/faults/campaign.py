@@ -327,7 +327,8 @@ class Campaign:
         elif f.kind is FaultKind.KILL:
             self.system.kill(f.target)
         elif f.kind is FaultKind.RELAY and f.relay is not None:
-            self.probe.relay(f.topic, relay_overrides(f.relay))
+            for topic in f.topics:
+                self.probe.relay(topic, relay_overrides(f.relay))
         elif f.kind is FaultKind.LOAD:
             busy = [sys.executable, "-c", "while True: pass"]
             self.load_procs = [subprocess.Popen(busy) for _ in range(self.cfg.load_processes)]
@@ -352,7 +353,8 @@ class Campaign:
         elif f.kind is FaultKind.KILL:
             self.system.start(f.target)
         elif f.kind is FaultKind.RELAY:
-            self.probe.relay(f.topic, None)
+            for topic in f.topics:
+                self.probe.relay(topic, None)
         elif f.kind is FaultKind.LOAD:
             for p in self.load_procs:
                 p.kill()

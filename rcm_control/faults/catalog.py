@@ -74,7 +74,7 @@ class Fault:
     expect: Expect
     duration_s: float = 0.0
     target: str = ""  #: process name (signal, kill)
-    topic: str = ""  #: relayed topic name (relay)
+    topics: tuple[str, ...] = ()  #: relayed topic names (relay)
     relay: RelayConfig | None = None  #: relay settings (relay, wild_estimate)
     jump_m: float = 0.0  #: wild_estimate translation jump [m]
     jump_rad: float = 0.0  #: wild_estimate rotation jump [rad]
@@ -86,7 +86,7 @@ _FAULT_KEYS = {
     "expect",
     "duration_s",
     "target",
-    "topic",
+    "topics",
     "relay",
     "jump_m",
     "jump_rad",
@@ -112,13 +112,17 @@ def parse_fault(data: dict[str, Any], relayed: dict[str, Any], processes: set[st
         kind in (FaultKind.SIGNAL, FaultKind.RELAY, FaultKind.LOAD) and duration <= 0
     ):
         raise ConfigError(f"{where}.duration_s", duration, "must be > 0 for this kind")
-    target, topic = str(data.get("target", "")), str(data.get("topic", ""))
+    target = str(data.get("target", ""))
+    topics = data.get("topics", [])
+    topics = (topics,) if isinstance(topics, str) else tuple(topics)
     if kind in (FaultKind.SIGNAL, FaultKind.KILL) and target not in processes:
         raise ConfigError(
             f"{where}.target", target, f"unknown process (known: {sorted(processes)})"
         )
-    if kind is FaultKind.RELAY and topic not in relayed:
-        raise ConfigError(f"{where}.topic", topic, f"not relayed (relayed: {sorted(relayed)})")
+    if kind is FaultKind.RELAY:
+        bad = [t for t in topics if t not in relayed] or ([] if topics else ["(none)"])
+        if bad:
+            raise ConfigError(f"{where}.topics", bad[0], f"not relayed (known: {sorted(relayed)})")
     relay = None
     if kind is FaultKind.RELAY:
         settings = data.get("relay")
@@ -131,7 +135,7 @@ def parse_fault(data: dict[str, Any], relayed: dict[str, Any], processes: set[st
         expect=expect,
         duration_s=duration,
         target=target,
-        topic=topic,
+        topics=topics,
         relay=relay,
         jump_m=float(data.get("jump_m", 0.0)),
         jump_rad=float(data.get("jump_rad", 0.0)),

@@ -13,19 +13,23 @@ topic to ``topic_in`` and lets the relay publish the name the subscribers use.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import importlib
 import json
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import String
 
 from rcm_control.config import param
 from rcm_control.exceptions import ConfigError
+from rcm_control.faults.corrupt import Corruption, corrupt_image, corrupt_joints
 from rcm_control.nodes.common import now_s, run
 from rcm_control.nodes.params import declare_config, shipped_defaults
 from rcm_control.relay import Relay, RelayConfig, RelayCounts, relay_config
@@ -110,12 +114,31 @@ class RelayNode(Node):
         self.get_logger().info(f"fault on on {self.p.topic_out}: {cfg}")
 
     def _release(self) -> None:
+        corruption = self.relay.corruption()
         for r in self.relay.due(now_s(self)):
-            msg = r.payload
+            msg = r.payload if corruption is Corruption.NONE else self._corrupted(r.payload)
             header = getattr(msg, "header", None)
             if header is not None and (r.frozen or r.stamp_offset_s):
                 header.stamp = shifted(r.stamp_from.header.stamp, r.stamp_offset_s)
             self.pub.publish(msg)
+
+    def _corrupted(self, msg: Any) -> Any:
+        """A corrupted copy of an Image or JointState (other types pass unchanged)."""
+        cfg = self.relay.cfg
+        kind = cfg.corruption
+        out = copy.deepcopy(msg)
+        if isinstance(msg, Image) and kind.for_images:
+            pixels = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+            shape = (msg.height, msg.width, -1)
+            out.data = corrupt_image(pixels.reshape(shape), kind, cfg.corrupt_size).tobytes()
+        elif isinstance(msg, JointState) and not kind.for_images:
+            names, q = corrupt_joints(
+                list(msg.name), np.array(msg.position), kind, cfg.corrupt_index, cfg.corrupt_size
+            )
+            out.name, out.position = names, q.tolist()
+            if kind is Corruption.SHORT:
+                out.velocity, out.effort = list(msg.velocity)[:-1], list(msg.effort)[:-1]
+        return out
 
     def counts(self) -> RelayCounts:
         return dataclasses.replace(self.relay.counts)

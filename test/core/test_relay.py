@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from rcm_control.exceptions import ConfigError
+from rcm_control.faults.corrupt import Corruption, corrupt_image, corrupt_joints
 from rcm_control.relay import Relay, RelayConfig, relay_config
 
 
@@ -118,9 +120,39 @@ def test_bad_settings_are_refused_naming_the_key(key: str, value: object) -> Non
 
 def test_shipped_relay_is_transparent() -> None:
     cfg = RelayConfig.from_yaml()
-    assert cfg.mode == "disturb"
+    assert cfg.mode == "disturb" and cfg.corrupt == "none"
     assert all(
         getattr(cfg, f.name) == 0.0
         for f in dataclasses.fields(cfg)
-        if f.name not in ("mode", "seed")
+        if f.name not in ("mode", "seed", "corrupt")
     )
+
+
+def test_corruption_applies_only_while_the_fault_is_active() -> None:
+    relay: Relay[int] = Relay(_cfg(corrupt="black"))
+    assert relay.corruption() is Corruption.NONE
+    relay.set_active(True)
+    assert relay.corruption() is Corruption.BLACK
+
+
+def test_image_corruptions() -> None:
+    img = np.random.default_rng(0).integers(0, 256, (40, 60, 3), dtype=np.uint8)
+    assert not corrupt_image(img, Corruption.BLACK, 0).any()
+    assert (corrupt_image(img, Corruption.SATURATED, 0) == 255).all()
+    blurred = corrupt_image(img, Corruption.BLUR, 9).astype(float)
+    assert blurred.std() < 0.5 * img.astype(float).std()  # a 9x9 box divides noise std by ~9
+    assert corrupt_image(img, Corruption.NONE, 0) is img
+
+
+def test_joint_corruptions() -> None:
+    names = ["yaw", "pitch", "insertion"]
+    q = np.array([0.1, 0.2, 0.1])
+    n, v = corrupt_joints(names, q, Corruption.NAN, 1, 0.0)
+    assert n == names and np.isnan(v[1]) and np.isfinite(v[[0, 2]]).all()
+    n, v = corrupt_joints(names, q, Corruption.JUMP, 2, 0.01)
+    assert v[2] == pytest.approx(0.11) and v[0] == q[0]
+    n, v = corrupt_joints(names, q, Corruption.WRONG_NAMES, 0, 0.0)
+    assert n == ["pitch", "yaw", "insertion"]
+    n, v = corrupt_joints(names, q, Corruption.SHORT, 0, 0.0)
+    assert n == names[:2] and len(v) == 2
+    assert q.tolist() == [0.1, 0.2, 0.1]  # the input is never changed
