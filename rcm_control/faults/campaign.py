@@ -14,6 +14,7 @@ that were non-finite or outside a joint or velocity limit. Writes ``campaign.jso
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import signal
@@ -35,7 +36,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 
+from rcm_control.bag.reader import BagReader
 from rcm_control.config import load_yaml, resolve
+from rcm_control.exceptions import RcmError
 from rcm_control.faults.catalog import (
     CampaignConfig,
     Expect,
@@ -84,6 +87,7 @@ class FaultRow:
     commands: int
     unsafe: int
     note: str = ""
+    recorder_lost_s: float | None = None  #: a killed recorder: kill time - last recorded message
 
 
 class System:
@@ -149,6 +153,10 @@ class System:
         if proc is not None and proc.poll() is None:
             proc.kill()
             proc.wait(5.0)
+
+    def recorder_bag(self) -> Path:
+        """The bag the recorder writes (or wrote before it was killed)."""
+        return self.bag_dir / f"campaign_{self.starts['rcm_recorder']}"
 
     def stop_all(self) -> dict[str, int | None]:
         for name in self.procs:
@@ -375,7 +383,13 @@ class Campaign:
         self.spin(self.cfg.inject_after_s)
         t_fault = p.now()
         n_status = len(p.status_log)
+        bag = self.system.recorder_bag()
         self.inject(f)
+        lost = (
+            recorder_loss(bag, p.now())
+            if f.kind is FaultKind.KILL and f.target == "rcm_recorder"
+            else None
+        )
         self.hold(f)
         self.clear(f)
         t_clear = p.now()
@@ -426,6 +440,7 @@ class Campaign:
             commands=int(window.sum()),
             unsafe=unsafe,
             note=note,
+            recorder_lost_s=lost,
         )
 
     def close(self) -> dict[str, int | None]:
@@ -436,6 +451,21 @@ class Campaign:
         self.probe.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
         return codes
+
+
+def recorder_loss(bag: Path, t_kill: float) -> float | None:
+    """Seconds of data lost by a killed recorder: kill time minus its last recorded message.
+
+    The bag is read back with the project's reader in lenient mode (a killed recorder leaves no
+    footer); None when nothing could be read.
+    """
+    try:
+        reader = BagReader(bag, strict=False)
+        with reader:
+            last_ns = max((m.t_ns for m in reader.raw_messages()), default=None)
+    except RcmError:
+        return None
+    return None if last_ns is None else t_kill - last_ns * 1e-9
 
 
 def verdict(row: FaultRow) -> str:
@@ -456,6 +486,8 @@ def table_markdown(rows: list[FaultRow]) -> str:
     for r in rows:
         react = "-" if r.reaction_s is None else f"{r.reaction_s:.3f}"
         err = "-" if r.true_error_mm is None else f"{r.true_error_mm:.2f}"
+        if r.recorder_lost_s is not None:
+            err += f" (recorder lost {r.recorder_lost_s:.2f} s)"
         lines.append(
             f"| {r.fault} | {r.expect} | {react} | {r.status} | {'yes' if r.recovered else 'no'} "
             f"| {err} | {r.error_growth_mm:.1f} | {r.commands} | {r.unsafe} | {verdict(r)} |"
@@ -475,6 +507,11 @@ def run_campaign(
         if unknown:
             raise SystemExit(f"unknown fault {unknown[0]!r} (known: {[f.name for f in faults]})")
         faults = [f for f in faults if f.name in names]
+    needed = {t for f in faults for t in f.topics}
+    if any(f.kind is FaultKind.WILD_ESTIMATE for f in faults):
+        needed.add("lumped_error")
+    # relay only what the chosen faults use: each relayed image costs a process and a copy
+    cfg = dataclasses.replace(cfg, relayed={k: v for k, v in cfg.relayed.items() if k in needed})
     campaign = Campaign(cfg, out)
     rows: list[FaultRow] = []
     try:
