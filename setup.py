@@ -88,6 +88,7 @@ setup(
             "rcm-bag = rcm_control.bag.cli:main",
             "rcm-replay = rcm_control.bag.replay_cli:main",
             "rcm-fault-campaign = rcm_control.faults.campaign:main",
+            "rcm-soak = rcm_control.faults.soak:main",
             "rcm-kinematics-demo = rcm_control.examples.lumped_error_demo:main",
             # benchmarks: rcm-bench-<what>, all in rcm_control/bench/
             "rcm-bench-study = rcm_control.bench.study:main",

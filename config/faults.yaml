@@ -71,3 +71,12 @@ faults:
   - {name: wild estimate 5 cm, kind: wild_estimate, jump_m: 0.05, jump_rad: 0.0, expect: stop}
   - {name: wild estimate 30 deg, kind: wild_estimate, jump_m: 0.0, jump_rad: 0.5236, expect: stop}
   - {name: CPU load on both cores, kind: load, duration_s: 10.0, expect: continue}
+
+# rcm-soak: the nodes at their defaults, goals cycling near the tool's start pose (no faults).
+soak:
+  minutes: 30.0                     # [min] (make test runs a 2-minute version)
+  goal_radius_m: 0.03               # [m] goals within this distance of the start pose
+  reach_timeout_s: 20.0             # [s] a goal not reached within this is a miss
+  success_tolerance_m: 0.001        # [m] true error below this is a success
+  max_memory_growth_mb: 20.0        # [MB] resident memory growth allowed per process
+  recorded_topics: [/PSM1/measured_js, /PSM1/servo_jv]   # bag counts checked against the probe's

@@ -8,7 +8,12 @@ from pathlib import Path
 import rcm_control
 
 #: The rclpy-using modules outside rcm_control.nodes (ROS tools, not core).
-ROS_MODULES = {"rcm_control.bench.nodes", "rcm_control.demo.runner", "rcm_control.faults.campaign"}
+ROS_MODULES = {
+    "rcm_control.bench.nodes",
+    "rcm_control.demo.runner",
+    "rcm_control.faults.campaign",
+    "rcm_control.faults.soak",
+}
 CORE = sorted(
     m.name
     for m in pkgutil.walk_packages([str(Path(rcm_control.__file__).parent)], "rcm_control.")

@@ -1,0 +1,193 @@
+"""``rcm-soak``: the node processes at their defaults for minutes, goals cycling in the workspace.
+
+Mock PSM, tracker, controller and recorder run as in the fault campaign (no relays, no faults);
+this process sends goals within ``soak.goal_radius_m`` of the tool's start pose one after the other
+and records, per goal, whether it was reached and the true error (the mock's ground truth)
+``settle_s`` later. Also: the command latency (probe receive time of each ``servo_jv`` minus that of
+the mock's last ``measured_js`` before it, both seen by this process) per minute, every
+process's resident memory at start and end, the controller's stale stops, and the recorder's bag
+read back against what this process received (message counts per topic over the same window).
+Writes ``soak.json`` and ``soak.md`` to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rcm_control.bag.reader import BagReader
+from rcm_control.config import from_mapping, load_yaml, param
+from rcm_control.faults.campaign import Campaign
+from rcm_control.faults.catalog import load_campaign
+
+_KIB = 1024
+
+
+@dataclass(frozen=True)
+class SoakConfig:
+    """config/faults.yaml ``soak``."""
+
+    minutes: float = param("duration [min]", 0.1, 1440.0)
+    goal_radius_m: float = param("goals within this distance of the start pose [m]", 0.0, 0.1)
+    reach_timeout_s: float = param("a goal not reached within this is a miss [s]", 1.0, 600.0)
+    success_tolerance_m: float = param("true error below this is a success [m]", 0.0, 0.1)
+    max_memory_growth_mb: float = param(
+        "allowed resident memory growth per process [MB]", 0.0, 1e4
+    )
+    recorded_topics: tuple[str, ...] = param("topics whose bag counts are checked")
+
+
+def rss_mb(pid: int) -> float | None:
+    """Resident memory of a process [MB] from /proc, None if it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * _KIB / 1e6
+    except OSError:
+        return None
+    return None
+
+
+def percentile_ms(x: list[float], q: float) -> float | None:
+    return float(np.percentile(x, q) * 1e3) if x else None
+
+
+def run_soak(cfg: SoakConfig, out: Path) -> dict:
+    """Run the soak; its figures as a JSON-able dict."""
+    campaign_cfg, _ = load_campaign(processes=frozenset())
+    campaign_cfg = dataclasses.replace(campaign_cfg, relayed={})
+    c = Campaign(campaign_cfg, out)
+    p = c.probe
+    figures: dict = {"minutes": cfg.minutes}
+    try:
+        c.system.start_all()
+        if not c.ready(campaign_cfg.startup_timeout_s):
+            figures["error"] = f"not ready (arm {p.arm_state}, dead {c.system.dead()})"
+            return figures
+        pids = {n: pr.pid for n, pr in c.system.procs.items()}
+        rss_start = {n: rss_mb(pid) for n, pid in pids.items()}
+        T_start = np.array(p.tip())
+        t0 = p.now()
+        t_stop = t0 + cfg.minutes * 60.0
+        goals: list[dict] = []
+        n_status = len(p.status_log)
+        while p.now() < t_stop:
+            d = c.rng.normal(size=3)
+            T_goal = T_start.copy()
+            T_goal[:3, 3] += d / np.linalg.norm(d) * c.rng.uniform(0.0, cfg.goal_radius_m)
+            p.send_goal(T_goal)
+            t_goal = p.now()
+
+            def settled(t_goal: float = t_goal) -> bool:
+                return (
+                    p.reached_since is not None
+                    and p.reached_since > t_goal
+                    and p.now() - p.reached_since >= campaign_cfg.settle_s
+                )
+
+            reached = c.spin(cfg.reach_timeout_s, settled)
+            tip = p.tip()
+            err = float(np.linalg.norm(tip[:3, 3] - T_goal[:3, 3])) if tip is not None else None
+            goals.append(
+                {"t_s": t_goal - t0, "reached": reached, "true_error_mm": err and err * 1e3}
+            )
+        t_end = p.now()
+        rss_end = {n: rss_mb(pid) for n, pid in pids.items()}
+        # latency: servo_jv receive minus the last measured_js receive before it (this process)
+        t_cmd, t_js = np.array(p.cmd_t), np.array(p.js_t)
+        keep = (t_cmd > t0) & (t_cmd < t_end)
+        idx = np.searchsorted(t_js, t_cmd[keep], side="right") - 1
+        ok = idx >= 0
+        lat = t_cmd[keep][ok] - t_js[idx[ok]]
+        minute = ((t_cmd[keep][ok] - t0) // 60.0).astype(int)
+        per_minute = [
+            {
+                "minute": int(m),
+                "p50_ms": percentile_ms(list(lat[minute == m]), 50),
+                "p99_ms": percentile_ms(list(lat[minute == m]), 99),
+            }
+            for m in np.unique(minute)
+        ]
+        stale = Counter(
+            s.split(":")[0] for t, s in p.status_log[n_status:] if s.startswith("stale")
+        )
+        errors = [g["true_error_mm"] for g in goals if g["reached"] and g["true_error_mm"]]
+        codes = c.close()
+        counts = bag_counts(c.system.recorder_bag(), cfg.recorded_topics, t0 + 5.0, t_end - 5.0)
+        seen = {
+            "/PSM1/measured_js": int(((t_js > t0 + 5.0) & (t_js < t_end - 5.0)).sum()),
+            "/PSM1/servo_jv": int(((t_cmd > t0 + 5.0) & (t_cmd < t_end - 5.0)).sum()),
+        }
+        n_ok = sum(
+            1
+            for g in goals
+            if g["reached"] and (g["true_error_mm"] or 1e9) <= cfg.success_tolerance_m * 1e3
+        )
+        figures.update(
+            goals=len(goals),
+            successes=n_ok,
+            true_error_mm={
+                "p50": float(np.percentile(errors, 50)) if errors else None,
+                "p95": float(np.percentile(errors, 95)) if errors else None,
+                "max": float(max(errors)) if errors else None,
+            },
+            latency_per_minute=per_minute,
+            latency_ms={"p50": percentile_ms(list(lat), 50), "p99": percentile_ms(list(lat), 99)},
+            rss_mb={n: {"start": rss_start[n], "end": rss_end[n]} for n in pids},
+            stale_stops=dict(stale),
+            bag_counts=counts,
+            probe_counts=seen,
+            exit_codes=codes,
+        )
+    finally:
+        if "exit_codes" not in figures:
+            figures["exit_codes"] = c.close()
+    return figures
+
+
+def bag_counts(bag: Path, topics: tuple[str, ...], t_a: float, t_b: float) -> dict[str, int]:
+    """Messages per topic recorded with a receive time in [t_a, t_b] [s]."""
+    counts: Counter[str] = Counter()
+    reader = BagReader(bag, strict=False)
+    with reader:
+        for m in reader.raw_messages(topics, start_ns=int(t_a * 1e9), stop_ns=int(t_b * 1e9)):
+            counts[m.topic] += 1
+    return dict(counts)
+
+
+def memory_growth_ok(figures: dict, limit_mb: float) -> bool:
+    rss = figures.get("rss_mb", {})
+    return all(
+        v["start"] is not None and v["end"] is not None and v["end"] - v["start"] <= limit_mb
+        for v in rss.values()
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="rcm-soak", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/soak"))
+    ap.add_argument("--minutes", type=float, default=None, help="override soak.minutes")
+    args = ap.parse_args(argv)
+    data = load_yaml("faults")["soak"]
+    if args.minutes is not None:
+        data = {**data, "minutes": args.minutes}
+    cfg = from_mapping(SoakConfig, data, "soak")
+    t0 = time.monotonic()
+    figures = run_soak(cfg, args.out)
+    figures["wall_time_s"] = time.monotonic() - t0
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "soak.json").write_text(json.dumps(figures, indent=2) + "\n")
+    print(json.dumps(figures, indent=2))
+    ok = "error" not in figures and memory_growth_ok(figures, cfg.max_memory_growth_mb)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
