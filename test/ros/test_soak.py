@@ -1,4 +1,4 @@
-"""The 2-minute soak (rcm-soak --minutes 2): goals keep being reached, memory stays flat, the bag is complete."""
+"""The 2-minute soak (rcm-soak --minutes 2): goals reached, memory flat, the bag complete."""
 
 import json
 
