@@ -83,10 +83,13 @@ setup(
             "rcm_recorder = rcm_control.nodes.recorder_node:main",
             "rcm_bag_player = rcm_control.nodes.bag_player_node:main",
             "rcm_bag_source = rcm_control.nodes.bag_source_node:main",
+            "rcm_relay = rcm_control.nodes.relay_node:main",
             # tools: rcm-<what>
             "rcm-demo = rcm_control.demo.runner:main",
             "rcm-bag = rcm_control.bag.cli:main",
             "rcm-replay = rcm_control.bag.replay_cli:main",
+            "rcm-fault-campaign = rcm_control.faults.campaign:main",
+            "rcm-soak = rcm_control.faults.soak:main",
             "rcm-kinematics-demo = rcm_control.examples.lumped_error_demo:main",
             "rcm-rig-check = rcm_control.nodes.rig_check_node:main",
             # benchmarks: rcm-bench-<what>, all in rcm_control/bench/
