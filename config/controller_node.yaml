@@ -1,4 +1,5 @@
-# rcm_controller node: runs one controller at a fixed rate and streams servo_jv. Units in brackets.
+# rcm_controller node: one controller behind the safety supervisor, stepped on each measured_js (or at a
+# fixed rate), streaming servo_jv or servo_jp. Units in brackets.
 rcm_controller:
   ros__parameters:
     arm: psm_classic                  # config/arm/<arm>.yaml
@@ -6,7 +7,14 @@ rcm_controller:
     camera_config: camera             # config/<camera_config>.yaml: calibrated hand-eye T_c_bminus
     controllers_config: controllers   # config/<controllers_config>.yaml: solver settings of each law
     controller: rr                    # rr (bilevel, default) | rr_out_of_view | ik | baseline
-    rate_hz: 200.0                    # [Hz] control rate
+    rate_hz: 200.0                    # [Hz] timer rate (mode timer: the control rate; mode event: the watchdog's
+                                      #   check rate); the nominal step dt = 1 / rate_hz in both modes
+    mode: event                       # event: step on each measured_js (timer = watchdog) | timer: step at rate_hz
+    watchdog_timeout_s: 0.02          # [s] mode event: the timer steps (zero command on stale inputs) when no
+                                      #   measured_js came for this long (2 periods at 100 Hz)
+    output: servo_jv                  # servo_jv: velocity command (mock PSM, servo_jv_bridge) | servo_jp: position
+                                      #   integrated from the command + velocity, as the dVRK console takes it
+                                      #   (integrator settings: config/servo_jv_bridge.yaml)
     gain_per_s: 4.0                   # [1/s] error decay rate; per tick alpha = gain_per_s / rate_hz
     camera_frame_id: endoscope_left_optical   # the only frame goals may be given in
     # topics
@@ -17,7 +25,10 @@ rcm_controller:
     goal_topic: /rcm_controller/goal                  # in: geometry_msgs/PoseStamped (camera frame)
     jaw_goal_topic: /rcm_controller/jaw_goal          # in: sensor_msgs/JointState, name jaw [rad]
     tool_type_topic: /PSM1/tool_type                  # in: std_msgs/String (transient local), tool name
-    servo_jv_topic: /PSM1/servo_jv                    # out: sensor_msgs/JointState velocity
+    servo_jv_topic: /PSM1/servo_jv                    # out (output servo_jv): sensor_msgs/JointState velocity
+    servo_jp_topic: /PSM1/servo_jp                    # out (output servo_jp): position + velocity [rad, m, /s]
+    setpoint_js_topic: /PSM1/setpoint_js              # in (output servo_jp): the console's PID set point
+    covariance_topic: /rcm_tracker/lumped_error_covariance  # in: geometry_msgs/PoseWithCovarianceStamped
     jaw_servo_jp_topic: /PSM1/jaw/servo_jp            # out: jaw position in reading coordinates
     status_topic: /rcm_controller/status              # out: std_msgs/String (status: reason)
     goal_reached_topic: /rcm_controller/goal_reached  # out: std_msgs/Bool
@@ -42,3 +53,12 @@ rcm_controller:
     divergence_margin_m: 0.01         # [m] error 10 mm above its best since the goal ...
     divergence_cycles: 200            # [-] ... for 200 cycles (1 s at 200 Hz) stops motion
     workspace_margin_m: 0.005         # [m] reach tolerance of the goal workspace check
+    # tracker confidence gate (rcm_control.supervisor.ConfidenceGate): stds = sqrt of the largest eigenvalue
+    # of the covariance's position / rotation block
+    confidence_reached_pos_std_m: 0.002     # [m] goal_reached withheld while the position std is above this
+    confidence_reached_rot_std_rad: 0.03    # [rad] ... or the rotation std above this (1.7 deg)
+    confidence_hold_pos_std_m: 0.01         # [m] zero command while the position std is above this
+    confidence_hold_rot_std_rad: 0.1        # [rad] ... or the rotation std above this (5.7 deg)
+    confidence_timeout_s: 0.6               # [s] an older covariance (after one came) withholds goal_reached
+    confidence_before_covariance: report    # before any covariance: report (goal_reached as without the gate:
+                                            #   trackers and bags that publish none) | withhold | hold

@@ -158,13 +158,25 @@ def make_safe(qdot: Any, q_read: Any, limits: SafetyLimits, dt: float) -> SafeCo
         raise ShapeError("qdot", (limits.n,), qd.shape)
     if q.shape != (limits.n,):
         raise ShapeError("q_read", (limits.n,), q.shape)
-    out, status = make_safe_batch(qd[None], q[None], limits, dt)
-    st = SafetyStatus(int(status[0]))
+    # the batch code's arithmetic on one vector (identical results, a fraction of the calls)
+    dt = check_dt(dt)
+    if not (np.isfinite(qd).all() and np.isfinite(q).all()):
+        return SafeCommand(
+            np.zeros(limits.n),
+            SafetyStatus.NON_FINITE,
+            f"non-finite command or readings (qdot={qd.tolist()}, q={q.tolist()})",
+        )
+    lo = np.minimum(0.0, (limits.lower - q) / dt)
+    hi = np.maximum(0.0, (limits.upper - q) / dt)
+    guarded = np.minimum(np.maximum(qd, lo), hi)
+    st = SafetyStatus.OK
     reasons = []
-    if st & SafetyStatus.NON_FINITE:
-        reasons.append(f"non-finite command or readings (qdot={qd.tolist()}, q={q.tolist()})")
-    if st & SafetyStatus.LIMITED:
+    if (guarded != qd).any():
+        st |= SafetyStatus.LIMITED
         reasons.append("joint-limit guard clipped the command")
-    if st & SafetyStatus.SCALED:
+    ratio = float((np.abs(guarded) / limits.max_velocity).max())
+    if ratio > 1.0:
+        guarded /= ratio
+        st |= SafetyStatus.SCALED
         reasons.append("scaled the whole vector down to the velocity limits")
-    return SafeCommand(out[0], st, "; ".join(reasons))
+    return SafeCommand(guarded, st, "; ".join(reasons))

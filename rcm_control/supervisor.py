@@ -10,9 +10,15 @@ velocity and a status that says why; nothing non-finite or out of limits leaves 
 (it goes through :func:`rcm_control.safety.make_safe`).
 
 With an :class:`ArmStateGate` the arm's console state gates motion too: the supervisor streams
-only while the arm is ENABLED, homed and not busy and no console error came since; otherwise
-zero velocity with status ``arm_not_ready``, and the goal is dropped, so that motion resumes only
-after the arm is back *and* a new goal comes.
+only while the arm is ENABLED, homed and not busy, no console error came since, the console's tool
+matches the configured one and the joint names are the engaged tool's (not ``disc_*``); otherwise
+zero velocity with status ``arm_not_ready`` (``tool_mismatch`` for the tool), and the goal is
+dropped, so that motion resumes only after the arm is back *and* a new goal comes (also when the
+arm went away and came back between two steps).
+
+With a :class:`ConfidenceGate` the tracker's covariance gates the goal: ``goal_reached`` is
+withheld while the tracker's position or rotation std exceeds its threshold, and above a larger
+one the command is zero (status ``tracker_unconverged``).
 """
 
 from __future__ import annotations
@@ -26,11 +32,21 @@ import numpy.typing as npt
 
 from rcm_control.config import from_mapping, load_yaml, param
 from rcm_control.controllers import Controller
-from rcm_control.exceptions import OutOfOrderError, WorkspaceError
+from rcm_control.controllers.base import check_dt
+from rcm_control.exceptions import (
+    ConfigError,
+    InputError,
+    NonFiniteError,
+    OutOfOrderError,
+    RcmError,
+    ShapeError,
+    WorkspaceError,
+)
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import inverse
 from rcm_control.lumped_error import LumpedEstimate
 from rcm_control.safety import SafetyLimits, make_safe
+from rcm_control.tool_type import check_tool
 from rcm_control.validation import as_transform
 
 FloatArray = npt.NDArray[np.float64]
@@ -49,6 +65,8 @@ class Status(enum.Enum):
     DIVERGED = "diverged"
     UNSAFE = "unsafe_command"
     ARM_NOT_READY = "arm_not_ready"
+    TOOL_MISMATCH = "tool_mismatch"
+    TRACKER_UNCONVERGED = "tracker_unconverged"
 
     @property
     def moving(self) -> bool:
@@ -124,12 +142,22 @@ class InputClock:
         return self.age(now_s) <= self.timeout_s
 
 
-class ArmStateGate:
-    """Whether the console lets the arm move: its CRTK ``operating_state`` and ``error`` messages.
+#: Reason of the arm-state gate while the PSM publishes its pre-engage joint names.
+TOOL_NOT_ENGAGED = "tool not engaged (disc_* joint names)"
+#: Prefix of the joint names a PSM publishes before its tool is engaged (dvrk-real-rig.md).
+DISC_PREFIX = "disc_"
 
-    Ready when the last operating_state is ENABLED, homed and not busy, and no console error came
-    after it. Before any operating_state: ready only if ``require_operating_state`` is False (old
-    consoles and bags publish none).
+
+class ArmStateGate:
+    """Whether the console lets the arm move: operating_state, error, tool and joint names.
+
+    Ready when the console's tool matches the configured one (:meth:`on_tool_type`), the joint
+    names are the engaged tool's (:meth:`on_joint_names`), the last operating_state is ENABLED,
+    homed and not busy, and no console error came after it. Before any operating_state: ready only
+    if ``require_operating_state`` is False (old consoles and bags publish none).
+
+    :attr:`interruptions` counts the changes from ready to not ready: a goal set before the last
+    one is void (the supervisor drops it), even if the arm came back before the next step.
     """
 
     def __init__(self, require_operating_state: bool) -> None:
@@ -137,22 +165,71 @@ class ArmStateGate:
         self.state: str | None = None
         self.is_homed = self.is_busy = False
         self.error: str | None = None
+        self.tool_error: str | None = None
+        self.not_engaged = False
+        self.interruptions = 0
+        self._names: tuple[str, ...] | None = None
+        self._was_ready = self.why_not_ready() is None
+
+    def _changed(self) -> None:
+        ready = self.why_not_ready() is None
+        if self._was_ready and not ready:
+            self.interruptions += 1
+        self._was_ready = ready
 
     def on_operating_state(self, state: str, is_homed: bool, is_busy: bool) -> None:
         self.state, self.is_homed, self.is_busy = state, bool(is_homed), bool(is_busy)
         if self._state_ready():
             self.error = None  # the arm is back: a later operating_state clears an error
+        self._changed()
 
     def on_error(self, text: str) -> None:
         self.error = text
+        self._changed()
+
+    def on_tool_type(self, console_name: str, configured_tool: str) -> str | None:
+        """Check the console's tool name against the configured tool file.
+
+        Returns:
+            None when they match, else the reason (the gate refuses motion until a match).
+        """
+        try:
+            check_tool(console_name, configured_tool)
+            self.tool_error = None
+        except RcmError as err:  # ToolMismatchError, UnknownToolError, a broken table
+            self.tool_error = str(err)
+        self._changed()
+        return self.tool_error
+
+    def on_joint_names(self, names: tuple[str, ...]) -> bool:
+        """Record a measured_js's joint names; False for the pre-engage ``disc_*`` names.
+
+        Cheap on repeated names (one tuple comparison), so it can run on every message.
+        """
+        if names != self._names:
+            self._names = names
+            self.not_engaged = any(n.startswith(DISC_PREFIX) for n in names)
+            self._changed()
+        return not self.not_engaged
 
     def _state_ready(self) -> bool:
         return self.state == "ENABLED" and self.is_homed and not self.is_busy
 
+    def check(self) -> tuple[Status, str] | None:
+        """None when the arm may move, else (status, reason)."""
+        if self.tool_error is not None:
+            return Status.TOOL_MISMATCH, self.tool_error
+        why = self.why_not_ready()
+        return None if why is None else (Status.ARM_NOT_READY, why)
+
     def why_not_ready(self) -> str | None:
         """None when the arm may move, else the reason."""
+        if self.tool_error is not None:
+            return f"tool mismatch: {self.tool_error}"
         if self.error is not None:
             return f"console error: {self.error}"
+        if self.not_engaged:
+            return TOOL_NOT_ENGAGED
         if self.state is None:
             return "no operating_state from the console yet" if self.require else None
         if self._state_ready():
@@ -163,6 +240,135 @@ class ArmStateGate:
         if self.is_busy:
             parts.append("busy")
         return ", ".join(parts)
+
+
+#: What the confidence gate does before any covariance arrived (``before_covariance``).
+BEFORE_COVARIANCE = ("report", "withhold", "hold")
+
+
+@dataclass(frozen=True)
+class ConfidenceConfig:
+    """Thresholds of the tracker-confidence gate (``confidence_*`` in config/controller_node.yaml)."""
+
+    confidence_reached_pos_std_m: float = param(
+        "goal_reached withheld while the tracker's position std exceeds this [m]", 0.0, 1.0
+    )
+    confidence_reached_rot_std_rad: float = param(
+        "goal_reached withheld while the tracker's rotation std exceeds this [rad]", 0.0, math.pi
+    )
+    confidence_hold_pos_std_m: float = param(
+        "zero command while the tracker's position std exceeds this [m]", 0.0, 1.0
+    )
+    confidence_hold_rot_std_rad: float = param(
+        "zero command while the tracker's rotation std exceeds this [rad]", 0.0, math.pi
+    )
+    confidence_timeout_s: float = param(
+        "a covariance older than this counts as unconverged (withhold) [s]", 1e-3, 10.0
+    )
+    confidence_before_covariance: str = param(
+        f"before the first covariance: one of {BEFORE_COVARIANCE}"
+    )
+
+    def __post_init__(self) -> None:
+        if self.confidence_before_covariance not in BEFORE_COVARIANCE:
+            raise ConfigError(
+                "confidence_before_covariance",
+                self.confidence_before_covariance,
+                f"must be one of {BEFORE_COVARIANCE}",
+            )
+        for kind in ("pos_std_m", "rot_std_rad"):
+            reached = getattr(self, f"confidence_reached_{kind}")
+            hold = getattr(self, f"confidence_hold_{kind}")
+            if hold < reached:
+                raise ConfigError(
+                    f"confidence_hold_{kind}",
+                    hold,
+                    f"must be >= confidence_reached_{kind} {reached}",
+                )
+
+
+class Confidence(enum.Enum):
+    """The confidence gate's verdict."""
+
+    CONVERGED = "converged"  # goal_reached may be reported
+    WITHHOLD = "withhold"  # move, but do not report goal_reached
+    HOLD = "hold"  # zero command
+
+
+def covariance_stds(cov: object) -> tuple[float, float]:
+    """(position std [m], rotation std [rad]) of a 6x6 (x, y, z, rx, ry, rz) covariance.
+
+    Each is the square root of the largest eigenvalue of its 3x3 block (shared_interfaces.md 2).
+
+    Raises:
+        ShapeError: not 36 values / (6, 6). NonFiniteError. InputError: a clearly negative
+        variance (an eigenvalue below -1e-12 of the block's scale).
+    """
+    C = np.asarray(cov, dtype=np.float64)
+    if C.size != 36:
+        raise ShapeError("covariance", (6, 6), C.shape)
+    C = C.reshape(6, 6)
+    if not np.isfinite(C).all():
+        raise NonFiniteError("covariance", C.tolist())
+    out = []
+    for name, block in (("position", C[:3, :3]), ("rotation", C[3:, 3:])):
+        ev = np.linalg.eigvalsh(0.5 * (block + block.T))
+        if ev[0] < -1e-12 * max(1.0, float(abs(ev[-1]))):
+            raise InputError(f"covariance: {name} block has a negative variance {ev[0]:.3g}")
+        out.append(math.sqrt(max(0.0, float(ev[-1]))))
+    return out[0], out[1]
+
+
+class ConfidenceGate:
+    """The tracker's convergence from its covariance: report the goal, withhold it, or hold."""
+
+    def __init__(self, cfg: ConfidenceConfig) -> None:
+        self.cfg = cfg
+        self.clock = InputClock("lumped_error_covariance", cfg.confidence_timeout_s)
+        self.pos_std_m = self.rot_std_rad = math.nan
+
+    def on_covariance(self, cov: object, stamp_s: float) -> None:
+        """Accept a 6x6 covariance [m^2, rad^2] (36 values, row-major) stamped ``stamp_s``.
+
+        Raises:
+            ShapeError, NonFiniteError, InputError, OutOfOrderError (nothing is changed).
+        """
+        pos, rot = covariance_stds(cov)
+        self.clock.accept(stamp_s)
+        self.pos_std_m, self.rot_std_rad = pos, rot
+
+    def check(self, now_s: float) -> tuple[Confidence, str]:
+        """The verdict at ``now_s`` [s] and why."""
+        c = self.cfg
+        if self.clock.stamp_s is None:
+            verdict = {
+                "report": Confidence.CONVERGED,
+                "withhold": Confidence.WITHHOLD,
+                "hold": Confidence.HOLD,
+            }[c.confidence_before_covariance]
+            return verdict, "no tracker covariance yet"
+        if not self.clock.fresh(now_s):
+            return Confidence.WITHHOLD, (
+                f"tracker covariance age {self.clock.age(now_s):.3f} s > {c.confidence_timeout_s} s"
+            )
+        stds = (
+            f"tracker std {self.pos_std_m * 1e3:.3f} mm, {math.degrees(self.rot_std_rad):.3f} deg"
+        )
+        if self.pos_std_m > c.confidence_hold_pos_std_m or (
+            self.rot_std_rad > c.confidence_hold_rot_std_rad
+        ):
+            return Confidence.HOLD, (
+                f"{stds} above the hold thresholds {c.confidence_hold_pos_std_m * 1e3:g} mm, "
+                f"{math.degrees(c.confidence_hold_rot_std_rad):g} deg"
+            )
+        if self.pos_std_m > c.confidence_reached_pos_std_m or (
+            self.rot_std_rad > c.confidence_reached_rot_std_rad
+        ):
+            return Confidence.WITHHOLD, (
+                f"{stds} above {c.confidence_reached_pos_std_m * 1e3:g} mm, "
+                f"{math.degrees(c.confidence_reached_rot_std_rad):g} deg"
+            )
+        return Confidence.CONVERGED, stds
 
 
 class DivergenceMonitor:
@@ -238,9 +444,13 @@ class ControlSupervisor:
         cfg: SupervisorConfig,
         T_c_bminus: FloatArray,
         arm: ArmStateGate | None = None,
+        confidence: ConfidenceGate | None = None,
     ) -> None:
         self.kin, self.controller, self.limits, self.cfg = kin, controller, limits, cfg
-        self.arm = arm
+        self.arm, self.confidence = arm, confidence
+        self._goal_epoch = 0  # arm.interruptions when the goal was set
+        self._zero = np.zeros(kin.n)
+        self._dt_checked: float | None = None
         self.T_c_bminus = as_transform(T_c_bminus, "T_c_bminus")
         self.joints = InputClock("measured_js", cfg.joint_state_timeout_s)
         self.tracker = InputClock("tracker estimate", cfg.tracker_timeout_s)
@@ -276,20 +486,38 @@ class ControlSupervisor:
             self.kin, inverse(self.T_c_bminus @ T_bplus) @ T, self.cfg.workspace_margin_m
         )
         self.T_c_goal = T
+        self._goal_epoch = 0 if self.arm is None else self.arm.interruptions
         self.divergence.reset()
 
     # the step ----------------------------------------------------------------
+    def _drop_goal(self) -> str:
+        """Drop the goal (if any); the reason's suffix."""
+        if self.T_c_goal is None:
+            return ""
+        self.T_c_goal = None
+        self.restart()
+        return "; goal dropped, send a new one when the arm is back"
+
     def step(self, now_s: float, dt_s: float) -> SupervisedCommand:
-        """One control cycle at time ``now_s`` [s] with period ``dt_s`` [s]."""
-        zero = np.zeros(self.kin.n)
-        why = None if self.arm is None else self.arm.why_not_ready()
-        if why is not None:
-            dropped = self.T_c_goal is not None
-            if dropped:
-                self.T_c_goal = None
-                self.restart()
-            more = "; goal dropped, send a new one when the arm is back" if dropped else ""
-            return SupervisedCommand(zero, Status.ARM_NOT_READY, why + more)
+        """One control cycle at time ``now_s`` [s] with period ``dt_s`` [s] > 0.
+
+        Raises:
+            InputError: a bad ``dt_s`` (checked once per distinct value).
+        """
+        if dt_s != self._dt_checked:
+            self._dt_checked = check_dt(dt_s)
+        zero = self._zero.copy()
+        if self.arm is not None:
+            gate = self.arm.check()
+            if gate is not None:
+                return SupervisedCommand(zero, gate[0], gate[1] + self._drop_goal())
+            if self.T_c_goal is not None and self.arm.interruptions != self._goal_epoch:
+                self._drop_goal()
+                return SupervisedCommand(
+                    zero,
+                    Status.NO_GOAL,
+                    "goal dropped: the arm was not ready since it was set; send a new one",
+                )
         if self.q_read is None:
             return SupervisedCommand(zero, Status.WAITING_JOINTS, "no measured_js yet")
         if not self.joints.fresh(now_s):
@@ -314,11 +542,17 @@ class ControlSupervisor:
                 Status.DIVERGED,
                 f"error grew for {self.cfg.divergence_cycles} cycles; set a new goal",
             )
+        confidence, conf_why = (
+            (Confidence.CONVERGED, "") if self.confidence is None else self.confidence.check(now_s)
+        )
+        if confidence is Confidence.HOLD:
+            return SupervisedCommand(zero, Status.TRACKER_UNCONVERGED, conf_why)
         if self._needs_reset:
             self.controller.reset(self.q_read, self.estimate)
             self._needs_reset = False
-        out = self.controller.step(self.q_read, self.estimate, self.T_c_goal, dt_s)
-        err_p, err_r = float(out.error_pos_m), float(out.error_rot_rad)
+        # q_read, the estimate and the goal were validated when they came in
+        out = self.controller.step_valid(self.q_read, self.estimate, self.T_c_goal, dt_s)
+        err_p, err_r = out.error_pos_m, out.error_rot_rad
         if self.divergence.update(err_p):
             return SupervisedCommand(
                 zero,
@@ -333,8 +567,14 @@ class ControlSupervisor:
         if not np.isfinite(safe.qdot).all():  # make_safe guarantees this; never publish otherwise
             return SupervisedCommand(zero, Status.UNSAFE, "non-finite command", err_p, err_r)
         reached = err_p <= self.cfg.goal_tolerance_m and err_r <= self.cfg.goal_tolerance_rad
+        reason = safe.reason
+        if reached and confidence is not Confidence.CONVERGED:
+            reached = False
+            reason = f"goal within tolerance, not reported: {conf_why}" + (
+                f"; {reason}" if reason else ""
+            )
         status = Status.GOAL_REACHED if reached else Status.OK
-        return SupervisedCommand(safe.qdot, status, str(safe.reason), err_p, err_r)
+        return SupervisedCommand(safe.qdot, status, reason, err_p, err_r)
 
     def restart(self) -> None:
         """Forget the controller's episode state (the baseline re-freezes its calibration)."""

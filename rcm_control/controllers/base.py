@@ -242,6 +242,30 @@ class Controller(ABC):
             out.qdot[0], float(out.error_pos_m[0]), float(out.error_rot_rad[0]), conv
         )
 
+    def step_valid(
+        self, q: FloatArray, estimate: LumpedEstimate, T_c_goal: FloatArray, dt: float
+    ) -> ControlOutput:
+        """:meth:`step` for inputs validated by the caller (the supervisor checks each once).
+
+        Same arithmetic as :meth:`step` (bit-identical results), without re-validating ``q``
+        (n,), ``estimate``, ``T_c_goal`` (4, 4) and ``dt`` > 0 on every tick.
+        """
+        if self._batch != 1:
+            self.reset_batch(
+                q[None], estimate.T_bminus_bplus[None], estimate.in_view_correction[None]
+            )
+        out = self.step_batch(
+            q[None],
+            estimate.T_bminus_bplus[None],
+            estimate.in_view_correction[None],
+            T_c_goal[None],
+            dt,
+        )
+        conv = None if out.ik_converged is None else bool(out.ik_converged[0])
+        return ControlOutput(
+            out.qdot[0], float(out.error_pos_m[0]), float(out.error_rot_rad[0]), conv
+        )
+
     def _check_state(
         self, q_read: Any, estimate: LumpedEstimate
     ) -> tuple[FloatArray, LumpedEstimate]:

@@ -1,22 +1,31 @@
-"""rcm_controller: the chosen controller behind the safety supervisor, streaming servo_jv.
+"""rcm_controller: the chosen controller behind the safety supervisor, streaming servo_jv or servo_jp.
 
-Inputs: measured_js, jaw/measured_js, the tracker's lumped error and in-view corrections, a goal
-PoseStamped in the camera frame and a jaw goal, and the console's operating_state and error.
-Every tick: one ``ControlSupervisor.step``; it streams only while the arm is ENABLED, homed and not
-busy (rcm_control.supervisor.ArmStateGate). With ``enable_on_start`` it sends ``enable`` and
-``home`` on state_command once the console listens, as dVRK Python clients do, and waits.
+Inputs: measured_js, jaw/measured_js, the tracker's lumped error, in-view corrections and
+covariance, a goal PoseStamped in the camera frame and a jaw goal, the console's operating_state,
+error and tool_type. Each step is one ``ControlSupervisor.step``: with ``mode: event`` on every
+measured_js (the timer is a watchdog that steps when measured_js stops, so stale inputs give a
+zero command), with ``mode: timer`` at ``rate_hz``. The core gates (rcm_control.supervisor) decide
+whether the arm may move (ArmStateGate: ENABLED, homed, not busy, no error, the configured tool,
+no ``disc_*`` names) and whether a reached goal is reported (ConfidenceGate: the tracker's
+covariance); the node only feeds them and reports. ``output: servo_jp`` publishes positions
+integrated from the command with the velocity set (rcm_control.servo_bridge, resynced to
+setpoint_js), as the dVRK console takes them; ``servo_jv`` publishes the velocities. With
+``enable_on_start`` it sends ``enable`` and ``home`` on state_command once the console listens, as
+dVRK Python clients do, and waits.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from crtk_msgs.msg import OperatingState, StringStamped
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped, TransformStamped
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, TransformStamped
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
@@ -35,18 +44,25 @@ from rcm_control.lumped_error import LumpedEstimate
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import KinematicsParams, now_s, report_dropped, run
 from rcm_control.nodes.params import declare_config, shipped_defaults
+from rcm_control.nodes.servo_jv_bridge_node import servo_jp_output
 from rcm_control.rate_limit import RateLimiter
 from rcm_control.safety import SafetyLimits
 from rcm_control.supervisor import (
     ArmStateGate,
+    ConfidenceConfig,
+    ConfidenceGate,
     ControlSupervisor,
     Status,
     SupervisedCommand,
     SupervisorConfig,
 )
-from rcm_control.tool_type import ToolMismatchError, UnknownToolError, check_tool
 
 NODE_NAME = "rcm_controller"
+#: Step modes and command outputs of the node.
+MODES = ("event", "timer")
+OUTPUTS = ("servo_jv", "servo_jp")
+#: Steps whose wall time the diagnostics summarise (p50, p99).
+STEP_TIMES_KEPT = 1000
 
 
 @dataclass(frozen=True)
@@ -82,8 +98,19 @@ class ControllerNodeParams:
     require_operating_state: bool = param("no motion before an operating_state arrives")
     enable_on_start: bool = param("send enable and home on state_command at start-up")
     enable_timeout_s: float = param("report a failed enable/home after this [s]", 0.1, 600.0)
+    mode: str = param(f"when to step: one of {MODES}")
+    watchdog_timeout_s: float = param(
+        "event mode: the timer steps when no measured_js came for this long [s]", 1e-3, 10.0
+    )
+    output: str = param(f"command output: one of {OUTPUTS}")
+    servo_jp_topic: str = param("out (output servo_jp): position + velocity command")
+    setpoint_js_topic: str = param("in (output servo_jp): the console's setpoint_js")
+    covariance_topic: str = param("in: the tracker's lumped error covariance")
 
     def __post_init__(self) -> None:
+        for key, value, allowed in (("mode", self.mode, MODES), ("output", self.output, OUTPUTS)):
+            if value not in allowed:
+                raise ConfigError(f"{NODE_NAME}.{key}", value, f"must be one of {allowed}")
         if self.controller not in CONTROLLER_NAMES:
             raise ConfigError(
                 f"{NODE_NAME}.controller", self.controller, f"must be one of {CONTROLLER_NAMES}"
@@ -111,6 +138,7 @@ class ControllerNode(Node):
         cfg = dataclasses.replace(cfg, alpha=p.gain_per_s * self.dt)
         ctrl = make_controller(p.controller, self.kin, cfg, T_c_bminus)
         self.arm = ArmStateGate(p.require_operating_state)
+        self.confidence = ConfidenceGate(declare_config(self, ConfidenceConfig, defaults))
         self.sup = ControlSupervisor(
             self.kin,
             ctrl,
@@ -118,13 +146,24 @@ class ControllerNode(Node):
             sup_cfg,
             T_c_bminus,
             self.arm,
+            self.confidence,
         )
         self.known_frames = {p.camera_frame_id: np.eye(4)}
         self.jaw_goal: float | None = None
         self.jaw_correction = 0.0
         self.in_view_correction = None
-        self.last = None
-        self.pub_jv = self.create_publisher(JointState, p.servo_jv_topic, 10)
+        self.last: SupervisedCommand | None = None
+        self.decode_js = cv.JointPositionDecoder(self.kin, "measured_js")
+        self.event = p.mode == "event"
+        self._last_step_s = -np.inf
+        self.step_us: deque[float] = deque(maxlen=STEP_TIMES_KEPT)
+        self.servo_jp = None
+        if p.output == "servo_jp":
+            self.servo_jp = servo_jp_output(self, self.kin, p.setpoint_js_topic, p.servo_jp_topic)
+            self.pub_jv = None
+        else:
+            self.pub_jv = self.create_publisher(JointState, p.servo_jv_topic, 10)
+        self.jv_msg = cv.JointCommandMessage(self.kin.joint_names)
         self.pub_jaw = self.create_publisher(JointState, p.jaw_servo_jp_topic, 10)
         self.pub_status = self.create_publisher(String, p.status_topic, 10)
         self.pub_reached = self.create_publisher(Bool, p.goal_reached_topic, 10)
@@ -133,6 +172,9 @@ class ControllerNode(Node):
         self.create_subscription(JointState, p.measured_js_topic, self._on_js, 10)
         self.create_subscription(TransformStamped, p.lumped_error_topic, self._on_lumped, 10)
         self.create_subscription(JointState, p.in_view_correction_topic, self._on_correction, 10)
+        self.create_subscription(
+            PoseWithCovarianceStamped, p.covariance_topic, self._on_covariance, 10
+        )
         self.create_subscription(PoseStamped, p.goal_topic, self._on_goal, 10)
         self.create_subscription(JointState, p.jaw_goal_topic, self._on_jaw_goal, 10)
         # jaw goals ramp at the jaw's velocity limit from its reading (the console does not
@@ -140,8 +182,8 @@ class ControllerNode(Node):
         self.jaw_limiter = RateLimiter.for_jaw(self.kin) if self.kin.jaw is not None else None
         self.jaw_commanding = False
         self.create_subscription(JointState, p.jaw_measured_js_topic, self._on_jaw_js, 10)
-        # the console's tool name: a mismatch with the configured tool stops all commands
-        self.tool_error: str | None = None
+        # the console's tool name: the core gate refuses motion on a mismatch
+        self.tool = str(self.get_parameter("tool").value)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(String, p.tool_type_topic, self._on_tool_type, latched)
         self.create_subscription(
@@ -161,10 +203,23 @@ class ControllerNode(Node):
 
     # inputs -------------------------------------------------------------------
     def _on_js(self, msg: JointState) -> None:
+        names = tuple(msg.name)
+        if self.arm.on_joint_names(names):  # False for the pre-engage disc_* names
+            try:
+                stamp = msg.header.stamp
+                self.sup.on_joints(self.decode_js(msg, names), stamp.sec + stamp.nanosec * 1e-9)
+            except InputError as err:
+                report_dropped(self, "measured_js", err)
+        if self.event:
+            self._step(now_s(self))
+
+    def _on_covariance(self, msg: PoseWithCovarianceStamped) -> None:
         try:
-            self.sup.on_joints(cv.joint_positions(msg, self.kin), cv.stamp_to_s(msg.header.stamp))
+            self.confidence.on_covariance(
+                cv.covariance_from_msg(msg), cv.stamp_to_s(msg.header.stamp)
+            )
         except InputError as err:
-            report_dropped(self, "measured_js", err)
+            report_dropped(self, "lumped_error_covariance", err)
 
     def _on_correction(self, msg: JointState) -> None:
         try:
@@ -265,30 +320,35 @@ class ControllerNode(Node):
             report_dropped(self, "jaw_goal", err)
 
     def _on_tool_type(self, msg: String) -> None:
-        try:
-            check_tool(msg.data, str(self.get_parameter("tool").value))
-            self.tool_error = None
+        err = self.arm.on_tool_type(msg.data, self.tool)  # the core gate decides; we report
+        if err is None:
             self.get_logger().info(f"console tool {msg.data!r} matches the configured tool")
-        except (ToolMismatchError, UnknownToolError) as err:
-            self.tool_error = f"tool_mismatch: {err}"
+        else:
             self.get_logger().error(f"refusing to command: {err}")
 
-    # the tick -----------------------------------------------------------------
+    # the step -----------------------------------------------------------------
     def _tick(self) -> None:
+        """Timer: every step in timer mode; in event mode only when measured_js stopped."""
         t = now_s(self)
-        if self.tool_error is not None:  # wrong kinematics: zero command, say why
-            self.pub_jv.publish(
-                cv.joint_state(t, self.kin.joint_names, velocity=np.zeros(self.kin.n))
-            )
-            self.ticks += 1
-            if self.ticks % self.status_every == 0:
-                self.pub_status.publish(String(data=self.tool_error))
-            return
+        if not self.event or t - self._last_step_s >= self.p.watchdog_timeout_s:
+            self._step(t)
+
+    def _step(self, t: float) -> None:
+        """One supervisor step at node time ``t`` [s]; publish the command."""
+        t0 = time.perf_counter()
+        self._last_step_s = t
         cmd = self.sup.step(t, self.dt)
         self.last = cmd
         self.ticks += 1
-        self.pub_jv.publish(cv.joint_state(t, self.kin.joint_names, velocity=cmd.qdot))
-        self._command_jaw(t, cmd.status.moving)
+        moving = cmd.status.moving
+        if self.servo_jp is None:
+            self.pub_jv.publish(self.jv_msg.fill(t, velocity=cmd.qdot))
+        elif moving:
+            self.servo_jp.send(t, cmd.qdot, self.dt)
+        else:  # the console holds its last set point; restart from setpoint_js when moving again
+            self.servo_jp.integrator.q_cmd = None
+        self._command_jaw(t, moving)
+        self.step_us.append((time.perf_counter() - t0) * 1e6)
         if cmd.status is not self.last_status or self.ticks % self.status_every == 0:
             self._publish_status(t, cmd)
 
@@ -309,12 +369,21 @@ class ControllerNode(Node):
             message=f"{self.last.status.value}: {self.last.reason}",
             hardware_id=self.kin.name,
         )
+        steps = np.array(self.step_us) if self.step_us else np.full(1, np.nan)
+        confidence, why = self.confidence.check(now_s(self))
         st.values = [
             KeyValue(key="ticks", value=str(self.ticks)),
+            KeyValue(key="mode", value=self.p.mode),
+            KeyValue(key="output", value=self.p.output),
             KeyValue(key="arm_state", value=str(self.arm.state)),
             KeyValue(key="arm_ready", value=str(self.arm.why_not_ready() or "yes")),
             KeyValue(key="error_pos_m", value=f"{self.last.error_pos_m:.6f}"),
             KeyValue(key="error_rot_rad", value=f"{self.last.error_rot_rad:.6f}"),
+            KeyValue(key="tracker_confidence", value=f"{confidence.value}: {why}"),
+            KeyValue(key="tracker_pos_std_m", value=f"{self.confidence.pos_std_m:.6f}"),
+            KeyValue(key="tracker_rot_std_rad", value=f"{self.confidence.rot_std_rad:.6f}"),
+            KeyValue(key="step_us_p50", value=f"{np.percentile(steps, 50):.1f}"),
+            KeyValue(key="step_us_p99", value=f"{np.percentile(steps, 99):.1f}"),
         ]
         self.pub_diag.publish(DiagnosticArray(header=cv.header(now_s(self)), status=[st]))
 

@@ -6,10 +6,12 @@ shared with bag replay); re-exported here as ``joint_positions``, ``scalar_joint
 
 from __future__ import annotations
 
+import array
+
 import numpy as np
 import numpy.typing as npt
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, PoseStamped, TransformStamped
+from geometry_msgs.msg import Pose, PoseStamped, PoseWithCovarianceStamped, TransformStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header
 
@@ -18,7 +20,7 @@ from std_msgs.msg import Header
 from rcm_control.bag.messages import joint_positions as joint_positions
 from rcm_control.bag.messages import pose_matrix as pose_to_matrix
 from rcm_control.bag.messages import scalar_joint as scalar_joint
-from rcm_control.exceptions import InputError, JointNameError, ShapeError
+from rcm_control.exceptions import InputError, JointNameError, NonFiniteError, ShapeError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import matrix_to_quat
 from rcm_control.validation import as_transform, as_vector
@@ -78,6 +80,82 @@ def joint_state(
     if effort is not None:
         msg.effort = [float(x) for x in effort]
     return msg
+
+
+class JointPositionDecoder:
+    """:func:`joint_positions` for a stream: the names -> model order mapping is cached.
+
+    A message with the same names as the previous one costs one tuple comparison and one
+    fancy index; new names go through :meth:`PsmKinematics.order_from_names` (and its errors).
+    """
+
+    def __init__(self, kin: PsmKinematics, what: str = "measured_js") -> None:
+        self.kin, self.what = kin, what
+        self._names: tuple[str, ...] | None = None
+        self._idx: npt.NDArray[np.intp] | None = None
+
+    def __call__(self, msg: JointState, names: tuple[str, ...] | None = None) -> FloatArray:
+        """Positions (n,) in model order. Raises JointNameError, ShapeError, NonFiniteError."""
+        names = tuple(msg.name) if names is None else names
+        pos = np.array(msg.position, dtype=np.float64)
+        if not names:
+            return as_vector(pos, self.kin.n, f"{self.what}.position")
+        if names != self._names:
+            if len(names) != pos.shape[0]:
+                raise JointNameError(
+                    list(names), list(self.kin.joint_names), "names/positions differ"
+                )
+            self._idx = self.kin.order_from_names(list(names))
+            self._names = names
+        if pos.shape != (self.kin.n,):
+            raise ShapeError(f"{self.what}.position", (self.kin.n,), pos.shape)
+        if not np.isfinite(pos).all():
+            raise NonFiniteError(f"{self.what}.position", pos.tolist())
+        return pos[self._idx]
+
+
+class JointCommandMessage:
+    """One prebuilt JointState for a command stream (names set once; no per-tick validation).
+
+    :meth:`fill` writes the stamp and the arrays in place and returns the message (publish it
+    before the next :meth:`fill`; rclpy serialises on publish).
+    """
+
+    def __init__(self, names: tuple[str, ...] | list[str]) -> None:
+        self.msg = JointState(name=list(names))
+
+    def fill(
+        self, t: float, position: FloatArray | None = None, velocity: FloatArray | None = None
+    ) -> JointState:
+        ns = round(t * NS_PER_S)
+        stamp = self.msg.header.stamp
+        stamp.sec, stamp.nanosec = ns // NS_PER_S, ns % NS_PER_S
+        if position is not None:
+            self.msg.position = _doubles(position)
+        if velocity is not None:
+            self.msg.velocity = _doubles(velocity)
+        return self.msg
+
+
+def _doubles(x: FloatArray) -> array.array[float]:
+    """float64 values as array('d'): the JointState field setter takes it without a per-item check."""
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(x, dtype=np.float64).tobytes())
+    return out
+
+
+def covariance_from_msg(msg: PoseWithCovarianceStamped) -> FloatArray:
+    """The 6x6 covariance [m^2, rad^2] (x, y, z, rx, ry, rz) of a PoseWithCovarianceStamped.
+
+    Raises:
+        ShapeError: not 36 values. NonFiniteError.
+    """
+    cov = np.array(msg.pose.covariance, dtype=np.float64)
+    if cov.shape != (36,):
+        raise ShapeError("lumped_error_covariance.covariance", (36,), cov.shape)
+    if not np.isfinite(cov).all():
+        raise NonFiniteError("lumped_error_covariance.covariance", cov.tolist())
+    return cov.reshape(6, 6)
 
 
 def corrections_to_msg(
