@@ -114,3 +114,16 @@ def test_limits_come_from_the_model_and_config(kin, limits):
     assert limits.lower[kin.insertion_index] > kin.lower[kin.insertion_index]
     half = SafetyLimits.from_kinematics(kin, velocity_scale=0.5)
     np.testing.assert_allclose(half.max_velocity, 0.5 * kin.max_velocity)
+
+
+def test_the_single_command_stage_gives_the_batch_stage_bits():
+    kin = PsmKinematics.from_config()
+    limits = SafetyLimits.from_kinematics(kin, 0.5)
+    rng = np.random.default_rng(1)
+    for _ in range(2000):
+        q = rng.uniform(kin.lower - 0.01, kin.upper + 0.01)
+        qd = rng.normal(0.0, 1.0, kin.n) * rng.choice([0.01, 1.0, 10.0])
+        dt = float(rng.choice([0.001, 0.005, 0.01]))
+        one = make_safe(qd, q, limits, dt)
+        batch, status = make_safe_batch(qd[None], q[None], limits, dt)
+        assert np.array_equal(one.qdot, batch[0]) and int(one.status) == int(status[0])
