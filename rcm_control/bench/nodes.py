@@ -2,9 +2,11 @@
 
 1. Controller tick time (one ``ControlSupervisor.step``, in-process, no DDS) p50/p99 per law.
 2. measured_js -> servo_jv latency across processes: this process plays the arm, flips the reading
-   across the goal, and times the first servo_jv whose sign follows (includes the wait for the
-   controller's next tick, up to one period).
-3. Sustained servo_jv rate of the controller process at 200 Hz and 1 kHz.
+   across the goal, and times the first servo_jv whose sign follows. ``mode: timer`` (the command
+   waits for the controller's next tick, up to one period) and ``mode: event`` (a step on each
+   measured_js), side by side, with the controller's own step time from its diagnostics.
+3. Sustained servo_jv rate of the controller process: timer at 200 Hz and 1 kHz, event with
+   measured_js published at 200 Hz and 1 kHz (the rate this process managed to publish is printed).
 4. Tracker node rate with live 30 Hz stereo images from the mock PSM (its diagnostics).
 
 2-4 run real processes with DDS on loopback (``--skip-dds`` leaves them out). ``--json PATH`` also
@@ -47,6 +49,23 @@ WINDOW_S, FLIP_S = 6.0, 0.1
 STARTUP_TIMEOUT_S = 60.0
 #: Controller ticks left out of the tick-time percentiles (caches, first allocations).
 WARMUP_TICKS = 50
+#: Seconds between two tracker estimates the arm process publishes (the tracker's role, 50 Hz).
+ESTIMATE_PERIOD_S = 0.02
+#: Controller processes measured: (JSON key, mode, rate_hz, measured_js rate [Hz]).
+RUNS = (
+    ("timer_200_hz", "timer", 200.0, 200.0),
+    ("timer_1000_hz", "timer", 1000.0, 1000.0),
+    ("event_js_200_hz", "event", 200.0, 200.0),
+    ("event_js_1000_hz", "event", 200.0, 1000.0),
+)
+RATE_KEYS = (
+    "latency_p50_ms",
+    "latency_p99_ms",
+    "servo_jv_rate_hz",
+    "measured_js_rate_hz",
+    "step_p50_us",
+    "step_p99_us",
+)
 #: The control laws timed in-process.
 CONTROLLERS = ("rr", "rr_out_of_view", "ik", "baseline")
 
@@ -111,9 +130,17 @@ def _not_ready(what: str) -> None:
 
 
 def controller_latency_and_rate(
-    rate_hz: float, domain_id: int, window_s: float = WINDOW_S
-) -> tuple[float, float, float]:
-    """(latency p50 [ms], latency p99 [ms], sustained servo_jv rate [Hz]) of a controller process."""
+    rate_hz: float,
+    domain_id: int,
+    window_s: float = WINDOW_S,
+    mode: str = "timer",
+    js_rate_hz: float = 200.0,
+) -> dict[str, float]:
+    """Latency, rates and step time of one controller process.
+
+    Returns latency p50/p99 [ms], servo_jv rate [Hz], the measured_js rate sent [Hz] and the
+    controller's step time p50/p99 [us] (from its diagnostics).
+    """
     kin = PsmKinematics.from_config()
     _, T_c_bminus = load_hand_eye()
     proc = NodeProcess(
@@ -128,6 +155,10 @@ def controller_latency_and_rate(
             "divergence_cycles:=100000",
             "-p",
             "require_operating_state:=false",  # this script plays the arm, without a console
+            "-p",
+            f"mode:={mode}",
+            "-p",
+            "diagnostics_period_s:=0.5",
         ],
     ).start()
     ctx = Context()
@@ -138,7 +169,15 @@ def controller_latency_and_rate(
     q_mid = np.array([0.0, 0.0, 0.12, 0.0, 0.0, 0.0])
     step = np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.0])
     q_a, q_b = q_mid - step, q_mid + step
-    state = {"q": q_a, "flip_t": None, "sign": 1.0, "lat": [], "n": 0, "t_next": 0.0}
+    state = {"q": q_a, "flip_t": None, "sign": 1.0, "lat": [], "n": 0, "js": 0}
+    diag: dict[str, str] = {}
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name.startswith("rcm_controller"):
+                diag.update({kv.key: kv.value for kv in st.values})
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
 
     def on_jv(msg: JointState) -> None:
         state["n"] += 1
@@ -157,17 +196,24 @@ def controller_latency_and_rate(
     def now() -> float:
         return node.get_clock().now().nanoseconds * 1e-9
 
-    def publish_state() -> None:
+    def publish_estimate() -> None:
         t = now()
-        pub_js.publish(cv.joint_state(t, names, state["q"]))
         pub_c.publish(cv.corrections_to_msg(t, kin, np.zeros(kin.n_in), 0.0))
         pub_l.publish(cv.transform_stamped(t, "b_minus", "b_plus", np.eye(4)))
 
-    last = {"pub": 0.0, "flip": time.monotonic()}
+    def publish_state() -> None:
+        pub_js.publish(cv.joint_state(now(), names, state["q"]))
+        state["js"] += 1
+
+    last = {"pub": 0.0, "est": 0.0, "flip": time.monotonic()}
+    js_period = 1.0 / js_rate_hz
 
     def tick() -> None:
         m = time.monotonic()
-        if m - last["pub"] >= 0.005:
+        if m - last["est"] >= ESTIMATE_PERIOD_S:
+            last["est"] = m
+            publish_estimate()
+        if m - last["pub"] >= js_period:
             last["pub"] = m
             publish_state()
         if m - last["flip"] >= FLIP_S and state["flip_t"] is None:
@@ -181,28 +227,44 @@ def controller_latency_and_rate(
         ready = _spin(
             ex,
             STARTUP_TIMEOUT_S,
-            publish_state,
+            tick,
             until=lambda: state["n"] > 0 and pub_g.get_subscription_count() > 0,
         )
         if not ready:
-            _not_ready(f"controller at {rate_hz:g} Hz")
-            return float("nan"), float("nan"), float("nan")
+            _not_ready(f"controller ({mode}, {rate_hz:g} Hz)")
+            nan = float("nan")
+            return dict.fromkeys(RATE_KEYS, nan)
         pub_g.publish(
             cv.pose_stamped(now(), "endoscope_left_optical", T_c_bminus @ kin.tip_pose(q_mid))
         )
         _spin(ex, 1.0, tick)
         state["lat"].clear()
-        state["n"] = 0
+        state["n"] = state["js"] = 0
         t0 = time.monotonic()
         _spin(ex, window_s, tick)
-        rate = state["n"] / (time.monotonic() - t0)
+        elapsed = time.monotonic() - t0
+        rate, js_rate = state["n"] / elapsed, state["js"] / elapsed
+        _spin(ex, 1.0)  # the next diagnostics (step times of the window)
     finally:
         proc.stop()
         rclpy.try_shutdown(context=ctx)
     lat = np.array(state["lat"]) * 1e3
-    if lat.size == 0:
-        return float("nan"), float("nan"), rate
-    return float(np.percentile(lat, 50)), float(np.percentile(lat, 99)), rate
+    nan = float("nan")
+
+    def num(key: str) -> float:
+        try:
+            return float(diag[key])
+        except (KeyError, ValueError):
+            return nan
+
+    return {
+        "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else nan,
+        "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else nan,
+        "servo_jv_rate_hz": rate,
+        "measured_js_rate_hz": js_rate,
+        "step_p50_us": num("step_us_p50"),
+        "step_p99_us": num("step_us_p99"),
+    }
 
 
 def tracker_rate(domain_id: int, window_s: float = WINDOW_S) -> dict[str, str]:
@@ -243,17 +305,20 @@ def run_dds_benchmarks(window_s: float = WINDOW_S) -> dict[str, Any]:
     use_loopback_discovery(domain_id)  # this process's own participants too
     print(f"\nacross processes (DDS on loopback, domain {domain_id}):")
     print(
-        f"  {'controller rate':16s} {'latency p50':>12s} {'latency p99':>12s} {'servo_jv rate':>14s}"
+        f"  {'mode':22s} {'latency p50':>12s} {'latency p99':>12s} {'servo_jv rate':>14s} "
+        f"{'js sent':>10s} {'step p50':>9s} {'step p99':>9s}"
     )
     processes: dict[str, dict[str, float]] = {}
-    for rate in (200.0, 1000.0):
-        p50, p99, got = controller_latency_and_rate(rate, domain_id, window_s)
-        print(f"  {rate:13.0f} Hz {p50:9.2f} ms {p99:9.2f} ms {got:11.1f} Hz", flush=True)
-        processes[f"{rate:.0f}_hz"] = {
-            "latency_p50_ms": p50,
-            "latency_p99_ms": p99,
-            "servo_jv_rate_hz": got,
-        }
+    for key, mode, rate, js_rate in RUNS:
+        r = controller_latency_and_rate(rate, domain_id, window_s, mode, js_rate)
+        label = f"{mode} {rate:.0f} Hz" if mode == "timer" else f"event, js {js_rate:.0f} Hz"
+        print(
+            f"  {label:22s} {r['latency_p50_ms']:9.2f} ms {r['latency_p99_ms']:9.2f} ms "
+            f"{r['servo_jv_rate_hz']:11.1f} Hz {r['measured_js_rate_hz']:7.1f} Hz "
+            f"{r['step_p50_us']:6.0f} us {r['step_p99_us']:6.0f} us",
+            flush=True,
+        )
+        processes[key] = r
     d = tracker_rate(domain_id, window_s)
     print(
         f"\ntracker node with live 30 Hz stereo images: {d.get('rate_hz', 'n/a')} Hz over "

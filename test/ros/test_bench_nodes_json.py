@@ -13,7 +13,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
 def test_nodes_json_with_dds(tmp_path, domain_id):
-    from rcm_control.bench.nodes import WARMUP_TICKS, main
+    from rcm_control.bench.nodes import RATE_KEYS, RUNS, WARMUP_TICKS, main
 
     out = tmp_path / "nodes.json"
     argv = ["--ticks", str(WARMUP_TICKS + 10), "--window", "2", "--json", str(out)]
@@ -25,9 +25,9 @@ def test_nodes_json_with_dds(tmp_path, domain_id):
     f = doc["figures"]
     assert set(f) == {"controller_tick", "controller_process", "tracker_node"}
     procs = f["controller_process"]
-    assert set(procs) == {"200_hz", "1000_hz"}
+    assert set(procs) == {key for key, *_ in RUNS}
     for rate, p in procs.items():
-        assert set(p) == {"latency_p50_ms", "latency_p99_ms", "servo_jv_rate_hz"}
+        assert set(p) == set(RATE_KEYS)
         for key, v in p.items():
             assert v is not None and math.isfinite(v) and v > 0, (rate, key, v)
     tr = f["tracker_node"]
