@@ -351,24 +351,19 @@ class ConfidenceGate:
             return Confidence.WITHHOLD, (
                 f"tracker covariance age {self.clock.age(now_s):.3f} s > {c.confidence_timeout_s} s"
             )
-        stds = (
-            f"tracker std {self.pos_std_m * 1e3:.3f} mm, {math.degrees(self.rot_std_rad):.3f} deg"
-        )
-        if self.pos_std_m > c.confidence_hold_pos_std_m or (
-            self.rot_std_rad > c.confidence_hold_rot_std_rad
-        ):
+        pos, rot = self.pos_std_m, self.rot_std_rad
+        if pos <= c.confidence_reached_pos_std_m and rot <= c.confidence_reached_rot_std_rad:
+            return Confidence.CONVERGED, ""  # the common case: no text to format
+        stds = f"tracker std {pos * 1e3:.3f} mm, {math.degrees(rot):.3f} deg"
+        if pos > c.confidence_hold_pos_std_m or rot > c.confidence_hold_rot_std_rad:
             return Confidence.HOLD, (
                 f"{stds} above the hold thresholds {c.confidence_hold_pos_std_m * 1e3:g} mm, "
                 f"{math.degrees(c.confidence_hold_rot_std_rad):g} deg"
             )
-        if self.pos_std_m > c.confidence_reached_pos_std_m or (
-            self.rot_std_rad > c.confidence_reached_rot_std_rad
-        ):
-            return Confidence.WITHHOLD, (
-                f"{stds} above {c.confidence_reached_pos_std_m * 1e3:g} mm, "
-                f"{math.degrees(c.confidence_reached_rot_std_rad):g} deg"
-            )
-        return Confidence.CONVERGED, stds
+        return Confidence.WITHHOLD, (
+            f"{stds} above {c.confidence_reached_pos_std_m * 1e3:g} mm, "
+            f"{math.degrees(c.confidence_reached_rot_std_rad):g} deg"
+        )
 
 
 class DivergenceMonitor:

@@ -31,7 +31,7 @@ from sensor_msgs.msg import JointState
 
 from rcm_control.bench.record import write_json
 from rcm_control.camera import load_hand_eye
-from rcm_control.config import load_yaml
+from rcm_control.config import from_mapping, load_yaml
 from rcm_control.controllers import ControllerConfig, make_controller
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import inverse
@@ -40,7 +40,13 @@ from rcm_control.mock_psm import MockPsm, MockPsmConfig
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.launch import NodeProcess, fresh_domain_id, use_loopback_discovery
 from rcm_control.safety import SafetyLimits
-from rcm_control.supervisor import ControlSupervisor, SupervisorConfig
+from rcm_control.supervisor import (
+    ArmStateGate,
+    ConfidenceConfig,
+    ConfidenceGate,
+    ControlSupervisor,
+    SupervisorConfig,
+)
 
 PROG = "rcm-bench-nodes"
 #: Seconds per measurement window, seconds between reading flips.
@@ -70,7 +76,12 @@ RATE_KEYS = (
 CONTROLLERS = ("rr", "rr_out_of_view", "ik", "baseline")
 
 
-def tick_times(name: str, ticks: int) -> tuple[float, float]:
+def tick_times(name: str, ticks: int) -> dict[str, float]:
+    """Step times [us] of the node's supervisor (arm and confidence gates included).
+
+    Returns p50/p99 of the whole step, the p50 of the control law alone
+    (``Controller.step_batch``) and the p50 of the rest (supervisor, gates, safety stage).
+    """
     kin = PsmKinematics.from_config()
     T_c_b, T_c_bminus = load_hand_eye()
     mock_p = load_yaml("mock_psm", node="mock_psm")
@@ -81,13 +92,29 @@ def tick_times(name: str, ticks: int) -> tuple[float, float]:
     sup_cfg = SupervisorConfig(**{k: ctrl_p[k] for k in SupervisorConfig.__dataclass_fields__})
     dt = 1.0 / ctrl_p["rate_hz"]
     cfg = dataclasses.replace(ControllerConfig.from_yaml(), alpha=ctrl_p["gain_per_s"] * dt)
-    sup = ControlSupervisor(
-        kin,
-        make_controller(name, kin, cfg, T_c_bminus),
-        SafetyLimits.from_yaml(kin),
-        sup_cfg,
-        T_c_bminus,
+    ctrl = make_controller(name, kin, cfg, T_c_bminus)
+    conf_cfg = from_mapping(
+        ConfidenceConfig,
+        {f.name: ctrl_p[f.name] for f in dataclasses.fields(ConfidenceConfig)},
+        "controller_node",
     )
+    confidence = ConfidenceGate(conf_cfg)
+    arm_gate = ArmStateGate(require_operating_state=True)
+    arm_gate.on_operating_state("ENABLED", True, False)
+    sup = ControlSupervisor(
+        kin, ctrl, SafetyLimits.from_yaml(kin), sup_cfg, T_c_bminus, arm_gate, confidence
+    )
+    law_us: list[float] = []
+    step_batch = ctrl.step_batch
+
+    def timed_law(*args: Any) -> Any:
+        t0 = time.perf_counter()
+        out = step_batch(*args)
+        law_us.append((time.perf_counter() - t0) * 1e6)
+        return out
+
+    ctrl.step_batch = timed_law  # type: ignore[method-assign]
+    converged = np.diag([1e-8] * 3 + [1e-6] * 3)  # 0.1 mm, 1 mrad
     T_bminus_b = inverse(T_c_bminus) @ T_c_b
     rng = np.random.default_rng(0)
     out_us = []
@@ -100,17 +127,28 @@ def tick_times(name: str, ticks: int) -> tuple[float, float]:
         )
         sup.on_joints(arm.q_read, t)
         sup.on_estimate(est, t)
+        confidence.on_covariance(converged, t)
         if k % 200 == 0:  # a new goal every second of simulated time
             q_goal = arm.q_true + rng.uniform(-0.05, 0.05, kin.n) * [1, 1, 0.2, 2, 2, 2]
             sup.set_goal(T_c_b @ kin.tip_pose(kin.clip(q_goal)))
+        n_law = len(law_us)
         t0 = time.perf_counter()
         cmd = sup.step(t, dt)
         out_us.append((time.perf_counter() - t0) * 1e6)
+        if len(law_us) == n_law:  # no law this step (a stop): nothing to split
+            law_us.append(float("nan"))
         arm.servo_jv(cmd.qdot, t)
         t += dt
         arm.step(t, dt)
     a = np.array(out_us[WARMUP_TICKS:])
-    return float(np.percentile(a, 50)), float(np.percentile(a, 99))
+    law = np.array(law_us[WARMUP_TICKS:])
+    ok = np.isfinite(law)
+    return {
+        "p50_us": float(np.percentile(a, 50)),
+        "p99_us": float(np.percentile(a, 99)),
+        "law_p50_us": float(np.percentile(law[ok], 50)) if ok.any() else float("nan"),
+        "rest_p50_us": float(np.percentile(a[ok] - law[ok], 50)) if ok.any() else float("nan"),
+    }
 
 
 def _spin(ex: SingleThreadedExecutor, seconds: float, tick=None, until=None) -> bool:
@@ -360,13 +398,19 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--ticks must exceed the {WARMUP_TICKS} warm-up ticks, got {args.ticks}")
     if args.window <= 0.0:
         ap.error(f"--window must be positive, got {args.window}")
-    print("controller tick time (supervisor + controller + safety), in-process:")
-    print(f"  {'controller':16s} {'p50 [us]':>9s} {'p99 [us]':>9s}")
+    print("controller step time (supervisor + gates + controller + safety), in-process:")
+    print(
+        f"  {'controller':16s} {'p50 [us]':>9s} {'p99 [us]':>9s} {'law p50':>9s} {'rest p50':>9s}"
+    )
     ticks: dict[str, dict[str, float]] = {}
     for name in CONTROLLERS:
-        p50, p99 = tick_times(name, args.ticks)
-        print(f"  {name:16s} {p50:9.1f} {p99:9.1f}", flush=True)
-        ticks[name] = {"p50_us": p50, "p99_us": p99}
+        r = tick_times(name, args.ticks)
+        print(
+            f"  {name:16s} {r['p50_us']:9.1f} {r['p99_us']:9.1f} {r['law_p50_us']:9.1f} "
+            f"{r['rest_p50_us']:9.1f}",
+            flush=True,
+        )
+        ticks[name] = r
     figures: dict[str, Any] = {"controller_tick": ticks}
     if not args.skip_dds:
         figures.update(run_dds_benchmarks(args.window))
