@@ -7,11 +7,12 @@ rcm_controller:
     camera_config: camera             # config/<camera_config>.yaml: calibrated hand-eye T_c_bminus
     controllers_config: controllers   # config/<controllers_config>.yaml: solver settings of each law
     controller: rr                    # rr (bilevel, default) | rr_out_of_view | ik | baseline
-    rate_hz: 200.0                    # [Hz] timer rate (mode timer: the control rate; mode event: the watchdog's
-                                      #   check rate); the nominal step dt = 1 / rate_hz in both modes
+    rate_hz: 200.0                    # [Hz] mode timer: the control rate; both modes: the nominal step dt =
+                                      #   1 / rate_hz (joint-limit guard horizon, jaw ramp step, gain per step)
     mode: event                       # event: step on each measured_js (timer = watchdog) | timer: step at rate_hz
-    watchdog_timeout_s: 0.02          # [s] mode event: the timer steps (zero command on stale inputs) when no
-                                      #   measured_js came for this long (2 periods at 100 Hz)
+    watchdog_timeout_s: 0.02          # [s] mode event: the timer (every half of this) steps, giving the zero
+                                      #   command of stale inputs, when no measured_js came for this long
+                                      #   (2 periods at 100 Hz)
     output: servo_jv                  # servo_jv: velocity command (mock PSM, servo_jv_bridge) | servo_jp: position
                                       #   integrated from the command + velocity, as the dVRK console takes it
                                       #   (integrator settings: config/servo_jv_bridge.yaml)

@@ -195,7 +195,8 @@ class ControllerNode(Node):
         self._enable_reported = False
         if p.enable_on_start:
             self._enable_timer = self.create_timer(0.1, self._enable_and_home)
-        self.create_timer(self.dt, self._tick)
+        # timer mode: the control rate; event mode: the watchdog, checked twice per timeout
+        self.create_timer(p.watchdog_timeout_s / 2.0 if self.event else self.dt, self._tick)
         self.create_timer(p.diagnostics_period_s, self._diagnostics)
         self.ticks = 0
         self.last_status: Status | None = None

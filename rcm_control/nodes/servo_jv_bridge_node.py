@@ -2,8 +2,8 @@
 
 :class:`ServoJpOutput` is the servo_jp side on any node: the bridge feeds it the servo_jv it
 receives; a node that computes joint velocities itself (the controller) can feed it those and
-publish servo_jp with velocity feed-forward directly, without a bridge process
-(:func:`servo_jp_output` declares its parameters).
+publish servo_jp with velocity feed-forward directly, without a bridge process (the controller
+node with ``output: servo_jp``; :func:`servo_jp_output` declares its parameters).
 """
 
 from __future__ import annotations
@@ -97,9 +97,8 @@ def servo_jp_output(
 
     The parameters are :class:`ServoBridgeConfig`'s, defaults from ``config/servo_jv_bridge.yaml``.
 
-    For the controller node publishing servo_jp itself: in ``__init__``
-    ``self.servo_jp = servo_jp_output(self, self.kin, "/PSM1/setpoint_js", "/PSM1/servo_jp")``
-    and, every tick, ``self.servo_jp.send(t, cmd.qdot, self.dt)`` in place of servo_jv.
+    The controller node (``output: servo_jp``) builds one and calls ``send(t, qdot, dt)`` on each
+    step that moves the arm, in place of publishing servo_jv.
     """
     defaults = shipped_defaults("servo_jv_bridge", NODE_NAME)
     cfg = declare_config(node, ServoBridgeConfig, defaults)

@@ -200,3 +200,55 @@ def test_servo_jp_output_moves_the_mock_after_enable_and_home(
     finally:
         for proc in procs:
             proc.stop()
+
+
+def test_event_mode_steps_on_each_measured_js_and_the_watchdog_stops_on_silence(
+    ros_context, executor, spin_until
+):
+    """In-process: one servo_jv per measured_js; silence -> zero commands; disc_* names refused."""
+    from rclpy.parameter import Parameter
+
+    from rcm_control.nodes.controller_node import ControllerNode
+
+    ctrl = ControllerNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("require_operating_state", Parameter.Type.BOOL, False),
+            Parameter("mode", Parameter.Type.STRING, "event"),
+            Parameter("tracker_timeout_s", Parameter.Type.DOUBLE, 5.0),
+            Parameter("rate_hz", Parameter.Type.DOUBLE, 200.0),
+            # wide: a stall of this loaded process is not stale joints
+            Parameter("joint_state_timeout_s", Parameter.Type.DOUBLE, 0.5),
+        ],
+    )
+    p = Probe(ros_context, executor, "event_probe")
+    executor.add_node(ctrl)
+    q = np.array([0.05, -0.05, 0.12, 0.1, 0.05, -0.05])
+    names = list(KIN.joint_names)
+    assert p.spin(until=lambda: p.pub_goal.get_subscription_count() > 0, timeout=10)
+    p.spin(0.2)  # a tracker estimate in
+    p.goal_at(q + np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    sent = 0
+
+    def arm():
+        nonlocal sent
+        p.pub_js.publish(cv.joint_state(time.time(), names, q))
+        sent += 1
+
+    assert p.spin(until=lambda: p.status.startswith("ok"), timeout=10, every=arm), p.status
+    n0, sent0 = len(p.jv), sent
+    p.statuses.clear()
+    p.spin(1.0, every=arm)
+    got, readings = len(p.jv[n0:]), sent - sent0
+    # about one command per reading (a timer at rate_hz would send 200 whatever the readings;
+    # the watchdog adds a few when this loaded process leaves a gap over 20 ms)
+    assert 0.5 * readings <= got <= 1.5 * readings + 5, (got, readings)
+    assert sum(1 for m in p.jv[n0:] if np.any(m.velocity)) >= 0.9 * got, set(p.statuses)
+    p.jv.clear()
+    p.spin(1.5)  # silence: the watchdog steps, stale_joint_states, zero commands
+    assert p.status.startswith("stale_joint_states"), p.status
+    assert len(p.jv) > 10 and not any(np.any(m.velocity) for m in p.jv[-10:])
+    disc = ["yaw", "pitch", "insertion", "disc_1", "disc_2", "disc_3", "disc_4"]
+    p.spin(0.5, every=lambda: p.pub_js.publish(cv.joint_state(time.time(), disc, np.zeros(7))))
+    assert p.status.startswith("arm_not_ready: tool not engaged (disc_* joint names)"), p.status
+    assert not any(np.any(m.velocity) for m in p.jv[-10:])
