@@ -169,7 +169,11 @@ class ControllerNode(Node):
         self.pub_reached = self.create_publisher(Bool, p.goal_reached_topic, 10)
         self.pub_error = self.create_publisher(Float64MultiArray, p.error_topic, 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, p.diagnostics_topic, 10)
-        self.create_subscription(JointState, p.measured_js_topic, self._on_js, 10)
+        # event mode: depth 1, a late step answers the newest reading, not a backlog (as the dVRK's
+        # own subscribers); timer mode keeps 10
+        self.create_subscription(
+            JointState, p.measured_js_topic, self._on_js, 1 if self.event else 10
+        )
         self.create_subscription(TransformStamped, p.lumped_error_topic, self._on_lumped, 10)
         self.create_subscription(JointState, p.in_view_correction_topic, self._on_correction, 10)
         self.create_subscription(
