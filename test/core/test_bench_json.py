@@ -143,8 +143,9 @@ def test_nodes_json_in_process_part(tmp_path):
     ticks = doc["figures"]["controller_tick"]
     assert set(ticks) == CONTROLLERS
     for name in CONTROLLERS:
-        assert set(ticks[name]) == {"p50_us", "p99_us"}
+        assert set(ticks[name]) == {"p50_us", "p99_us", "law_p50_us", "rest_p50_us"}
         assert ticks[name]["p50_us"] <= ticks[name]["p99_us"]
+        assert ticks[name]["law_p50_us"] < ticks[name]["p99_us"]  # the law is part of the step
     assert_positive_figures(ticks)
     assert doc["settings"]["dds"] is False and doc["settings"]["ticks"] == WARMUP_TICKS + 20
 
