@@ -100,11 +100,9 @@ class JointPositionDecoder:
         pos = np.array(msg.position, dtype=np.float64)
         if not names:
             return as_vector(pos, self.kin.n, f"{self.what}.position")
+        if len(names) != pos.shape[0]:
+            raise JointNameError(list(names), list(self.kin.joint_names), "names/positions differ")
         if names != self._names:
-            if len(names) != pos.shape[0]:
-                raise JointNameError(
-                    list(names), list(self.kin.joint_names), "names/positions differ"
-                )
             self._idx = self.kin.order_from_names(list(names))
             self._names = names
         if pos.shape != (self.kin.n,):
