@@ -22,6 +22,8 @@ from rcm_control.kinematics import PsmKinematics
 
 FloatArray = npt.NDArray[np.float64]
 
+_I4 = np.eye(4)
+
 #: Index of the insertion joint and of the roll joint in the out-of-view chain (paper order).
 PITCH, INSERTION, ROLL = 1, 2, 3
 
@@ -71,6 +73,7 @@ class BatchChain:
         self.n, self.n_out, self.n_in = kin.n, kin.n_out, kin.n_in
         self.placements = np.array([j.placement() for j in kin.joints])  # (n, 4, 4)
         self.prismatic = np.array(kin.is_prismatic)
+        self._prismatic = tuple(bool(x) for x in kin.is_prismatic)
         self.tooltip = np.array(kin.tooltip_offset)
         self.shaft_offset = kin.shaft_offset
 
@@ -93,6 +96,8 @@ class BatchChain:
         """
         m = self.n if upto is None else upto
         B = q.shape[0]
+        if B == 1:
+            return self._forward_one(q, m)
         links = np.empty((B, m + 1, 4, 4))
         links[:, 0] = np.eye(4)
         for i in range(m):
@@ -108,6 +113,28 @@ class BatchChain:
                 out[:, :, 2:] = P[:, :, 2:]
         tip = links[:, m] @ self.tooltip
         return ChainFrames(links, tip)
+
+    def _forward_one(self, q: FloatArray, m: int) -> ChainFrames:
+        """:meth:`forward` for B = 1 (the controller node's case).
+
+        The same operations on 2-D views, so the same bits as a row of a batch (tested), at about
+        two thirds of the cost (fewer 4-D index operations).
+        """
+        links = np.empty((1, m + 1, 4, 4))
+        L = links[0]
+        L[0] = _I4
+        for i in range(m):
+            P = L[i] @ self.placements[i]
+            out = L[i + 1]
+            if self._prismatic[i]:
+                out[:] = P
+                out[:, 3] += q[0, i] * P[:, 2]
+            else:
+                c, s = np.cos(q[:, i]), np.sin(q[:, i])  # (1,) as in the batch code
+                out[:, 0] = c * P[:, 0] + s * P[:, 1]
+                out[:, 1] = c * P[:, 1] - s * P[:, 0]
+                out[:, 2:] = P[:, 2:]
+        return ChainFrames(links, links[:, m] @ self.tooltip)
 
     def jacobian(self, links: FloatArray, T_base_frame: FloatArray, joints: int) -> FloatArray:
         """Body Jacobian (B, 6, joints) of a frame w.r.t. joints 1..``joints``.
