@@ -35,6 +35,7 @@ from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import adjoint_batch, inverse_batch, pinv_batch
 
 FloatArray = npt.NDArray[np.float64]
+_I6 = np.eye(6)
 
 
 def bilevel_split(
@@ -53,7 +54,7 @@ def bilevel_split(
     """
     B = v_n.shape[0]
     J_pinv = pinv_batch(J_in, rcond) if J_in.shape[2] else np.zeros((B, 0, 6))
-    N = np.eye(6) - J_in @ J_pinv
+    N = _I6 - J_in @ J_pinv
     v_hat = np.einsum("bij,bj->bi", pinv_batch(N @ A, rcond), v_n)
     v_in = v_n - np.einsum("bij,bj->bi", A, v_hat)
     return v_hat, v_in, J_pinv

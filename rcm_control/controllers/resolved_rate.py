@@ -25,7 +25,8 @@ FloatArray = npt.NDArray[np.float64]
 
 
 def _safe_reciprocal(x: FloatArray, min_abs: float) -> FloatArray:
-    return np.where(np.abs(x) < min_abs, 0.0, 1.0 / np.where(np.abs(x) < min_abs, 1.0, x))
+    small = np.abs(x) < min_abs
+    return np.where(small, 0.0, 1.0 / np.where(small, 1.0, x))
 
 
 def qw_pinv(q_paper: FloatArray, min_lever_m: float) -> FloatArray:
