@@ -144,6 +144,17 @@ class BatchChain:
             T_base_frame: (B, 4, 4) pose of the frame (on the chain after those joints).
             joints: how many leading joints.
         """
+        if links.shape[0] == 1:  # the same operations on 2-D views (same bits, less indexing)
+            L, T = links[0], T_base_frame[0]
+            z1, o1 = L[1 : joints + 1, :3, 2], L[1 : joints + 1, :3, 3]
+            prismatic = self.prismatic[:joints, None]
+            v1 = np.where(prismatic, z1, _cross(z1, T[None, :3, 3] - o1))
+            w1 = np.where(prismatic, 0.0, z1)
+            Rt1 = T[:3, :3].T
+            J1 = np.empty((1, 6, joints))
+            J1[0, :3] = Rt1 @ v1.T
+            J1[0, 3:] = Rt1 @ w1.T
+            return J1
         z = links[:, 1 : joints + 1, :3, 2]  # (B, k, 3) joint axes in the base frame
         o = links[:, 1 : joints + 1, :3, 3]
         p = T_base_frame[:, None, :3, 3]
