@@ -63,3 +63,13 @@ rcm_controller:
     confidence_timeout_s: 0.6               # [s] an older covariance (after one came) withholds goal_reached
     confidence_before_covariance: report    # before any covariance: report (goal_reached as without the gate:
                                             #   trackers and bags that publish none) | withhold | hold
+    # plausibility gate (rcm_control/plausibility.py): a refused input holds the arm until a new goal
+    reading_speed_margin: 2.0       # [-] a reading may move 2 x the fastest command of the last ...
+    command_window_s: 0.2           # [s] ... 0.2 s (the arm's lag behind its command) x the stamp difference ...
+    reading_slack_rad: 0.005        # [rad] ... plus this (revolute joints; 0.3 deg of encoder noise)
+    reading_slack_m: 0.0005         # [m] ... plus this (insertion)
+    estimate_jump_m: 0.003          # [m] the lumped error's translation may change 3 mm per estimate ...
+    estimate_speed_m_per_s: 0.02    # [m/s] ... plus 20 mm/s x the stamp difference (tracker noise is ~0.2 mm)
+    estimate_jump_rad: 0.05         # [rad] its rotation 2.9 deg per estimate ...
+    estimate_speed_rad_per_s: 0.3   # [rad/s] ... plus 17 deg/s x the stamp difference
+    future_stamp_tolerance_s: 0.05  # [s] inputs stamped further ahead of this host's clock stop the arm

@@ -83,6 +83,17 @@ class OutOfOrderError(InputError):
         super().__init__(f"{name}: stamp {stamp_s:.6f} s is before the last one {last_s:.6f} s")
 
 
+class ImplausibleInputError(InputError):
+    """An input changed faster than the physics allows (a reading jump, a wild estimate)."""
+
+    def __init__(self, name: str, change: float, allowed: float, unit: str, detail: str) -> None:
+        self.name, self.change, self.allowed = name, change, allowed
+        super().__init__(
+            f"{name}: {detail} changed by {change:.4g} {unit} in one message, "
+            f"at most {allowed:.4g} {unit} is plausible"
+        )
+
+
 class WorkspaceError(InputError):
     """A goal lies outside the arm's reachable workspace."""
 

@@ -16,6 +16,11 @@ zero velocity with status ``arm_not_ready`` (``tool_mismatch`` for the tool), an
 dropped, so that motion resumes only after the arm is back *and* a new goal comes (also when the
 arm went away and came back between two steps).
 
+With a :class:`~rcm_control.plausibility.PlausibilityGate` a reading that jumps farther than the
+joint's velocity limit allows, or a lumped error that jumps, is refused and holds the arm (status
+``implausible_input``) until a new goal comes; an input stamped ahead of the local clock stops it
+as stale.
+
 With a :class:`ConfidenceGate` the tracker's covariance gates the goal: ``goal_reached`` is
 withheld while the tracker's position or rotation std exceeds its threshold, and above a larger
 one the command is zero (status ``tracker_unconverged``).
@@ -45,6 +50,7 @@ from rcm_control.exceptions import (
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import inverse
 from rcm_control.lumped_error import LumpedEstimate
+from rcm_control.plausibility import PlausibilityGate
 from rcm_control.safety import SafetyLimits, make_safe
 from rcm_control.tool_type import check_tool
 from rcm_control.validation import as_transform
@@ -67,6 +73,7 @@ class Status(enum.Enum):
     ARM_NOT_READY = "arm_not_ready"
     TOOL_MISMATCH = "tool_mismatch"
     TRACKER_UNCONVERGED = "tracker_unconverged"
+    IMPLAUSIBLE_INPUT = "implausible_input"
 
     @property
     def moving(self) -> bool:
@@ -125,14 +132,18 @@ class InputClock:
         self.name, self.timeout_s = name, timeout_s
         self.stamp_s: float | None = None
 
+    def check_order(self, stamp_s: float) -> None:
+        """Raises OutOfOrderError if ``stamp_s`` is older than the last accepted stamp."""
+        if self.stamp_s is not None and stamp_s < self.stamp_s:
+            raise OutOfOrderError(self.name, stamp_s, self.stamp_s)
+
     def accept(self, stamp_s: float) -> None:
         """Record a new stamp.
 
         Raises:
             OutOfOrderError: ``stamp_s`` is older than the last accepted stamp.
         """
-        if self.stamp_s is not None and stamp_s < self.stamp_s:
-            raise OutOfOrderError(self.name, stamp_s, self.stamp_s)
+        self.check_order(stamp_s)
         self.stamp_s = stamp_s
 
     def age(self, now_s: float) -> float:
@@ -440,9 +451,10 @@ class ControlSupervisor:
         T_c_bminus: FloatArray,
         arm: ArmStateGate | None = None,
         confidence: ConfidenceGate | None = None,
+        plausibility: PlausibilityGate | None = None,
     ) -> None:
         self.kin, self.controller, self.limits, self.cfg = kin, controller, limits, cfg
-        self.arm, self.confidence = arm, confidence
+        self.arm, self.confidence, self.plausibility = arm, confidence, plausibility
         self._goal_epoch = 0  # arm.interruptions when the goal was set
         self._zero = np.zeros(kin.n)
         self._dt_checked: float | None = None
@@ -457,14 +469,29 @@ class ControlSupervisor:
 
     # inputs ----------------------------------------------------------------
     def on_joints(self, q_read: FloatArray, stamp_s: float) -> None:
-        """Accept validated joint readings (n,). Raises OutOfOrderError, ShapeError, NonFiniteError."""
+        """Accept validated joint readings (n,).
+
+        Raises:
+            OutOfOrderError, ShapeError, NonFiniteError, ImplausibleInputError (a jump: latches).
+        """
         q = self.kin.check_q(q_read, "measured_js")
+        self.joints.check_order(stamp_s)
+        if self.plausibility is not None:
+            self.plausibility.check_reading(q, stamp_s, self.kin.joint_names)
         self.joints.accept(stamp_s)
         self.q_read = q
 
     def on_estimate(self, estimate: LumpedEstimate, stamp_s: float) -> None:
-        """Accept a tracker estimate. Raises OutOfOrderError and the estimate's validation errors."""
+        """Accept a tracker estimate.
+
+        Raises:
+            OutOfOrderError, the estimate's validation errors, ImplausibleInputError (a jump:
+            latches).
+        """
         est = estimate.check(self.kin)
+        self.tracker.check_order(stamp_s)
+        if self.plausibility is not None:
+            self.plausibility.check_estimate(est.T_bminus_bplus, stamp_s)
         self.tracker.accept(stamp_s)
         self.estimate = est
 
@@ -476,6 +503,8 @@ class ControlSupervisor:
             WorkspaceError: outside the reachable workspace (checked in the calibrated base).
         """
         T = as_transform(T_c_goal, "T_c_goal")
+        if self.plausibility is not None:  # the user has seen the hold: the new goal releases it
+            self.plausibility.clear()
         T_bplus = np.eye(4) if self.estimate is None else self.estimate.T_bminus_bplus
         check_workspace(
             self.kin, inverse(self.T_c_bminus @ T_bplus) @ T, self.cfg.workspace_margin_m
@@ -513,6 +542,18 @@ class ControlSupervisor:
                     Status.NO_GOAL,
                     "goal dropped: the arm was not ready since it was set; send a new one",
                 )
+        if self.plausibility is not None:
+            pg = self.plausibility
+            if pg.latched is not None:
+                return SupervisedCommand(
+                    zero, Status.IMPLAUSIBLE_INPUT, f"{pg.latched}; holding until a new goal"
+                )
+            ahead = pg.future_stamp("measured_js", self.joints.stamp_s, now_s)
+            if ahead is not None:
+                return SupervisedCommand(zero, Status.STALE_JOINTS, ahead)
+            ahead = pg.future_stamp("tracker estimate", self.tracker.stamp_s, now_s)
+            if ahead is not None:
+                return SupervisedCommand(zero, Status.STALE_TRACKER, ahead)
         if self.q_read is None:
             return SupervisedCommand(zero, Status.WAITING_JOINTS, "no measured_js yet")
         if not self.joints.fresh(now_s):
@@ -569,6 +610,8 @@ class ControlSupervisor:
                 f"; {reason}" if reason else ""
             )
         status = Status.GOAL_REACHED if reached else Status.OK
+        if self.plausibility is not None:
+            self.plausibility.on_command(safe.qdot, now_s)
         return SupervisedCommand(safe.qdot, status, reason, err_p, err_r)
 
     def restart(self) -> None:

@@ -45,6 +45,7 @@ from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import KinematicsParams, now_s, report_dropped, run
 from rcm_control.nodes.params import declare_config, shipped_defaults
 from rcm_control.nodes.servo_jv_bridge_node import servo_jp_output
+from rcm_control.plausibility import PlausibilityConfig, PlausibilityGate
 from rcm_control.rate_limit import RateLimiter
 from rcm_control.safety import SafetyLimits
 from rcm_control.supervisor import (
@@ -139,14 +140,20 @@ class ControllerNode(Node):
         ctrl = make_controller(p.controller, self.kin, cfg, T_c_bminus)
         self.arm = ArmStateGate(p.require_operating_state)
         self.confidence = ConfidenceGate(declare_config(self, ConfidenceConfig, defaults))
+        limits = SafetyLimits.from_yaml(self.kin, p.controllers_config)
+        prismatic = np.arange(self.kin.n) == self.kin.insertion_index
+        self.plausibility = PlausibilityGate(
+            declare_config(self, PlausibilityConfig, defaults), prismatic
+        )
         self.sup = ControlSupervisor(
             self.kin,
             ctrl,
-            SafetyLimits.from_yaml(self.kin, p.controllers_config),
+            limits,
             sup_cfg,
             T_c_bminus,
             self.arm,
             self.confidence,
+            self.plausibility,
         )
         self.known_frames = {p.camera_frame_id: np.eye(4)}
         self.jaw_goal: float | None = None
