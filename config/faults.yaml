@@ -8,6 +8,8 @@ campaign:
   recover_timeout_s: 25.0           # [s] after the fault clears: time to reach the goal again
   settle_s: 1.0                     # [s] the true error is read this long after goal_reached
   restart_wait_s: 1.0               # [s] a killed process is restarted after this pause
+  goal_resends: 3                   # [-] as a user: re-send the goal up to 3 times after the fault ...
+  resend_wait_s: 1.0                # [s] ... each time the controller has not moved on it for 1 s
   zero_velocity: 1.0e-9             # [rad/s, m/s] a command with every |qdot_i| below is a stop
   silence_s: 0.05                   # [s] no servo_jv for this long counts as a withheld command
   stop_deadline_s: 0.7              # [s] a fault that must stop the arm must do so within this

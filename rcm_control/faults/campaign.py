@@ -395,7 +395,10 @@ class Campaign:
         t_clear = p.now()
         # as a user: wait for the system to come back, re-send the goal if it is not moving to it
         back = self.ready(self.cfg.recover_timeout_s)
-        if back and not p.status.startswith(("ok", "goal_reached")):
+        for _ in range(self.cfg.goal_resends if back else 0):
+            self.spin(self.cfg.resend_wait_s)
+            if p.status.startswith(("ok", "goal_reached")):
+                break
             p.send_goal(goal)
         settle = self.cfg.settle_s
 

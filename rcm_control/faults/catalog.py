@@ -47,6 +47,8 @@ class CampaignConfig:
     )
     settle_s: float = param("true error read this long after goal_reached [s]", 0.0, 10.0)
     restart_wait_s: float = param("a killed process restarts after this pause [s]", 0.0, 60.0)
+    goal_resends: int = param("the goal is re-sent up to this often after a fault [-]", 0, 100)
+    resend_wait_s: float = param("... each time the status is not moving this long [s]", 0.0, 60.0)
     zero_velocity: float = param("|qdot_i| below this for all i is a stop [rad/s, m/s]", 0.0, 1.0)
     silence_s: float = param("no command for this long is a withheld command [s]", 1e-3, 10.0)
     stop_deadline_s: float = param("a stop fault must stop the arm within [s]", 0.0, 10.0)
