@@ -5,12 +5,19 @@
 rcm_tracker:
   ros__parameters:
     detection:  # rcm_control/tracking/markers.py, lines.py, silhouette.py
-      # markers: HSV threshold (OpenCV hue 0-180), opening, blueness-weighted blob centroids
-      marker_hsv_lower: [90, 90, 60]     # [H, S, V] lower bound of the blue paint
-      marker_hsv_upper: [130, 255, 255]  # [H, S, V] upper bound
+      # markers (markers.py): two-level HSV threshold (OpenCV hue 0-180), highlights bridged,
+      # area by coverage, fragments merged, blueness-weighted centroids
+      marker_hsv_lower: [95, 90, 60]     # [H, S, V] lower bound of strong paint (a blob needs some)
+      marker_hsv_upper: [115, 255, 255]  # [H, S, V] upper bound of all paint (hue > 115: purple fringes of glints)
+      marker_weak_lower: [95, 60, 30]    # [H, S, V] lower bound of weak paint (grows the blobs: dim markers)
       marker_open_kernel: 3              # [px] side of the morphological opening kernel (odd)
-      marker_min_area: 6.0               # [px^2] smallest accepted blob
+      marker_highlight_lower: [0, 0, 210]     # [H, S, V] bounds of a specular highlight (pale, bright) ...
+      marker_highlight_upper: [180, 90, 255]  # [H, S, V] ... that joins nearby paint's blob
+      marker_grow_reach: 5               # [px] weak paint and highlights this close to strong paint join its blob
+      marker_min_area: 6.0               # [px^2] smallest accepted blob (paint counted by coverage)
       marker_max_area: 1500.0            # [px^2] largest accepted blob
+      marker_fragment_ratio: 0.25        # [-] a blob at most this share of a nearby blob's area ...
+      marker_fragment_gap: 0.6           # [-] ... within this many of its equivalent radii is a piece of it
       marker_window_margin: 60.0         # [px] tracking: search this far around the predicted markers
       # shaft edges: blur, Otsu dark-region mask, Canny, Hough (on a downscaled image)
       line_downscale: 2                  # [-] downscale factor of the line image

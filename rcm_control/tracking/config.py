@@ -27,11 +27,27 @@ def _odd(where: str, name: str, value: int) -> None:
 class DetectionConfig:
     """Feature detection: marker blobs, shaft-edge lines, the metal mask of the jaw silhouettes."""
 
-    marker_hsv_lower: tuple[int, ...] = param("[H,S,V] lower HSV bound of the paint", 0, 255)
+    marker_hsv_lower: tuple[int, ...] = param("[H,S,V] lower HSV bound of strong paint", 0, 255)
     marker_hsv_upper: tuple[int, ...] = param("[H,S,V] upper HSV bound of the paint", 0, 255)
+    marker_weak_lower: tuple[int, ...] = param("[H,S,V] lower HSV bound of weak paint", 0, 255)
     marker_open_kernel: int = param("[px] opening kernel side (odd)", 1, 31)
+    marker_highlight_lower: tuple[int, ...] = param(
+        "[H,S,V] lower HSV bound of a specular highlight that joins nearby paint", 0, 255
+    )
+    marker_highlight_upper: tuple[int, ...] = param(
+        "[H,S,V] upper HSV bound of a specular highlight", 0, 255
+    )
+    marker_grow_reach: int = param(
+        "[px] weak paint and highlights this close to strong paint join its blob", 0, 50
+    )
     marker_min_area: float = param("[px^2] smallest blob", 0.0, 1e6)
     marker_max_area: float = param("[px^2] largest blob", 1.0, 1e7)
+    marker_fragment_ratio: float = param(
+        "[-] a blob at most this share of a nearby one's area is a fragment of it", 0.0, 1.0
+    )
+    marker_fragment_gap: float = param(
+        "[-] fragments lie within this many equivalent radii of the larger blob", 0.0, 10.0
+    )
     marker_window_margin: float = param(
         "[px] while tracking, markers are searched this far around the predicted ones", 0.0, 1e4
     )
@@ -65,16 +81,32 @@ class DetectionConfig:
     def __post_init__(self) -> None:
         w = f"{TRACKER_NODE}.detection"
         lower, upper = self.marker_hsv_lower, self.marker_hsv_upper
-        for name, value in (("marker_hsv_lower", lower), ("marker_hsv_upper", upper)):
-            if len(value) != 3:
-                raise ConfigError(f"{w}.{name}", value, "must have 3 values")
+        weak = self.marker_weak_lower
+        for name in (
+            "marker_hsv_lower",
+            "marker_hsv_upper",
+            "marker_weak_lower",
+            "marker_highlight_lower",
+            "marker_highlight_upper",
+        ):
+            if len(getattr(self, name)) != 3:
+                raise ConfigError(f"{w}.{name}", getattr(self, name), "must have 3 values")
         if any(lo > hi for lo, hi in zip(lower, upper, strict=True)):
             raise ConfigError(f"{w}.marker_hsv_lower", lower, "must be <= upper")
+        hl_lo, hl_hi = self.marker_highlight_lower, self.marker_highlight_upper
+        if any(lo > hi for lo, hi in zip(hl_lo, hl_hi, strict=True)):
+            raise ConfigError(f"{w}.marker_highlight_lower", hl_lo, "must be <= upper")
+        if any(lo > hi for lo, hi in zip(weak, lower, strict=True)):
+            raise ConfigError(f"{w}.marker_weak_lower", weak, "must be <= marker_hsv_lower")
         for name in ("metal_chroma_ramp", "metal_value_ramp"):
             ramp = getattr(self, name)
             if len(ramp) != 2 or ramp[0] >= ramp[1]:
                 raise ConfigError(f"{w}.{name}", ramp, "must be two values, the first smaller")
-        for name in ("marker_open_kernel", "line_blur_kernel", "silhouette_open_kernel"):
+        for name in (
+            "marker_open_kernel",
+            "line_blur_kernel",
+            "silhouette_open_kernel",
+        ):
             _odd(w, name, getattr(self, name))
         if self.marker_min_area >= self.marker_max_area:
             raise ConfigError(f"{w}.marker_min_area", self.marker_min_area, "must be < max area")

@@ -1,11 +1,35 @@
-"""Painted-marker detection: HSV threshold, morphological opening, contour centroids.
+r"""Painted-marker detection: a two-level HSV threshold, highlights bridged, fragments merged.
 
 As in the UCSD tracker (``segmentColorAndGetKeyPoints``), markers are not identified by colour:
-identity comes later from the Hungarian assignment against projected model points.
+identity comes later from the Hungarian assignment against projected model points. On real
+endoscope images a plain threshold fragments specular markers, takes the coloured fringes of
+highlights on the metal for paint and misses dim markers in shadow; per image:
+
+1. **Two levels.** *Weak* paint pixels (``marker_weak_lower``-``marker_hsv_upper``) within
+   ``marker_grow_reach`` of a *strong* one (``marker_hsv_lower``-``marker_hsv_upper``)
+   grow the strong ones into blobs: a marker in shadow, whose paint is mostly below the strong
+   level, is found whole, while the weak level's noise in dark regions seeds nothing. Both
+   masks are opened (``marker_open_kernel``); the hue bound stops short of the purple fringes
+   that highlights on steel leave.
+2. **Highlights inside the paint.** Bright, pale pixels (``marker_highlight_lower``-``_upper``) within
+   ``marker_grow_reach`` of a strong pixel join its blob, so a specular spot does not cut
+   the marker in two; they weigh the blob's mean paint weight in the centroid.
+3. **Area.** The blob's paint area counted by coverage (its blueness ``B - max(G, R)``
+   summed over the blob grown by one pixel, over the interior's) within
+   ``[marker_min_area, marker_max_area]``.
+4. **Fragments.** An accepted blob at most ``marker_fragment_ratio`` of another's area whose
+   pixels come within ``marker_fragment_gap`` times the larger blob's equivalent radius
+   ``sqrt(area / pi)`` of it is a piece of the same marker (paint split by a groove): merged.
+
+The centroid weighs the pixels of the blob, grown by one pixel, by their blueness, so that
+partly covered rim pixels count by their coverage.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -17,6 +41,7 @@ from rcm_control.tracking.config import DetectionConfig
 
 FloatArray = npt.NDArray[np.float64]
 Image = npt.NDArray[np.uint8]
+Labels = npt.NDArray[np.int32]
 
 #: Growth [px] of a blob for its weighted centroid (covers the anti-aliased rim).
 _CENTROID_PAD = 1
@@ -42,54 +67,262 @@ def check_image(img: Any, name: str, shape: tuple[int, int] | None = None) -> Im
     return img
 
 
-def marker_mask(img: Image, cfg: DetectionConfig) -> Image:
-    """Binary mask (H, W) of the paint colour after a morphological opening."""
-    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
-    mask = cv2.inRange(hsv, np.array(cfg.marker_hsv_lower), np.array(cfg.marker_hsv_upper))
-    k = cfg.marker_open_kernel
+@dataclass(frozen=True)
+class MarkerMasks:
+    """The masks (H, W) of one image (255 = set) and its HSV.
+
+    Attributes:
+        strong: pixels within the strong HSV bounds, opened.
+        weak: pixels within the weak HSV bounds, opened, within ``marker_grow_reach`` of a
+            strong one, and the strong ones.
+        highlight: bright pixels as near to a strong one that are not paint.
+        hsv: the image in OpenCV's HSV (hue 0-180).
+        roi: ``(x0, y0, x1, y1)`` [px] outside which ``weak`` and ``highlight`` are empty (the
+            strong pixels' bounding box grown by the reach).
+    """
+
+    strong: Image
+    weak: Image
+    highlight: Image
+    hsv: Image
+    roi: tuple[int, int, int, int]
+
+    @property
+    def slices(self) -> tuple[slice, slice]:
+        """Rows and columns of :attr:`roi`."""
+        x0, y0, x1, y1 = self.roi
+        return slice(y0, y1), slice(x0, x1)
+
+
+@dataclass(frozen=True)
+class MarkerBlobs:
+    """Detected markers of one image and the blobs of strong paint rejected for their area.
+
+    Attributes:
+        centroids: (K, 2) blueness-weighted centroids [px].
+        areas: (K,) paint areas [px^2] by coverage, fragments included.
+        fragments: (K,) blobs merged into each marker (1 = one blob).
+        rejected: (R, 2) centroids [px] of the rejected blobs (pixel means).
+        rejected_areas: (R,) their paint areas [px^2].
+        masks: the masks they were found in.
+    """
+
+    centroids: FloatArray
+    areas: FloatArray
+    fragments: npt.NDArray[np.int64]
+    rejected: FloatArray
+    rejected_areas: FloatArray
+    masks: MarkerMasks
+
+
+def _open(mask: Image, k: int) -> Image:
     if k > 1:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
+        return cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
     return mask
 
 
-def detect_marker_blobs(img: Any, cfg: DetectionConfig) -> tuple[FloatArray, FloatArray]:
-    """Centroids (K, 2) [px] and areas (K,) [px^2] of the painted-marker blobs in a BGR image.
+def marker_masks(img: Image, cfg: DetectionConfig) -> MarkerMasks:
+    """Strong, weak and highlight masks of a validated BGR image."""
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    upper = np.array(cfg.marker_hsv_upper)
+    k = cfg.marker_open_kernel
+    strong = _open(cv2.inRange(hsv, np.array(cfg.marker_hsv_lower), upper), k)
+    weak, highlight = np.zeros_like(strong), np.zeros_like(strong)
+    x, y, w, h = cv2.boundingRect(strong)
+    if w == 0:
+        return MarkerMasks(strong, weak, highlight, hsv, (0, 0, 0, 0))
+    # the rest only near strong paint: a blob needs a strong pixel, and the weak level's noise
+    # elsewhere (dark regions) costs nothing
+    r = cfg.marker_grow_reach
+    m = r + _CENTROID_PAD  # the centroids' rim too
+    H, W = strong.shape
+    roi = (max(0, x - m), max(0, y - m), min(W, x + w + m), min(H, y + h + m))
+    sl = (slice(roi[1], roi[3]), slice(roi[0], roi[2]))
+    near = cv2.dilate(strong[sl], np.ones((2 * r + 1, 2 * r + 1), np.uint8)) if r else strong[sl]
+    sub = hsv[sl]
+    weak_sl = _open(cv2.inRange(sub, np.array(cfg.marker_weak_lower), upper), k)
+    weak[sl] = cv2.bitwise_or(cv2.bitwise_and(weak_sl, near), strong[sl])
+    bright = cv2.inRange(
+        sub, np.array(cfg.marker_highlight_lower), np.array(cfg.marker_highlight_upper)
+    )
+    highlight[sl] = cv2.bitwise_and(cv2.bitwise_and(bright, near), cv2.bitwise_not(weak[sl]))
+    return MarkerMasks(strong, weak, highlight, hsv, roi)
 
-    Contours of the thresholded mask whose area lies in [marker_min_area, marker_max_area]; the
-    centroid weighs the pixels of the blob (grown by one pixel) by their blueness
-    ``B - max(G, R)``, so that partly covered rim pixels count by their coverage.
+
+def marker_mask(img: Any, cfg: DetectionConfig) -> Image:
+    """Binary mask (H, W) of the paint: the weak level (opened) and the strong one.
+
+    Raises:
+        ImageError: bad image.
+    """
+    return marker_masks(check_image(img, "image"), cfg).weak
+
+
+def find_marker_blobs(img: Any, cfg: DetectionConfig) -> MarkerBlobs:
+    """The painted markers of a BGR image and the rejected candidates (module docstring).
 
     Raises:
         ImageError: bad image.
     """
     img = check_image(img, "image")
-    mask = marker_mask(img, cfg)
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    out, areas = [], []
-    H, W = mask.shape
-    pad = _CENTROID_PAD
-    for c in contours:
-        area = cv2.contourArea(c)
-        if not (cfg.marker_min_area <= area <= cfg.marker_max_area and area > 0.0):
-            continue
-        x, y, w, h = cv2.boundingRect(c)
-        x0, y0 = max(0, x - pad), max(0, y - pad)
-        x1, y1 = min(W, x + w + pad), min(H, y + h + pad)
-        # blueness-weighted centroid over the blob grown by `pad`: anti-aliased edge pixels
-        # count by their coverage instead of all-or-nothing
-        patch = img[y0:y1, x0:x1].astype(np.int16)
-        blue = np.clip(patch[..., 0] - np.maximum(patch[..., 1], patch[..., 2]), 0, None)
-        blob = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        cv2.drawContours(blob, [c - np.array([x0, y0])], -1, 255, -1)
-        blob = cv2.dilate(blob, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8))
-        wgt = blue.astype(np.float64) * (blob > 0)
-        total = wgt.sum()
-        if total <= 0.0:
-            continue
-        yy, xx = np.mgrid[y0:y1, x0:x1]
-        out.append(((wgt * xx).sum() / total, (wgt * yy).sum() / total))
-        areas.append(area)
-    return np.array(out, dtype=np.float64).reshape(-1, 2), np.array(areas, dtype=np.float64)
+    masks = marker_masks(img, cfg)
+    sl = masks.slices
+    strong, weak, highlight = masks.strong[sl], masks.weak[sl], masks.highlight[sl]
+    none, empty = np.zeros(0), np.zeros((0, 2))
+    nothing = MarkerBlobs(empty, none, np.zeros(0, np.int64), empty, none, masks)
+    if weak.size == 0:
+        return nothing
+    grown = cv2.bitwise_or(weak, highlight)
+    n, labels, stats, means = cv2.connectedComponentsWithStats(grown, connectivity=8)
+    if n <= 1:
+        return nothing
+    # per-label sums over the blobs' pixels
+    gy, gx = np.nonzero(grown)
+    lg = labels[gy, gx]
+    is_paint = weak[gy, gx] > 0
+    seeded = np.bincount(labels[strong > 0], minlength=n) > 0
+    seeded[0] = False  # the background
+    cand = np.flatnonzero(seeded)
+    sums, ref = _weighted_sums(img[sl], labels, lg, gx, gy, ~is_paint, strong[gy, gx] > 0, n)
+    area = sums[cand, 0] / ref[cand]
+    ok = (area >= cfg.marker_min_area) & (area <= cfg.marker_max_area)
+    blobs = [
+        _Blob(*sums[c], area=a, label=int(c)) for c, a in zip(cand[ok], area[ok], strict=True)
+    ]
+    merged = _merge_fragments(blobs, labels, stats, cfg)
+    corner = np.array(masks.roi[:2], dtype=np.float64)
+    return MarkerBlobs(
+        np.array([(b.wu / b.w, b.wv / b.w) for b in merged]).reshape(-1, 2) + corner,
+        np.array([b.area for b in merged], dtype=np.float64),
+        np.array([b.count for b in merged], dtype=np.int64),
+        means[cand[~ok]].astype(np.float64).reshape(-1, 2) + corner,
+        area[~ok],
+        masks,
+    )
+
+
+def detect_marker_blobs(img: Any, cfg: DetectionConfig) -> tuple[FloatArray, FloatArray]:
+    """Centroids (K, 2) [px] and areas (K,) [px^2] of the painted markers in a BGR image.
+
+    See :func:`find_marker_blobs` (which also gives the rejected candidates and the masks).
+
+    Raises:
+        ImageError: bad image.
+    """
+    found = find_marker_blobs(img, cfg)
+    return found.centroids, found.areas
+
+
+def _weighted_sums(
+    img: Image,
+    labels: Labels,
+    lg: npt.NDArray[np.int32],
+    gx: npt.NDArray[np.intp],
+    gy: npt.NDArray[np.intp],
+    is_highlight: npt.NDArray[np.bool_],
+    is_strong: npt.NDArray[np.bool_],
+    n: int,
+) -> tuple[FloatArray, FloatArray]:
+    """Per label: blueness-weighted sums ``(w, w u, w v)`` (n, 3) and interior weights (n,).
+
+    The blueness is ``B - max(G, R)`` clipped at 0; a highlight pixel (it hides the paint) weighs
+    its blob's mean paint weight. The sums run over the blob grown by one pixel
+    (``_CENTROID_PAD``): rim pixels count by their blueness, the anti-aliased edge by its
+    coverage, not all or nothing. The interior weight is the strong pixels' mean weight,
+    weighted by weight (the rim weighs little); the sum over it is the blob's paint area [px^2]
+    counted by coverage.
+    """
+    b, g, r = cv2.split(img)
+    blue = cv2.subtract(b, cv2.max(g, r)).astype(np.float64)  # uint8 saturates at 0
+    w = blue[gy, gx]
+    paint = ~is_highlight
+    count = np.maximum(np.bincount(lg[paint], minlength=n), 1)
+    mean = np.bincount(lg[paint], w[paint], minlength=n) / count
+    w[is_highlight] = mean[lg[is_highlight]]
+    ws = w[is_strong]
+    sum_w = np.bincount(lg[is_strong], ws, minlength=n)
+    ref = np.bincount(lg[is_strong], ws * ws, minlength=n) / np.maximum(sum_w, 1e-12)
+    # the rim: background pixels next to a blob, each given to its largest neighbouring label
+    pad = 2 * _CENTROID_PAD + 1
+    ring = cv2.dilate(labels.astype(np.float32), np.ones((pad, pad), np.uint8))
+    ry, rx = np.nonzero((labels == 0) & (ring > 0))
+    lr = ring[ry, rx].astype(np.intp)
+    wr = blue[ry, rx]
+    out = np.zeros((n, 3))
+    for lab, wt, u, v in ((lg, w, gx, gy), (lr, wr, rx, ry)):
+        out[:, 0] += np.bincount(lab, wt, minlength=n)
+        out[:, 1] += np.bincount(lab, wt * u, minlength=n)
+        out[:, 2] += np.bincount(lab, wt * v, minlength=n)
+    # no blueness at all: the pixels' mean, each pixel one
+    flat = (out[:, 0] <= 0.0) | (ref <= 0.0)
+    if flat.any():
+        cnt = np.bincount(lg, minlength=n).astype(np.float64)
+        out[flat, 0] = cnt[flat]
+        out[flat, 1] = np.bincount(lg, gx.astype(np.float64), minlength=n)[flat]
+        out[flat, 2] = np.bincount(lg, gy.astype(np.float64), minlength=n)[flat]
+        ref[flat] = 1.0
+    return out, ref
+
+
+@dataclass
+class _Blob:
+    """Weighted sums ``(w, w u, w v)`` of an accepted blob, its area [px^2], its label."""
+
+    w: float
+    wu: float
+    wv: float
+    area: float
+    label: int
+    count: int = 1
+
+
+def _pixels(labels: Labels, stats: Labels, lab: int) -> FloatArray:
+    """Pixels (P, 2) ``(u, v)`` of one label."""
+    x, y, w, h = (int(v) for v in stats[lab, :4])
+    yy, xx = np.nonzero(labels[y : y + h, x : x + w] == lab)
+    return np.stack((xx + x, yy + y), axis=1).astype(np.float64)
+
+
+def _box_gap(stats: Labels, i: int, j: int) -> float:
+    """Distance [px] between the pixel-centre bounding boxes of two labels (0: they overlap)."""
+    xi, yi, wi, hi = (int(v) for v in stats[i, :4])
+    xj, yj, wj, hj = (int(v) for v in stats[j, :4])
+    du = max(xj - (xi + wi - 1), xi - (xj + wj - 1), 0)
+    dv = max(yj - (yi + hi - 1), yi - (yj + hj - 1), 0)
+    return math.hypot(du, dv)
+
+
+def _merge_fragments(
+    blobs: list[_Blob], labels: Labels, stats: Labels, cfg: DetectionConfig
+) -> list[_Blob]:
+    """Blobs with their fragments merged into them (module docstring, step 4), in input order."""
+    order = sorted(range(len(blobs)), key=lambda k: -blobs[k].area)
+    roots: list[int] = []
+    parent = list(range(len(blobs)))
+    for j in order:
+        bj, best, best_d = blobs[j], j, math.inf
+        for i in roots:
+            bi = blobs[i]
+            if bj.area > cfg.marker_fragment_ratio * bi.area:
+                continue
+            # pixel centres one apart touch: a gap g [px] is a centre distance of g + 1
+            reach = cfg.marker_fragment_gap * math.sqrt(bi.area / math.pi) + 1.0
+            if _box_gap(stats, bi.label, bj.label) > reach:
+                continue
+            pi, pj = _pixels(labels, stats, bi.label), _pixels(labels, stats, bj.label)
+            d = float(np.sqrt(((pi[:, None, :] - pj[None, :, :]) ** 2).sum(axis=2).min()))
+            if d <= reach and d < best_d:
+                best, best_d = i, d
+        if best == j:
+            roots.append(j)
+        parent[j] = best
+    out = {i: dataclasses.replace(blobs[i]) for i in roots}
+    for j, p in enumerate(parent):
+        if p != j:
+            m, b = out[p], blobs[j]
+            m.w, m.wu, m.wv = m.w + b.w, m.wu + b.wu, m.wv + b.wv
+            m.area, m.count = m.area + b.area, m.count + 1
+    return [out[i] for i in sorted(out)]
 
 
 def detect_markers(

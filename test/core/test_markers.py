@@ -18,6 +18,9 @@ from rcm_control.tracking.projection import shaft_lines
 from rcm_control.tracking.render import StereoRenderer
 from rcm_control.tracking.tracker import LumpedErrorTracker
 
+#: [px] how far OpenCV's anti-aliased disc drawing reaches beyond the ellipse's semi-axes.
+_AA_RIM = 0.5
+
 
 @pytest.fixture(scope="module")
 def setup():
@@ -29,7 +32,7 @@ def setup():
 
 
 def test_detector_finds_unoccluded_markers_within_half_a_pixel(setup):
-    """Markers whose blob has its full expected area (not overlapped by a nearer part) are found
+    """Markers whose blob has its full drawn area (not overlapped by a nearer part) are found
     within 0.5 px of their projections (95 %; the rest, slivers hidden at the rim, within 1 px)."""
     kin, cam, T_c_b, ren, cfg, bench = setup
     rng = np.random.default_rng(0)
@@ -49,7 +52,9 @@ def test_detector_finds_unoccluded_markers_within_half_a_pixel(setup):
             cosv = np.abs(np.einsum("mi,mi->m", normals[rows], -P[rows])) / np.linalg.norm(
                 P[rows], axis=1
             )
-            expected = np.pi * r_px**2 * cosv
+            # the detector counts paint by coverage; OpenCV's anti-aliased fill reaches half a
+            # pixel beyond the ellipse's semi-axes (r, r cos)
+            expected = np.pi * (r_px + _AA_RIM) * (r_px * cosv + _AA_RIM)
             clean = np.abs(area[cols] / expected - 1.0) < 0.1
             full += int(clean.sum())
             errors.extend(C[rows, cols][clean])
