@@ -87,6 +87,7 @@ setup(
             "rcm-bag = rcm_control.bag.cli:main",
             "rcm-replay = rcm_control.bag.replay_cli:main",
             "rcm-kinematics-demo = rcm_control.examples.lumped_error_demo:main",
+            "rcm-detect = rcm_control.tracking.detect_cli:main",
             # benchmarks: rcm-bench-<what>, all in rcm_control/bench/
             "rcm-bench-study = rcm_control.bench.study:main",
             "rcm-bench-tracker = rcm_control.bench.tracker:main",
