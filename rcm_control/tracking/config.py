@@ -38,7 +38,10 @@ class DetectionConfig:
         "[H,S,V] upper HSV bound of a specular highlight", 0, 255
     )
     marker_grow_reach: int = param(
-        "[px] weak paint and highlights this close to strong paint join its blob", 0, 50
+        "[px] weak paint is followed this far beyond the strong paint's bounding box", 0, 1000
+    )
+    marker_highlight_reach: int = param(
+        "[px] half-side of the closing of the paint inside which highlights join it", 0, 50
     )
     marker_min_area: float = param("[px^2] smallest blob", 0.0, 1e6)
     marker_max_area: float = param("[px^2] largest blob", 1.0, 1e7)

@@ -5,15 +5,17 @@ identity comes later from the Hungarian assignment against projected model point
 endoscope images a plain threshold fragments specular markers, takes the coloured fringes of
 highlights on the metal for paint and misses dim markers in shadow; per image:
 
-1. **Two levels.** *Weak* paint pixels (``marker_weak_lower``-``marker_hsv_upper``) within
-   ``marker_grow_reach`` of a *strong* one (``marker_hsv_lower``-``marker_hsv_upper``)
-   grow the strong ones into blobs: a marker in shadow, whose paint is mostly below the strong
-   level, is found whole, while the weak level's noise in dark regions seeds nothing. Both
-   masks are opened (``marker_open_kernel``); the hue bound stops short of the purple fringes
-   that highlights on steel leave.
-2. **Highlights inside the paint.** Bright, pale pixels (``marker_highlight_lower``-``_upper``) within
-   ``marker_grow_reach`` of a strong pixel join its blob, so a specular spot does not cut
-   the marker in two; they weigh the blob's mean paint weight in the centroid.
+1. **Two levels.** A blob is a connected set of *weak* paint pixels
+   (``marker_weak_lower``-``marker_hsv_upper``) holding a *strong* one
+   (``marker_hsv_lower``-``marker_hsv_upper``), followed up to ``marker_grow_reach`` beyond
+   the strong pixels' bounding box: a marker partly in shadow, below the strong level there, is
+   found whole, while the weak level's noise in dark regions seeds nothing. Both masks are
+   opened (``marker_open_kernel``); the hue bound stops short of the purple fringes that
+   highlights on steel leave.
+2. **Highlights inside the paint.** Bright, pale pixels
+   (``marker_highlight_lower``-``marker_highlight_upper``) inside the paint's closing by a
+   ``2 marker_highlight_reach + 1`` square join its blob, so a specular spot does not cut a
+   marker in two; they weigh the blob's mean paint weight in the centroid.
 3. **Area.** The blob's paint area counted by coverage (its blueness ``B - max(G, R)``
    summed over the blob grown by one pixel, over the interior's) within
    ``[marker_min_area, marker_max_area]``.
@@ -21,8 +23,10 @@ highlights on the metal for paint and misses dim markers in shadow; per image:
    pixels come within ``marker_fragment_gap`` times the larger blob's equivalent radius
    ``sqrt(area / pi)`` of it is a piece of the same marker (paint split by a groove): merged.
 
-The centroid weighs the pixels of the blob, grown by one pixel, by their blueness, so that
-partly covered rim pixels count by their coverage.
+The centroid weighs the pixels of the blob, grown by one pixel, by their blueness over their
+value, ``(B - max(G, R)) / max(B, G, R)``: the paint's share of a pixel whatever its light, so
+that partly covered rim pixels count by their coverage and a shadow's edge across a marker does
+not pull it into the lit part.
 """
 
 from __future__ import annotations
@@ -73,12 +77,11 @@ class MarkerMasks:
 
     Attributes:
         strong: pixels within the strong HSV bounds, opened.
-        weak: pixels within the weak HSV bounds, opened, within ``marker_grow_reach`` of a
-            strong one, and the strong ones.
-        highlight: bright pixels as near to a strong one that are not paint.
+        weak: pixels within the weak HSV bounds, opened, and the strong ones.
+        highlight: bright, pale pixels inside the paint's closing that are not paint.
         hsv: the image in OpenCV's HSV (hue 0-180).
         roi: ``(x0, y0, x1, y1)`` [px] outside which ``weak`` and ``highlight`` are empty (the
-            strong pixels' bounding box grown by the reach).
+            strong pixels' bounding box grown by ``marker_grow_reach``).
     """
 
     strong: Image
@@ -131,21 +134,22 @@ def marker_masks(img: Image, cfg: DetectionConfig) -> MarkerMasks:
     x, y, w, h = cv2.boundingRect(strong)
     if w == 0:
         return MarkerMasks(strong, weak, highlight, hsv, (0, 0, 0, 0))
-    # the rest only near strong paint: a blob needs a strong pixel, and the weak level's noise
-    # elsewhere (dark regions) costs nothing
-    r = cfg.marker_grow_reach
-    m = r + _CENTROID_PAD  # the centroids' rim too
+    # the rest only around strong paint: a blob needs a strong pixel, and the weak level's
+    # noise elsewhere (dark regions) costs nothing
+    m = cfg.marker_grow_reach + _CENTROID_PAD  # the centroids' rim too
     H, W = strong.shape
     roi = (max(0, x - m), max(0, y - m), min(W, x + w + m), min(H, y + h + m))
     sl = (slice(roi[1], roi[3]), slice(roi[0], roi[2]))
-    near = cv2.dilate(strong[sl], np.ones((2 * r + 1, 2 * r + 1), np.uint8)) if r else strong[sl]
     sub = hsv[sl]
     weak_sl = _open(cv2.inRange(sub, np.array(cfg.marker_weak_lower), upper), k)
-    weak[sl] = cv2.bitwise_or(cv2.bitwise_and(weak_sl, near), strong[sl])
+    weak[sl] = cv2.bitwise_or(weak_sl, strong[sl])
     bright = cv2.inRange(
         sub, np.array(cfg.marker_highlight_lower), np.array(cfg.marker_highlight_upper)
     )
-    highlight[sl] = cv2.bitwise_and(cv2.bitwise_and(bright, near), cv2.bitwise_not(weak[sl]))
+    # highlights inside the paint's envelope (its closing), not the part of a glint beyond it
+    d = 2 * cfg.marker_highlight_reach + 1
+    envelope = cv2.morphologyEx(weak[sl], cv2.MORPH_CLOSE, np.ones((d, d), np.uint8))
+    highlight[sl] = cv2.bitwise_and(cv2.bitwise_and(bright, envelope), cv2.bitwise_not(weak[sl]))
     return MarkerMasks(strong, weak, highlight, hsv, roi)
 
 
@@ -233,7 +237,10 @@ def _weighted_sums(
     counted by coverage.
     """
     b, g, r = cv2.split(img)
-    blue = cv2.subtract(b, cv2.max(g, r)).astype(np.float64)  # uint8 saturates at 0
+    hi = cv2.max(g, r)
+    # blueness over value: the paint's share of a pixel whatever its light (a shadow's edge
+    # across a marker does not pull its centroid into the lit part)
+    blue = cv2.subtract(b, hi).astype(np.float64) / np.maximum(cv2.max(b, hi), 1.0)
     w = blue[gy, gx]
     paint = ~is_highlight
     count = np.maximum(np.bincount(lg[paint], minlength=n), 1)
