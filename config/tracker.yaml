@@ -13,10 +13,9 @@ rcm_tracker:
       marker_open_kernel: 3              # [px] side of the morphological opening kernel (odd)
       marker_highlight_lower: [0, 0, 210]     # [H, S, V] bounds of a specular highlight (pale, bright) ...
       marker_highlight_upper: [180, 90, 255]  # [H, S, V] ... that joins the paint around it
-      marker_grow_reach: 20              # [px] weak paint is followed this far beyond the strong paint's bounding box
       marker_highlight_reach: 5          # [px] highlights inside the paint's closing by a (2 x this + 1) square join it
       marker_min_area: 6.0               # [px^2] smallest accepted blob (paint counted by coverage)
-      marker_max_area: 1500.0            # [px^2] largest accepted blob
+      marker_max_area: 1500.0            # [px^2] largest accepted blob (weak paint is followed sqrt(this) px)
       marker_fragment_ratio: 0.25        # [-] a blob at most this share of a nearby blob's area ...
       marker_fragment_gap: 0.6           # [-] ... within this many of its equivalent radii is a piece of it
       marker_window_margin: 60.0         # [px] tracking: search this far around the predicted markers

@@ -37,9 +37,6 @@ class DetectionConfig:
     marker_highlight_upper: tuple[int, ...] = param(
         "[H,S,V] upper HSV bound of a specular highlight", 0, 255
     )
-    marker_grow_reach: int = param(
-        "[px] weak paint is followed this far beyond the strong paint's bounding box", 0, 1000
-    )
     marker_highlight_reach: int = param(
         "[px] half-side of the closing of the paint inside which highlights join it", 0, 50
     )

@@ -7,7 +7,7 @@ highlights on the metal for paint and misses dim markers in shadow; per image:
 
 1. **Two levels.** A blob is a connected set of *weak* paint pixels
    (``marker_weak_lower``-``marker_hsv_upper``) holding a *strong* one
-   (``marker_hsv_lower``-``marker_hsv_upper``), followed up to ``marker_grow_reach`` beyond
+   (``marker_hsv_lower``-``marker_hsv_upper``), followed up to ``sqrt(marker_max_area)`` beyond
    the strong pixels' bounding box: a marker partly in shadow, below the strong level there, is
    found whole, while the weak level's noise in dark regions seeds nothing. Both masks are
    opened (``marker_open_kernel``); the hue bound stops short of the purple fringes that
@@ -81,7 +81,7 @@ class MarkerMasks:
         highlight: bright, pale pixels inside the paint's closing that are not paint.
         hsv: the image in OpenCV's HSV (hue 0-180).
         roi: ``(x0, y0, x1, y1)`` [px] outside which ``weak`` and ``highlight`` are empty (the
-            strong pixels' bounding box grown by ``marker_grow_reach``).
+            strong pixels' bounding box grown by ``sqrt(marker_max_area)``).
     """
 
     strong: Image
@@ -136,7 +136,9 @@ def marker_masks(img: Image, cfg: DetectionConfig) -> MarkerMasks:
         return MarkerMasks(strong, weak, highlight, hsv, (0, 0, 0, 0))
     # the rest only around strong paint: a blob needs a strong pixel, and the weak level's
     # noise elsewhere (dark regions) costs nothing
-    m = cfg.marker_grow_reach + _CENTROID_PAD  # the centroids' rim too
+    # a compact blob no larger than the largest accepted one reaches at most the side of that
+    # area beyond its strong pixels; and the centroids' rim
+    m = math.ceil(math.sqrt(cfg.marker_max_area)) + _CENTROID_PAD
     H, W = strong.shape
     roi = (max(0, x - m), max(0, y - m), min(W, x + w + m), min(H, y + h + m))
     sl = (slice(roi[1], roi[3]), slice(roi[0], roi[2]))

@@ -45,7 +45,6 @@ def plain(cfg: DetectionConfig) -> DetectionConfig:
         marker_hsv_lower=(90, *cfg.marker_hsv_lower[1:]),
         marker_weak_lower=(90, *cfg.marker_hsv_lower[1:]),
         marker_hsv_upper=(130, *cfg.marker_hsv_upper[1:]),
-        marker_grow_reach=0,
         marker_highlight_reach=0,
         marker_fragment_ratio=0.0,
     )
