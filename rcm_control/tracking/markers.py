@@ -16,17 +16,17 @@ highlights on the metal for paint and misses dim markers in shadow; per image:
    (``marker_highlight_lower``-``marker_highlight_upper``) inside the paint's closing by a
    ``2 marker_highlight_reach + 1`` square join its blob, so a specular spot does not cut a
    marker in two; they weigh the blob's mean paint weight in the centroid.
-3. **Area.** The blob's paint area counted by coverage (its blueness ``B - max(G, R)``
-   summed over the blob grown by one pixel, over the interior's) within
+3. **Area.** The blob's paint area counted by coverage (the centroid's weights, below, summed
+   over the blob grown by one pixel, over the interior's) within
    ``[marker_min_area, marker_max_area]``.
 4. **Fragments.** An accepted blob at most ``marker_fragment_ratio`` of another's area whose
    pixels come within ``marker_fragment_gap`` times the larger blob's equivalent radius
    ``sqrt(area / pi)`` of it is a piece of the same marker (paint split by a groove): merged.
 
 The centroid weighs the pixels of the blob, grown by one pixel, by their blueness over their
-value, ``(B - max(G, R)) / max(B, G, R)``: the paint's share of a pixel whatever its light, so
-that partly covered rim pixels count by their coverage and a shadow's edge across a marker does
-not pull it into the lit part.
+value, ``(B - max(G, R)) / max(B, G, R)`` (the value no less than the weak level's): the paint's
+share of a pixel whatever its light, so that partly covered rim pixels count by their coverage
+and a shadow's edge across a marker does not pull it into the lit part.
 """
 
 from __future__ import annotations
@@ -134,10 +134,9 @@ def marker_masks(img: Image, cfg: DetectionConfig) -> MarkerMasks:
     x, y, w, h = cv2.boundingRect(strong)
     if w == 0:
         return MarkerMasks(strong, weak, highlight, hsv, (0, 0, 0, 0))
-    # the rest only around strong paint: a blob needs a strong pixel, and the weak level's
-    # noise elsewhere (dark regions) costs nothing
-    # a compact blob no larger than the largest accepted one reaches at most the side of that
-    # area beyond its strong pixels; and the centroids' rim
+    # the rest only around strong paint (a blob needs a strong pixel; the weak level's noise
+    # elsewhere costs nothing): a compact blob no larger than the largest accepted one reaches
+    # at most the side of that area beyond its strong pixels; and the centroids' rim
     m = math.ceil(math.sqrt(cfg.marker_max_area)) + _CENTROID_PAD
     H, W = strong.shape
     roi = (max(0, x - m), max(0, y - m), min(W, x + w + m), min(H, y + h + m))
@@ -189,7 +188,10 @@ def find_marker_blobs(img: Any, cfg: DetectionConfig) -> MarkerBlobs:
     seeded = np.bincount(labels[strong > 0], minlength=n) > 0
     seeded[0] = False  # the background
     cand = np.flatnonzero(seeded)
-    sums, ref = _weighted_sums(img[sl], labels, lg, gx, gy, ~is_paint, strong[gy, gx] > 0, n)
+    floor = float(cfg.marker_weak_lower[2])
+    sums, ref = _weighted_sums(
+        img[sl], labels, lg, gx, gy, ~is_paint, strong[gy, gx] > 0, n, floor
+    )
     area = sums[cand, 0] / ref[cand]
     ok = (area >= cfg.marker_min_area) & (area <= cfg.marker_max_area)
     blobs = [
@@ -228,11 +230,13 @@ def _weighted_sums(
     is_highlight: npt.NDArray[np.bool_],
     is_strong: npt.NDArray[np.bool_],
     n: int,
+    value_floor: float,
 ) -> tuple[FloatArray, FloatArray]:
     """Per label: blueness-weighted sums ``(w, w u, w v)`` (n, 3) and interior weights (n,).
 
-    The blueness is ``B - max(G, R)`` clipped at 0; a highlight pixel (it hides the paint) weighs
-    its blob's mean paint weight. The sums run over the blob grown by one pixel
+    A pixel's weight is its blueness over its value, ``(B - max(G, R)) / max(B, G, R)`` clipped
+    at 0, the value no less than ``value_floor`` (dark noise weighs little); a highlight pixel
+    (it hides the paint) weighs its blob's mean paint weight. The sums run over the blob grown by one pixel
     (``_CENTROID_PAD``): rim pixels count by their blueness, the anti-aliased edge by its
     coverage, not all or nothing. The interior weight is the strong pixels' mean weight,
     weighted by weight (the rim weighs little); the sum over it is the blob's paint area [px^2]
@@ -242,7 +246,8 @@ def _weighted_sums(
     hi = cv2.max(g, r)
     # blueness over value: the paint's share of a pixel whatever its light (a shadow's edge
     # across a marker does not pull its centroid into the lit part)
-    blue = cv2.subtract(b, hi).astype(np.float64) / np.maximum(cv2.max(b, hi), 1.0)
+    value = np.maximum(cv2.max(b, hi).astype(np.float64), max(value_floor, 1.0))
+    blue = cv2.subtract(b, hi).astype(np.float64) / value
     w = blue[gy, gx]
     paint = ~is_highlight
     count = np.maximum(np.bincount(lg[paint], minlength=n), 1)
