@@ -1,4 +1,4 @@
-r"""``rcm-detect``: the tracker's marker and shaft-edge detector on any image, with an overlay.
+r"""rcm-detect: the tracker's marker and shaft-edge detector on any image, with an overlay.
 
 Runs :func:`~rcm_control.tracking.markers.find_marker_blobs` and
 :func:`~rcm_control.tracking.lines.detect_shaft_lines` with the ``detection`` settings of a
@@ -12,7 +12,7 @@ paint and a light::
 With ``--expected FILE`` (``test/data/real_markers.yaml``) it runs on the images that file
 names instead and prints their found / expected / false counts as a markdown table (the "Real
 images" section of ``docs/tracker/README.md``). OpenCV runs on one thread: the costs are CPU
-times of one core.
+times of one core (``--repeat N``: the medians of N runs).
 """
 
 from __future__ import annotations
@@ -92,18 +92,25 @@ def split_views(img: Image, layout: str) -> list[tuple[str, Image]]:
     return [("left", img[:, : w // 2]), ("right", img[:, w // 2 :])]
 
 
-def detect_view(name: str, img: Image, cfg: TrackerConfig) -> ViewResult:
-    """Markers and shaft lines of one view, timed (CPU).
+def detect_view(name: str, img: Image, cfg: TrackerConfig, repeat: int = 1) -> ViewResult:
+    """Markers and shaft lines of one view, with the median CPU times of ``repeat`` runs.
 
     Raises:
         ImageError: bad image.
     """
-    t0 = time.process_time()
-    blobs = find_marker_blobs(img, cfg.detection)
-    t1 = time.process_time()
-    lines = detect_shaft_lines(img, cfg.detection)
-    t2 = time.process_time()
-    return ViewResult(name, blobs, lines, 1e3 * (t1 - t0), 1e3 * (t2 - t1))
+    marker_s, line_s = [], []
+    for _ in range(max(1, repeat)):
+        t0 = time.process_time()
+        blobs = find_marker_blobs(img, cfg.detection)
+        t1 = time.process_time()
+        lines = detect_shaft_lines(img, cfg.detection)
+        marker_s.append(t1 - t0)
+        line_s.append(time.process_time() - t1)
+    return ViewResult(name, blobs, lines, 1e3 * _median(marker_s), 1e3 * _median(line_s))
+
+
+def _median(x: list[float]) -> float:
+    return float(np.median(np.array(x)))
 
 
 def draw_view(img: Image, result: ViewResult) -> Image:
@@ -353,6 +360,7 @@ def counts_table(
     config: str = "tracker",
     settings: dict[str, Any] | None = None,
     data_dir: Path | None = None,
+    repeat: int = 1,
 ) -> str:
     """Markdown table of the counts of every image of an expected-detections file.
 
@@ -361,6 +369,7 @@ def counts_table(
         config: tracker file; the file's ``settings``, then ``settings``, override it.
         settings: more ``{"[GROUP.]KEY": value}`` overrides.
         data_dir: directory of the images; None: :func:`find_data_dir`.
+        repeat: runs per image; the costs are the medians.
 
     Raises:
         ConfigError: a bad file or setting.
@@ -377,7 +386,7 @@ def counts_table(
         "|---|---|---|---|---|---|",
     ]
     for exp in images:
-        res = detect_view(exp.image, read_image(directory / exp.image), cfg)
+        res = detect_view(exp.image, read_image(directory / exp.image), cfg, repeat)
         n = count(res, exp, marker_tol, edge_tol)
         rows.append(
             f"| `{exp.image}` | {n.markers_found} / {n.markers_expected} / {n.markers_false} "
@@ -414,19 +423,25 @@ def main(argv: list[str] | None = None) -> int:
         help="instead: the images of this expected-detections file and their counts table "
         "(--set applies on top of its settings)",
     )
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="run the detection this often per view and print the median CPU times",
+    )
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     try:
         settings = dict(parse_setting(t) for t in args.set)
         if args.expected is not None:
-            print(counts_table(args.expected, args.config, settings))
+            print(counts_table(args.expected, args.config, settings, repeat=args.repeat))
             return 0
         if args.image is None:
             ap.error("an IMAGE or --expected FILE is needed")
         cfg = load_config(args.config, settings)
         img = read_image(args.image)
         views = split_views(img, args.layout)
-        results = [detect_view(name, view, cfg) for name, view in views]
+        results = [detect_view(name, view, cfg, args.repeat) for name, view in views]
         for (_, view), res in zip(views, results, strict=True):
             print(format_view(res, view.shape))
         if args.png is not None:

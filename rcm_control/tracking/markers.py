@@ -23,10 +23,10 @@ highlights on the metal for paint and misses dim markers in shadow; per image:
    pixels come within ``marker_fragment_gap`` times the larger blob's equivalent radius
    ``sqrt(area / pi)`` of it is a piece of the same marker (paint split by a groove): merged.
 
-The centroid weighs the pixels of the blob, grown by one pixel, by their blueness over their
-value, ``(B - max(G, R)) / max(B, G, R)`` (the value no less than the weak level's): the paint's
-share of a pixel whatever its light, so that partly covered rim pixels count by their coverage
-and a shadow's edge across a marker does not pull it into the lit part.
+The centroid weighs the pixels of the blob, grown by one pixel, by their paint coverage: their
+blueness ``B - max(G, R)`` over the light where they are (the value of the strong paint next to
+them, else their own), so that partly covered rim pixels count by their coverage and a shadow's
+edge across a marker does not pull the centroid into the lit part.
 """
 
 from __future__ import annotations
@@ -49,6 +49,9 @@ Labels = npt.NDArray[np.int32]
 
 #: Growth [px] of a blob for its weighted centroid (covers the anti-aliased rim).
 _CENTROID_PAD = 1
+#: Side [px] of the window whose strong paint gives the light at a pixel: from the rim grown by
+#: ``_CENTROID_PAD`` it reaches the blob's interior.
+_LIGHT_WINDOW = 2 * _CENTROID_PAD + 3
 
 
 def check_image(img: Any, name: str, shape: tuple[int, int] | None = None) -> Image:
@@ -189,9 +192,7 @@ def find_marker_blobs(img: Any, cfg: DetectionConfig) -> MarkerBlobs:
     seeded[0] = False  # the background
     cand = np.flatnonzero(seeded)
     floor = float(cfg.marker_weak_lower[2])
-    sums, ref = _weighted_sums(
-        img[sl], labels, lg, gx, gy, ~is_paint, strong[gy, gx] > 0, n, floor
-    )
+    sums, ref = _weighted_sums(img[sl], strong, labels, lg, gx, gy, ~is_paint, n, floor)
     area = sums[cand, 0] / ref[cand]
     ok = (area >= cfg.marker_min_area) & (area <= cfg.marker_max_area)
     blobs = [
@@ -223,20 +224,21 @@ def detect_marker_blobs(img: Any, cfg: DetectionConfig) -> tuple[FloatArray, Flo
 
 def _weighted_sums(
     img: Image,
+    strong: Image,
     labels: Labels,
     lg: npt.NDArray[np.int32],
     gx: npt.NDArray[np.intp],
     gy: npt.NDArray[np.intp],
     is_highlight: npt.NDArray[np.bool_],
-    is_strong: npt.NDArray[np.bool_],
     n: int,
     value_floor: float,
 ) -> tuple[FloatArray, FloatArray]:
     """Per label: blueness-weighted sums ``(w, w u, w v)`` (n, 3) and interior weights (n,).
 
-    A pixel's weight is its blueness over its value, ``(B - max(G, R)) / max(B, G, R)`` clipped
-    at 0, the value no less than ``value_floor`` (dark noise weighs little); a highlight pixel
-    (it hides the paint) weighs its blob's mean paint weight. The sums run over the blob grown by one pixel
+    A pixel's weight is its blueness ``B - max(G, R)`` (clipped at 0) over the light where it
+    is: the mean value ``max(B, G, R)`` of the strong paint within ``_LIGHT_WINDOW``, else its
+    own value, no less than ``value_floor``. A highlight pixel (it hides the paint) weighs its
+    blob's mean paint weight. The sums run over the blob grown by one pixel
     (``_CENTROID_PAD``): rim pixels count by their blueness, the anti-aliased edge by its
     coverage, not all or nothing. The interior weight is the strong pixels' mean weight,
     weighted by weight (the rim weighs little); the sum over it is the blob's paint area [px^2]
@@ -244,15 +246,21 @@ def _weighted_sums(
     """
     b, g, r = cv2.split(img)
     hi = cv2.max(g, r)
-    # blueness over value: the paint's share of a pixel whatever its light (a shadow's edge
-    # across a marker does not pull its centroid into the lit part)
-    value = np.maximum(cv2.max(b, hi).astype(np.float64), max(value_floor, 1.0))
-    blue = cv2.subtract(b, hi).astype(np.float64) / value
+    blueness = cv2.subtract(b, hi).astype(np.float32)  # uint8 arithmetic saturates at 0
+    # the light at each pixel: the mean value of the strong paint around it (a normalised box
+    # filter), else its own value; blueness over it is the pixel's paint coverage
+    value = cv2.max(b, hi).astype(np.float32)
+    seed = (strong > 0).astype(np.float32)
+    box = (_LIGHT_WINDOW, _LIGHT_WINDOW)
+    num, den = cv2.blur(value * seed, box), cv2.blur(seed, box)
+    light = np.where(den > 0.0, num / np.maximum(den, np.float32(1e-6)), value)
+    blue = (blueness / np.maximum(light, np.float32(max(value_floor, 1.0)))).astype(np.float64)
     w = blue[gy, gx]
     paint = ~is_highlight
     count = np.maximum(np.bincount(lg[paint], minlength=n), 1)
     mean = np.bincount(lg[paint], w[paint], minlength=n) / count
     w[is_highlight] = mean[lg[is_highlight]]
+    is_strong = strong[gy, gx] > 0
     ws = w[is_strong]
     sum_w = np.bincount(lg[is_strong], ws, minlength=n)
     ref = np.bincount(lg[is_strong], ws * ws, minlength=n) / np.maximum(sum_w, 1e-12)
