@@ -150,10 +150,12 @@ def marker_masks(img: Image, cfg: DetectionConfig) -> MarkerMasks:
     bright = cv2.inRange(
         sub, np.array(cfg.marker_highlight_lower), np.array(cfg.marker_highlight_upper)
     )
-    # highlights inside the paint's envelope (its closing), not the part of a glint beyond it
-    d = 2 * cfg.marker_highlight_reach + 1
-    envelope = cv2.morphologyEx(weak[sl], cv2.MORPH_CLOSE, np.ones((d, d), np.uint8))
-    highlight[sl] = cv2.bitwise_and(cv2.bitwise_and(bright, envelope), cv2.bitwise_not(weak[sl]))
+    bright = cv2.bitwise_and(bright, cv2.bitwise_not(weak[sl]))
+    if cv2.countNonZero(bright):
+        # highlights inside the paint's envelope (its closing), not a glint's part beyond it
+        d = 2 * cfg.marker_highlight_reach + 1
+        envelope = cv2.morphologyEx(weak[sl], cv2.MORPH_CLOSE, np.ones((d, d), np.uint8))
+        highlight[sl] = cv2.bitwise_and(bright, envelope)
     return MarkerMasks(strong, weak, highlight, hsv, roi)
 
 
@@ -184,15 +186,19 @@ def find_marker_blobs(img: Any, cfg: DetectionConfig) -> MarkerBlobs:
     n, labels, stats, means = cv2.connectedComponentsWithStats(grown, connectivity=8)
     if n <= 1:
         return nothing
-    # per-label sums over the blobs' pixels
-    gy, gx = np.nonzero(grown)
-    lg = labels[gy, gx]
-    is_paint = weak[gy, gx] > 0
     seeded = np.bincount(labels[strong > 0], minlength=n) > 0
     seeded[0] = False  # the background
     cand = np.flatnonzero(seeded)
+    # the pixels of the seeded blobs (the weak level's unseeded noise dropped here)
+    gy, gx = np.nonzero(grown)
+    lg = labels[gy, gx]
+    keep = seeded[lg]
+    gy, gx, lg = gy[keep], gx[keep], lg[keep]
+    pixels = _BlobPixels(gy, gx, lg, weak[gy, gx] == 0, strong[gy, gx] > 0)
     floor = float(cfg.marker_weak_lower[2])
-    sums, ref = _weighted_sums(img[sl], strong, labels, lg, gx, gy, ~is_paint, n, floor)
+    sums, ref = _weighted_sums(
+        img[sl], masks.hsv[sl][..., 2], strong, grown, labels, seeded, pixels, floor
+    )
     area = sums[cand, 0] / ref[cand]
     ok = (area >= cfg.marker_min_area) & (area <= cfg.marker_max_area)
     blobs = [
@@ -222,66 +228,102 @@ def detect_marker_blobs(img: Any, cfg: DetectionConfig) -> tuple[FloatArray, Flo
     return found.centroids, found.areas
 
 
+@dataclass(frozen=True)
+class _BlobPixels:
+    """The pixels (P,) of the seeded blobs: rows, columns, labels, highlight and strong flags."""
+
+    gy: npt.NDArray[np.intp]
+    gx: npt.NDArray[np.intp]
+    label: npt.NDArray[np.int32]
+    is_highlight: npt.NDArray[np.bool_]
+    is_strong: npt.NDArray[np.bool_]
+
+
+def _box_sums(
+    integral: npt.NDArray[np.int32], y: npt.NDArray[np.intp], x: npt.NDArray[np.intp], k: int
+) -> FloatArray:
+    """Sums (P,) over the k x k squares around pixels ``(y, x)``.
+
+    ``integral`` is ``cv2.integral`` of the image padded by ``k // 2`` zeros on every side.
+    """
+    i = integral
+    return (i[y + k, x + k] - i[y, x + k] - i[y + k, x] + i[y, x]).astype(np.float64)
+
+
+def _weights(
+    img: Image,
+    value: Image,
+    y: npt.NDArray[np.intp],
+    x: npt.NDArray[np.intp],
+    integrals: tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]],
+    value_floor: float,
+) -> FloatArray:
+    """Paint coverage (P,) of pixels: blueness over the light where they are (``_weighted_sums``)."""
+    px = img[y, x].astype(np.float64)
+    blueness = np.maximum(px[:, 0] - np.maximum(px[:, 1], px[:, 2]), 0.0)
+    count = _box_sums(integrals[1], y, x, _LIGHT_WINDOW)
+    total = _box_sums(integrals[0], y, x, _LIGHT_WINDOW)
+    light = np.where(count > 0.0, total / np.maximum(count, 1.0), value[y, x])
+    return blueness / np.maximum(light, max(value_floor, 1.0))
+
+
 def _weighted_sums(
     img: Image,
+    value: Image,
     strong: Image,
+    grown: Image,
     labels: Labels,
-    lg: npt.NDArray[np.int32],
-    gx: npt.NDArray[np.intp],
-    gy: npt.NDArray[np.intp],
-    is_highlight: npt.NDArray[np.bool_],
-    n: int,
+    seeded: npt.NDArray[np.bool_],
+    p: _BlobPixels,
     value_floor: float,
 ) -> tuple[FloatArray, FloatArray]:
-    """Per label: blueness-weighted sums ``(w, w u, w v)`` (n, 3) and interior weights (n,).
+    """Per label: weighted sums ``(w, w u, w v)`` (n, 3) and interior weights (n,).
 
     A pixel's weight is its blueness ``B - max(G, R)`` (clipped at 0) over the light where it
     is: the mean value ``max(B, G, R)`` of the strong paint within ``_LIGHT_WINDOW``, else its
-    own value, no less than ``value_floor``. A highlight pixel (it hides the paint) weighs its
-    blob's mean paint weight. The sums run over the blob grown by one pixel
-    (``_CENTROID_PAD``): rim pixels count by their blueness, the anti-aliased edge by its
-    coverage, not all or nothing. The interior weight is the strong pixels' mean weight,
-    weighted by weight (the rim weighs little); the sum over it is the blob's paint area [px^2]
-    counted by coverage.
+    own value, no less than ``value_floor``; its paint coverage. A highlight pixel (it hides the
+    paint) weighs its blob's mean paint weight. The sums run over the blob grown by one pixel
+    (``_CENTROID_PAD``): rim pixels count by their coverage, not all or nothing. The interior
+    weight is the strong pixels' mean weight, weighted by weight (the rim weighs little); the
+    sum over it is the blob's paint area [px^2] counted by coverage.
     """
-    b, g, r = cv2.split(img)
-    hi = cv2.max(g, r)
-    blueness = cv2.subtract(b, hi).astype(np.float32)  # uint8 arithmetic saturates at 0
-    # the light at each pixel: the mean value of the strong paint around it (a normalised box
-    # filter), else its own value; blueness over it is the pixel's paint coverage
-    value = cv2.max(b, hi).astype(np.float32)
-    seed = (strong > 0).astype(np.float32)
-    box = (_LIGHT_WINDOW, _LIGHT_WINDOW)
-    num, den = cv2.blur(value * seed, box), cv2.blur(seed, box)
-    light = np.where(den > 0.0, num / np.maximum(den, np.float32(1e-6)), value)
-    blue = (blueness / np.maximum(light, np.float32(max(value_floor, 1.0)))).astype(np.float64)
-    w = blue[gy, gx]
-    paint = ~is_highlight
+    n = len(seeded)
+    h = _LIGHT_WINDOW // 2
+    seed = (strong > 0).astype(np.uint8)
+    lit = cv2.copyMakeBorder(cv2.bitwise_and(value, strong), h, h, h, h, cv2.BORDER_CONSTANT)
+    integrals = (
+        cv2.integral(lit),
+        cv2.integral(cv2.copyMakeBorder(seed, h, h, h, h, cv2.BORDER_CONSTANT)),
+    )
+    w = _weights(img, value, p.gy, p.gx, integrals, value_floor)
+    lg, paint = p.label, ~p.is_highlight
     count = np.maximum(np.bincount(lg[paint], minlength=n), 1)
     mean = np.bincount(lg[paint], w[paint], minlength=n) / count
-    w[is_highlight] = mean[lg[is_highlight]]
-    is_strong = strong[gy, gx] > 0
-    ws = w[is_strong]
-    sum_w = np.bincount(lg[is_strong], ws, minlength=n)
-    ref = np.bincount(lg[is_strong], ws * ws, minlength=n) / np.maximum(sum_w, 1e-12)
-    # the rim: background pixels next to a blob, each given to its largest neighbouring label
-    pad = 2 * _CENTROID_PAD + 1
-    ring = cv2.dilate(labels.astype(np.float32), np.ones((pad, pad), np.uint8))
-    ry, rx = np.nonzero((labels == 0) & (ring > 0))
-    lr = ring[ry, rx].astype(np.intp)
-    wr = blue[ry, rx]
+    w[p.is_highlight] = mean[lg[p.is_highlight]]
+    ws = w[p.is_strong]
+    sum_w = np.bincount(lg[p.is_strong], ws, minlength=n)
+    ref = np.bincount(lg[p.is_strong], ws * ws, minlength=n) / np.maximum(sum_w, 1e-12)
+    # the rim: background pixels next to a seeded blob, each given to its largest neighbour
+    k = 2 * _CENTROID_PAD + 1
+    own = np.zeros(labels.shape, np.float32)  # exact for labels below 2^24
+    own[p.gy, p.gx] = lg
+    near = cv2.dilate(own, np.ones((k, k), np.uint8))
+    ry, rx = np.nonzero((near > 0) & (grown == 0))
+    lr = near[ry, rx].astype(np.intp)
+    wr = _weights(img, value, ry, rx, integrals, value_floor)
     out = np.zeros((n, 3))
-    for lab, wt, u, v in ((lg, w, gx, gy), (lr, wr, rx, ry)):
+    for lab, wt, u, v in ((lg, w, p.gx, p.gy), (lr, wr, rx, ry)):
         out[:, 0] += np.bincount(lab, wt, minlength=n)
         out[:, 1] += np.bincount(lab, wt * u, minlength=n)
         out[:, 2] += np.bincount(lab, wt * v, minlength=n)
+    out[0] = 0.0  # the background
     # no blueness at all: the pixels' mean, each pixel one
     flat = (out[:, 0] <= 0.0) | (ref <= 0.0)
     if flat.any():
         cnt = np.bincount(lg, minlength=n).astype(np.float64)
         out[flat, 0] = cnt[flat]
-        out[flat, 1] = np.bincount(lg, gx.astype(np.float64), minlength=n)[flat]
-        out[flat, 2] = np.bincount(lg, gy.astype(np.float64), minlength=n)[flat]
+        out[flat, 1] = np.bincount(lg, p.gx.astype(np.float64), minlength=n)[flat]
+        out[flat, 2] = np.bincount(lg, p.gy.astype(np.float64), minlength=n)[flat]
         ref[flat] = 1.0
     return out, ref
 
