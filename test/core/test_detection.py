@@ -198,6 +198,32 @@ def test_counts_match_one_to_one():
     assert (n.edges_found, n.edges_expected, n.edges_false) == (1, 1, 1)
 
 
+def test_cli_counts_table_of_an_expected_file(tmp_path, capsys, monkeypatch):
+    """``--expected``: the images of the file, found beside it under ``shared/data/<data>``;
+    one marker found, one expected marker missed, a false line, in the table's row."""
+    monkeypatch.delenv(detect_cli.ENV_DATA_DIR, raising=False)
+    data = tmp_path / "shared" / "data" / "fake"
+    data.mkdir(parents=True)
+    img = scene()
+    cv2.circle(img, (80, 60), RADIUS, PAINT, -1, cv2.LINE_AA)
+    cv2.imwrite(str(data / "one.png"), img)
+    expected = tmp_path / "repo" / "test" / "data" / "expected.yaml"
+    expected.parent.mkdir(parents=True)
+    expected.write_text(
+        "data: fake\nmarker_tolerance: 3.0\nedge_tolerance: 3.0\n"
+        "settings: {line_max_count: 0}\n"
+        "images:\n  one.png:\n    markers: [[80, 60], [20, 20]]\n"
+        "    shaft_edges: [[0, 100, 150, 100]]\n"
+    )
+    assert detect_cli.main(["--expected", str(expected)]) == 0
+    row = [r for r in capsys.readouterr().out.splitlines() if "one.png" in r]
+    assert row and "| 1 / 2 / 0 | 0 | 0 / 1 / 0 |" in row[0], row
+    # no image directory: a clear error
+    monkeypatch.setenv(detect_cli.ENV_DATA_DIR, str(tmp_path / "missing"))
+    assert detect_cli.main(["--expected", str(expected)]) == 2
+    assert "not a readable image" in capsys.readouterr().err
+
+
 # ------------------------------------------------------------------------------ real images
 REAL = detect_cli.find_data_dir(EXPECTED, detect_cli.load_expected(EXPECTED)[0])
 
