@@ -92,6 +92,7 @@ setup(
             "rcm-soak = rcm_control.faults.soak:main",
             "rcm-kinematics-demo = rcm_control.examples.lumped_error_demo:main",
             "rcm-rig-check = rcm_control.nodes.rig_check_node:main",
+            "rcm-detect = rcm_control.tracking.detect_cli:main",
             # benchmarks: rcm-bench-<what>, all in rcm_control/bench/
             "rcm-bench-study = rcm_control.bench.study:main",
             "rcm-bench-tracker = rcm_control.bench.tracker:main",
