@@ -8,6 +8,11 @@ mock_psm:
     seed: 3                           # [-] seed of the renderer's noise
     joint_rate_hz: 100.0              # [Hz] measured_js etc. (dVRK default 100 Hz; up to 1000)
     camera_rate_hz: 30.0              # [Hz] stereo images (0 disables the camera)
+    render_process: true              # render in a separate process (false: in the node's own)
+    render_wait_s: 0.025              # [s] the camera timer waits this long for a frame, else
+                                      #     publishes it at its next tick (newest pose wins)
+    publish_compressed: false         # also JPEG on <image topic>/compressed (image_transport)
+    jpeg_quality: 90                  # [-] JPEG quality (1-100) of the compressed images
     # hidden state (rcm_control/mock_psm.py)
     initial_q: [0.0, 0.0, 0.12, 0.0, 0.0, 0.0]   # [rad, rad, m, rad, rad, rad] initial readings
     initial_jaw: 0.35                 # [rad] initial jaw reading
@@ -40,9 +45,14 @@ mock_psm:
     # reading (the console's PID tracking-error check; 0.6 rad at the discs for the PSM)
     console_tracking_error_tolerance: [0.2, 0.2, 0.02, 0.6, 0.6, 0.6]
     console_tool_type: LARGE_NEEDLE_DRIVER:400006
+    # measured_js (and setpoint_js) names yaw, pitch, insertion, disc_1..disc_4 until homing ends,
+    # as a PSM before its tool is engaged
+    console_disc_names_until_homed: false
     base_frame_id: PSM1_base          # frame of measured_cp (base_frame = identity, as the dVRK default)
     local_frame_id: PSM1_local        # frame of local/measured_cp (the RCM)
-    stereo_rig: /endoscope            # images on <rig>/{left,right}/image_raw and camera_info
+    stereo_rig: /endoscope            # images on <rig>/{left,right}/<stereo_image> and camera_info,
+                                      # frame ids <rig>/left_frame, <rig>/right_frame
+    stereo_image: image_rect_color    # rectified rgb8 (dvrk_video's image_proc output)
     # ground truth, for evaluation only (never read by the tracker or controller)
     ground_truth_js_topic: /ground_truth/PSM1/measured_js          # true joints + jaw
     ground_truth_tool_pose_topic: /ground_truth/PSM1/tool_pose     # true tool tip, camera frame

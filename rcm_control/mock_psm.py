@@ -163,6 +163,8 @@ DISABLED, ENABLED, PAUSED, FAULT = "DISABLED", "ENABLED", "PAUSED", "FAULT"
 STATES = (DISABLED, ENABLED, PAUSED, FAULT)
 #: CRTK state commands (crtk_msgs/StringStamped.string on state_command).
 COMMANDS = ("enable", "disable", "home", "unhome", "pause", "resume")
+#: ``measured_js`` names of a PSM whose tool is not engaged yet (the four sterile-adapter discs).
+PRE_ENGAGE_NAMES = ("yaw", "pitch", "insertion", "disc_1", "disc_2", "disc_3", "disc_4")
 
 
 @dataclass(frozen=True)
@@ -178,6 +180,9 @@ class ConsoleConfig:
         10.0,
     )
     console_tool_type: str = param("published on tool_type (console name:serial)")
+    console_disc_names_until_homed: bool = param(
+        "measured_js with the pre-engage names yaw, pitch, insertion, disc_1..disc_4 until homed"
+    )
 
     def __post_init__(self) -> None:
         if self.console_initial_state not in (DISABLED, ENABLED):
@@ -208,6 +213,8 @@ class MockConsole:
         self._warned = False
         self.changed = True  # operating_state must be (re)published
         self.refused_commands = 0
+        # the tool counts as engaged once the arm has been homed (and stays so)
+        self.tool_engaged = self.is_homed or not cfg.console_disc_names_until_homed
 
     @property
     def is_busy(self) -> bool:
@@ -216,6 +223,22 @@ class MockConsole:
     @property
     def ready(self) -> bool:
         return self.state == ENABLED and self.is_homed and not self.is_busy
+
+    def joint_state(self) -> tuple[tuple[str, ...], FloatArray, FloatArray]:
+        """``(names, position, velocity)`` of ``measured_js``.
+
+        The model's joints once the tool is engaged; before, :data:`PRE_ENGAGE_NAMES` with 7
+        values: yaw, pitch, insertion, then the four discs, here stand-ins taken from roll,
+        wrist pitch, wrist yaw and the jaw reading [rad, rad, m, rad x 4].
+        """
+        arm = self.arm
+        if self.tool_engaged:
+            return arm.kin.joint_names, arm.q_read, arm.last_velocity
+        return (
+            PRE_ENGAGE_NAMES,
+            np.append(arm.q_read, arm.jaw_read),
+            np.append(arm.last_velocity, 0.0),
+        )
 
     def _set(self, state: str | None = None, homed: bool | None = None) -> None:
         if state is not None and state != self.state:
@@ -306,7 +329,7 @@ class MockConsole:
         """Advance homing and the arm from ``t - dt`` to ``t``."""
         if self._homing_until is not None and t >= self._homing_until:
             self._homing_until = None
-            self.is_homed = self.changed = True
+            self.is_homed = self.changed = self.tool_engaged = True
             self._warned = False
         if self.state != ENABLED:
             self.arm.mode = "hold"

@@ -1,16 +1,24 @@
-"""mock_psm: stands in for the dVRK arm and its stereo endoscope (core: mock_psm, tracking.render).
+"""mock_psm: stands in for the dVRK arm and its stereo endoscope (core: mock_psm, render_worker).
 
 Subscribes servo_jv (the bridge topic), servo_jp (position, optional velocity feed-forward),
 jaw/servo_jp and state_command (crtk_msgs/StringStamped); publishes measured_js (the erroneous
-readings), setpoint_js (one publish period behind, as the console's), jaw/measured_js,
-measured_cp and local/measured_cp (FK of the readings, as the dVRK does), operating_state
-(crtk_msgs/OperatingState), warning, error and tool_type (latched std_msgs/String), stereo images
-and camera_info, and ground truth in a separate namespace. The console's state machine is
-rcm_control.mock_psm.MockConsole: servo commands move the arm only when ENABLED and homed.
+readings; optionally the pre-engage names until homed), setpoint_js (one publish period behind,
+as the console's), jaw/measured_js, measured_cp and local/measured_cp (FK of the readings, as the
+dVRK does), operating_state (crtk_msgs/OperatingState), warning, error and tool_type (latched
+std_msgs/String), rectified stereo images ``<rig>/{left,right}/image_rect_color`` (rgb8, optional
+JPEG on ``.../compressed``) with their camera_info, and ground truth in a separate namespace. The
+console's state machine is rcm_control.mock_psm.MockConsole: servo commands move the arm only
+when ENABLED and homed.
+
+The images are rendered in a separate process (rcm_control.render_worker) from the state of one
+physics step and stamped with that step's time, the stamp of the measured_js that reports it:
+rendering never delays the arm's topics. ``render_process: false`` renders in this process
+instead (the camera timer's own callback group and thread), for comparison.
 """
 
 from __future__ import annotations
 
+import array
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,7 +28,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from sensor_msgs.msg import CameraInfo, Image, JointState
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
 from std_msgs.msg import String
 
 from rcm_control.camera import StereoCamera, load_hand_eye
@@ -30,7 +38,13 @@ from rcm_control.mock_psm import ConsoleConfig, MockConsole, MockPsm, MockPsmCon
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import KinematicsParams, now_s, report_dropped, run
 from rcm_control.nodes.params import declare_config, shipped_defaults
-from rcm_control.tracking.render import RenderConfig, StereoRenderer
+from rcm_control.render_worker import (
+    JPEG_FORMAT_RGB8,
+    Frame,
+    RenderJob,
+    RenderWorker,
+    RenderWorkerError,
+)
 
 NODE_NAME = "mock_psm"
 
@@ -43,6 +57,10 @@ class MockPsmNodeParams:
     seed: int = param("renderer noise seed [-]", 0, 2**31 - 1)
     joint_rate_hz: float = param("joint state rate [Hz]", 1.0, 1000.0)
     camera_rate_hz: float = param("stereo image rate [Hz] (0 = no camera)", 0.0, 120.0)
+    render_process: bool = param("render in a separate process (false: in this one)")
+    render_wait_s: float = param("longest wait of the camera timer for a frame [s]", 0.0, 1.0)
+    publish_compressed: bool = param("also publish JPEG on <image topic>/compressed")
+    jpeg_quality: int = param("JPEG quality of the compressed images [-]", 1, 100)
     measured_js_topic: str = param("out: measured_js")
     setpoint_js_topic: str = param("out: setpoint_js")
     jaw_measured_js_topic: str = param("out: jaw/measured_js")
@@ -62,6 +80,7 @@ class MockPsmNodeParams:
     base_frame_id: str = param("frame id of measured_cp")
     local_frame_id: str = param("frame id of local/measured_cp")
     stereo_rig: str = param("namespace of the stereo camera topics")
+    stereo_image: str = param("image topic name under <rig>/<eye>/")
     ground_truth_js_topic: str = param("out: true joints (evaluation only)")
     ground_truth_tool_pose_topic: str = param(
         "out: true tool pose in the camera (evaluation only)"
@@ -75,14 +94,14 @@ class MockPsmNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         defaults = shipped_defaults("mock_psm", NODE_NAME)
-        kin = self.kin = declare_config(self, KinematicsParams, defaults).build()
+        self.kin_params = declare_config(self, KinematicsParams, defaults)
+        kin = self.kin = self.kin_params.build()
         p = self.p = declare_config(self, MockPsmNodeParams, defaults)
         T_c_b_true, _ = load_hand_eye(p.camera_config)
         self.arm = MockPsm(kin, declare_config(self, MockPsmConfig, defaults), T_c_b_true)
         self.console = MockConsole(
             self.arm, declare_config(self, ConsoleConfig, defaults), p.arm_name
         )
-        self.rng = np.random.default_rng(p.seed)
         self.names = list(kin.joint_names)
         pub = self.create_publisher
         self.pub_js = pub(JointState, p.measured_js_topic, 10)
@@ -103,6 +122,11 @@ class MockPsmNode(Node):
             String(data=self.console.cfg.console_tool_type)
         )
         self._setpoint = self.arm.q_read.copy()
+        self.cam = StereoCamera.from_config(p.camera_config)
+        rig = p.stereo_rig.rstrip("/")
+        self.frame_ids = {e: f"{rig}/{e}_frame" for e in ("left", "right")}
+        # (time, true joints, true jaw) of the last physics step: what the camera shows
+        self._shown = (now_s(self), self.arm.q_true, self.arm.jaw_true)
         # physics and commands in one group, the camera in another: with the two-thread executor
         # of main() a slow render never delays measured_js
         arm_group, camera_group = (
@@ -123,17 +147,51 @@ class MockPsmNode(Node):
             10,
             callback_group=arm_group,
         )
-        self.cam = StereoCamera.from_config(p.camera_config)
         self.t_last = now_s(self)
         self.create_timer(1.0 / p.joint_rate_hz, self._physics, callback_group=arm_group)
+        self.worker: RenderWorker | None = None
+        self.renderer: Any = None
         if p.camera_rate_hz > 0.0:
-            self.renderer = StereoRenderer(kin, self.cam, RenderConfig.from_yaml(p.camera_config))
-            rig = p.stereo_rig.rstrip("/")
-            self.pub_img = {e: pub(Image, f"{rig}/{e}/image_raw", 2) for e in ("left", "right")}
-            self.pub_info = {
-                e: pub(CameraInfo, f"{rig}/{e}/camera_info", 2) for e in ("left", "right")
-            }
-            self.create_timer(1.0 / p.camera_rate_hz, self._camera, callback_group=camera_group)
+            self._start_camera(rig, camera_group)
+
+    def _start_camera(self, rig: str, group: MutuallyExclusiveCallbackGroup) -> None:
+        p, cam, pub = self.p, self.cam, self.create_publisher
+        eyes = ("left", "right")
+        image = {e: f"{rig}/{e}/{p.stereo_image}" for e in eyes}
+        self.pub_img = {e: pub(Image, image[e], 2) for e in eyes}
+        self.pub_info = {e: pub(CameraInfo, f"{rig}/{e}/camera_info", 2) for e in eyes}
+        self.pub_jpeg = (
+            {e: pub(CompressedImage, f"{image[e]}/compressed", 2) for e in eyes}
+            if p.publish_compressed
+            else {}
+        )
+        # rectified images: K = P[:, :3] of each eye, no distortion, R = I
+        self.info = {
+            e: cv.camera_info(
+                0.0, self.frame_ids[e], cam.width, cam.height, cam.P(e)[:, :3], cam.P(e)
+            )
+            for e in eyes
+        }
+        job = RenderJob(
+            arm=self.kin_params.arm,
+            tool=self.kin_params.tool,
+            camera_config=p.camera_config,
+            seed=p.seed,
+            width=cam.width,
+            height=cam.height,
+            jpeg_quality=p.jpeg_quality if p.publish_compressed else 0,
+        )
+        if p.render_process:
+            self.worker = RenderWorker(job)
+        else:
+            from rcm_control.tracking.render import RenderConfig, StereoRenderer
+
+            self.renderer = StereoRenderer(self.kin, cam, RenderConfig.from_yaml(p.camera_config))
+            self.rng = np.random.default_rng(p.seed)
+            self.jpeg_quality = job.jpeg_quality
+        self.camera_timer = self.create_timer(
+            1.0 / p.camera_rate_hz, self._camera, callback_group=group
+        )
 
     # commands -----------------------------------------------------------------
     # The send time orders servo_jv against servo_jp (see rcm_control.mock_psm): the DDS source
@@ -190,13 +248,16 @@ class MockPsmNode(Node):
         self.t_last = t
         arm = self.arm
         self.console.step(t, dt)
+        self._shown = (t, arm.q_true, arm.jaw_true)  # one assignment: the camera thread reads it
         self._publish_state()
-        self.pub_js.publish(cv.joint_state(t, self.names, arm.q_read, arm.last_velocity))
+        names, position, velocity = self.console.joint_state()
+        self.pub_js.publish(cv.joint_state(t, names, position, velocity))
         # the console's setpoint_js lags the command by up to one publish period
         if not self.p.setpoint_lag:
-            self._setpoint = arm.q_read
-        self.pub_sp.publish(cv.joint_state(t, self.names, self._setpoint))
-        self._setpoint = arm.q_read.copy()
+            self._setpoint = position
+        lagged = self._setpoint if len(self._setpoint) == len(names) else position
+        self.pub_sp.publish(cv.joint_state(t, names, lagged))
+        self._setpoint = np.array(position, copy=True)
         self.pub_jaw.publish(cv.joint_state(t, ["jaw"], [arm.jaw_read]))
         T_base_tip = arm.T_base_tip_read()
         self.pub_cp.publish(cv.pose_stamped(t, self.p.base_frame_id, T_base_tip))
@@ -204,31 +265,73 @@ class MockPsmNode(Node):
         self.pub_gt_js.publish(
             cv.joint_state(t, [*self.names, "jaw"], [*arm.q_true, arm.jaw_true])
         )
-        cam_frame = self.cam.frame_id("left")
+        cam_frame = self.frame_ids["left"]
         self.pub_gt_tip.publish(cv.pose_stamped(t, cam_frame, arm.T_c_tip_true()))
         if self.kin.jaw is not None:
             self.pub_gt_jaw.publish(cv.pose_stamped(t, cam_frame, arm.T_c_jaw_tip_true()))
 
     def _camera(self) -> None:
-        t = now_s(self)
-        left, right = self.renderer.render(
-            self.arm.q_true, self.arm.jaw_true, self.arm.T_c_b_true, self.rng
-        )
-        for eye, img in (("left", left), ("right", right)):
-            frame = self.cam.frame_id(eye)
-            self.pub_img[eye].publish(cv.array_to_image(t, frame, img))
-            self.pub_info[eye].publish(
-                cv.camera_info(
-                    t,
-                    frame,
-                    self.cam.width,
-                    self.cam.height,
-                    self.cam.K,
-                    self.cam.P(eye),
-                    self.cam.D,
-                    self.cam.R,
-                )
-            )
+        """Publish the last finished frame, then ask for the newest pose (one frame in flight)."""
+        t, q_true, jaw_true = self._shown
+        T_c_b = self.arm.T_c_b_true
+        w = self.worker
+        if w is None:
+            self._render_here(t, q_true, jaw_true, T_c_b)
+            return
+        try:
+            if w.busy or not w.ready:
+                self._publish_frame(w.poll(0.0))
+            if w.submit(t, q_true, jaw_true, T_c_b):
+                self._publish_frame(w.poll(self.p.render_wait_s))
+        except RenderWorkerError as err:
+            self.get_logger().error(f"camera stopped: {err}")
+            self.camera_timer.cancel()
+            return
+        if w.last_error:
+            report_dropped(self, "stereo frame", InputError(w.last_error))
+            w.last_error = ""
+
+    def _render_here(self, t: float, q_true: Any, jaw_true: float, T_c_b: Any) -> None:
+        from rcm_control.bag.images import encode_jpeg
+
+        left, right = self.renderer.render(q_true, jaw_true, T_c_b, self.rng)
+        jpeg = None
+        if self.jpeg_quality:
+            jpeg = (encode_jpeg(left, self.jpeg_quality), encode_jpeg(right, self.jpeg_quality))
+        self._publish_frame(Frame(t, left[:, :, ::-1], right[:, :, ::-1], jpeg, 0.0))
+
+    def _publish_frame(self, frame: Frame | None) -> None:
+        """Images and camera_info stamped with the time of the pose the frame shows."""
+        if frame is None:
+            return
+        stamp = cv.s_to_stamp(frame.t)
+        for k, (eye, img) in enumerate((("left", frame.left), ("right", frame.right))):
+            frame_id = self.frame_ids[eye]
+            self.pub_img[eye].publish(rgb8_image(stamp, frame_id, img))
+            if frame.jpeg is not None and self.pub_jpeg:
+                msg = CompressedImage(format=JPEG_FORMAT_RGB8)
+                msg.header.stamp, msg.header.frame_id = stamp, frame_id
+                msg.data = array.array("B", frame.jpeg[k])
+                self.pub_jpeg[eye].publish(msg)
+            info = self.info[eye]
+            info.header.stamp = stamp
+            self.pub_info[eye].publish(info)
+
+    def close(self) -> None:
+        """Stop the render process (called by ``run`` on shutdown)."""
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
+
+
+def rgb8_image(stamp: Any, frame_id: str, img: Any) -> Image:
+    """(H, W, 3) RGB uint8 -> sensor_msgs/Image rgb8 (one copy of the pixels)."""
+    msg = Image(height=img.shape[0], width=img.shape[1], encoding="rgb8", step=img.shape[1] * 3)
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    data = array.array("B")
+    data.frombytes(np.ascontiguousarray(img).reshape(-1).data)
+    msg.data = data
+    return msg
 
 
 def main(args: list[str] | None = None) -> int:

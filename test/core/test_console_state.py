@@ -102,13 +102,14 @@ from rcm_control.mock_psm import ConsoleConfig, MockConsole  # noqa: E402
 TOL = (0.2, 0.2, 0.02, 0.6, 0.6, 0.6)
 
 
-def make_console(state="DISABLED", homed=False, homing_s=0.5):
+def make_console(state="DISABLED", homed=False, homing_s=0.5, disc_names=False):
     cfg = ConsoleConfig(
         console_initial_state=state,
         console_initial_homed=homed,
         console_homing_time_s=homing_s,
         console_tracking_error_tolerance=TOL,
         console_tool_type="LARGE_NEEDLE_DRIVER:400006",
+        console_disc_names_until_homed=disc_names,
     )
     return MockConsole(make_arm(), cfg)
 
@@ -193,6 +194,30 @@ def test_servo_jp_jump_trips_fault_with_an_error_naming_the_joint():
     np.testing.assert_array_equal(con.arm.q_read, q)
     con.command("enable", 1.0)
     assert con.ready  # homing survives the fault
+
+
+def test_pre_engage_disc_names_until_homing_completes_then_the_model_joints():
+    con = make_console(disc_names=True, homing_s=0.5)
+    names, pos, vel = con.joint_state()
+    assert names == ("yaw", "pitch", "insertion", "disc_1", "disc_2", "disc_3", "disc_4")
+    assert pos.shape == vel.shape == (7,)
+    np.testing.assert_array_equal(pos[:6], con.arm.q_read)
+    assert pos[6] == con.arm.jaw_read
+    con.command("home", 0.0)
+    t = run(con, 0.0, 0.3)
+    assert con.is_busy and con.joint_state()[0][3] == "disc_1"  # engaging: still the discs
+    t = run(con, t, 0.3)
+    names, pos, _ = con.joint_state()
+    assert con.is_homed and names == con.arm.kin.joint_names and pos.shape == (6,)
+    con.command("unhome", t)
+    con.command("disable", t)
+    assert con.joint_state()[0] == con.arm.kin.joint_names  # the tool stays engaged
+
+
+def test_disc_names_off_or_homed_at_start_publish_the_model_joints():
+    assert make_console().joint_state()[0] == make_console().arm.kin.joint_names
+    con = make_console("ENABLED", homed=True, disc_names=True)
+    assert con.joint_state()[0] == con.arm.kin.joint_names
 
 
 def test_initial_state_must_be_disabled_or_enabled():
