@@ -8,8 +8,8 @@ rcm_bag_player:
     topics:                       # topics to republish when all_topics is false
       - /PSM1/measured_js
       - /PSM1/jaw/measured_js
-      - /endoscope/left/image_raw
-      - /endoscope/right/image_raw
+      - /endoscope/left/image_rect_color
+      - /endoscope/right/image_rect_color
       - /endoscope/left/camera_info
       - /endoscope/right/camera_info
     start_offset_s: 0.0           # [s] skip this much bag time from the first message

@@ -19,8 +19,8 @@ rcm_recorder:
       - /PSM1/error                 # std_msgs/msg/String (latched), as warning and tool_type
       - /PSM1/warning
       - /PSM1/tool_type
-      - /endoscope/left/image_raw
-      - /endoscope/right/image_raw
+      - /endoscope/left/image_rect_color
+      - /endoscope/right/image_rect_color
       - /endoscope/left/camera_info
       - /endoscope/right/camera_info
       - /rcm_tracker/lumped_error

@@ -33,6 +33,24 @@ def compressed_topic(image_topic: str) -> str:
     return image_topic.rstrip("/") + COMPRESSED_SUFFIX
 
 
+#: Image names of a stereo rig's eye namespace, newest convention first: the rectified images
+#: (image_proc, what the mock publishes) and the camera driver's raw ones (older recordings).
+STEREO_IMAGE_NAMES = ("image_rect_color", "image_raw")
+
+
+def image_topic_candidates(image_topic: str) -> list[str]:
+    """Where a bag may hold an eye's images, in order of preference.
+
+    The topic, its ``/compressed``, then the same for the other :data:`STEREO_IMAGE_NAMES` of its
+    namespace: ``/endoscope/left/image_rect_color`` -> ``.../image_rect_color``,
+    ``.../image_rect_color/compressed``, ``.../image_raw``, ``.../image_raw/compressed``.
+    """
+    topic = image_topic.rstrip("/")
+    ns, _, name = topic.rpartition("/")
+    names = [name] + [n for n in STEREO_IMAGE_NAMES if n != name and name in STEREO_IMAGE_NAMES]
+    return [t for n in names for t in (f"{ns}/{n}", compressed_topic(f"{ns}/{n}"))]
+
+
 def jpeg_format(encoding: str = "bgr8") -> str:
     """The ``format`` string image_transport writes for a JPEG of an ``encoding`` image."""
     return f"{encoding}; jpeg compressed {encoding}"

@@ -24,7 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 import yaml
 
-from rcm_control.bag.images import compressed_topic
+from rcm_control.bag.images import image_topic_candidates
 from rcm_control.bag.messages import (
     NS_PER_S,
     FloatArray,
@@ -334,18 +334,23 @@ class _Run:
 def resolve_image_topics(
     settings: OfflineSettings, available: Mapping[str, TopicInfo]
 ) -> OfflineSettings:
-    """Use ``<image topic>/compressed`` (image_transport) for an eye whose raw topic is absent.
+    """For an eye whose image topic is absent, the first of its candidates the bag holds.
+
+    Candidates (:func:`rcm_control.bag.images.image_topic_candidates`): ``<image topic>/compressed``
+    (image_transport), then the rig's other image name (``image_raw`` for ``image_rect_color``
+    and back) and its ``/compressed``.
 
     Returns:
-        ``settings`` with the image topics the bag holds (unchanged if it has the raw ones).
+        ``settings`` with the image topics the bag holds (unchanged if it has the configured ones).
     """
     s = settings
-    left, right = s.left_image_topic, s.right_image_topic
-    if left not in available and compressed_topic(left) in available:
-        left = compressed_topic(left)
-    if right not in available and compressed_topic(right) in available:
-        right = compressed_topic(right)
-    return dataclasses.replace(s, left_image_topic=left, right_image_topic=right)
+
+    def pick(topic: str) -> str:
+        return next((t for t in image_topic_candidates(topic) if t in available), topic)
+
+    return dataclasses.replace(
+        s, left_image_topic=pick(s.left_image_topic), right_image_topic=pick(s.right_image_topic)
+    )
 
 
 def track_bag(

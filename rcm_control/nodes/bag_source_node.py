@@ -4,10 +4,11 @@ Stands in for the mock PSM node (and a dVRK with its endoscope): it publishes, f
 stereo images and joint states on the mock PSM's topics (``config/mock_psm.yaml``), so the live
 ``rcm_tracker`` and ``rcm_controller`` run unchanged on recorded data:
 
-- ``<rig>/{left,right}/image_raw`` as ``sensor_msgs/Image`` bgr8, decoded from the bag's
-  ``.../image_raw/compressed`` (JPEG/PNG, :mod:`rcm_control.bag.images`) or passed through when
-  the bag has raw images; ``<rig>/{left,right}/camera_info`` from the bag, or built from the
-  camera config at each image stamp when the bag has none;
+- ``<rig>/{left,right}/<stereo_image>`` (the mock's image name, ``image_rect_color``) as
+  ``sensor_msgs/Image``, decoded (bgr8) from the bag's ``.../compressed`` (JPEG/PNG,
+  :mod:`rcm_control.bag.images`) or passed through when the bag has uncompressed images; the bag
+  may hold them under that name or the older ``image_raw``; ``<rig>/{left,right}/camera_info``
+  from the bag, or built from the camera config at each image stamp when the bag has none;
 - ``measured_js``, ``setpoint_js``, ``jaw/measured_js``, ``measured_cp``, ``local/measured_cp``
   and (``serve_ground_truth``) the ground-truth topics, whichever the bag holds; a bag of one
   other arm (``/PSM2/...``) is served on the mock's topics.
@@ -36,7 +37,12 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from rcm_control.bag.arm import arm_namespaces, retarget
-from rcm_control.bag.images import COMPRESSED_IMAGE_MSGTYPE, compressed_topic, decode_compressed
+from rcm_control.bag.images import (
+    COMPRESSED_IMAGE_MSGTYPE,
+    COMPRESSED_SUFFIX,
+    decode_compressed,
+    image_topic_candidates,
+)
 from rcm_control.bag.reader import IMAGE_MSGTYPE, BagMessage
 from rcm_control.camera import StereoCamera
 from rcm_control.config import load_yaml, param, require
@@ -63,6 +69,12 @@ GROUND_TRUTH_TOPIC_KEYS = (
     "ground_truth_tool_pose_topic",
     "ground_truth_jaw_tip_topic",
 )
+
+
+def image_topic(mock: dict[str, Any], eye: str, where: str) -> str:
+    """The mock's image topic of ``eye``: ``<stereo_rig>/<eye>/<stereo_image>``."""
+    rig = str(require(mock, "stereo_rig", where)).rstrip("/")
+    return f"{rig}/{eye}/{require(mock, 'stereo_image', where)}"
 
 
 @dataclass(frozen=True)
@@ -118,7 +130,7 @@ class BagSourceNode(PlaybackNode):
                 outs[t] = CameraInfo
         qos = self.reliable_qos()
         pubs = {t: self.create_publisher(cls, t, qos) for t, cls in outs.items()}
-        images = [f"{rig}/{e}/image_raw" for e in EYES]
+        images = [image_topic(mock, e, where) for e in EYES]
         self.start_playback(pubs, list(self.routes), ready=images, clock=p.stamps == "bag")
         served = ", ".join(f"{b} -> {r.out_topic}" for b, r in self.routes.items())
         self.get_logger().info(f"serving {p.bag} at rate {p.rate}, stamps {p.stamps}: {served}")
@@ -130,14 +142,20 @@ class BagSourceNode(PlaybackNode):
         rig = str(require(mock, "stereo_rig", where)).rstrip("/")
         routes: dict[str, _Route] = {}
         for eye in EYES:
-            raw = f"{rig}/{eye}/image_raw"
-            packed = compressed_topic(raw)
-            if raw in available and available[raw].msgtype == IMAGE_MSGTYPE:
-                routes[raw] = _Route(raw, Image, eye=eye)
-            elif packed in available and available[packed].msgtype == COMPRESSED_IMAGE_MSGTYPE:
-                routes[packed] = _Route(raw, CompressedImage, decode_jpeg=True, eye=eye)
+            out = image_topic(mock, eye, where)
+            for recorded in image_topic_candidates(out):
+                packed = recorded.endswith(COMPRESSED_SUFFIX)
+                kind = COMPRESSED_IMAGE_MSGTYPE if packed else IMAGE_MSGTYPE
+                if recorded in available and available[recorded].msgtype == kind:
+                    cls = CompressedImage if packed else Image
+                    routes[recorded] = _Route(out, cls, decode_jpeg=packed, eye=eye)
+                    break
             else:
-                raise BagError(p.bag, f"no {raw} (Image) or {packed} (CompressedImage) topic")
+                raise BagError(
+                    p.bag,
+                    f"no {eye} images: none of {image_topic_candidates(out)} "
+                    "(Image, or CompressedImage for .../compressed)",
+                )
             info = f"{rig}/{eye}/camera_info"
             if info in available:
                 routes[info] = _Route(info, CameraInfo)

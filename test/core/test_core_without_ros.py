@@ -8,7 +8,7 @@ from pathlib import Path
 import rcm_control
 
 #: The rclpy-using modules outside rcm_control.nodes (ROS tools, not core).
-ROS_MODULES = {"rcm_control.bench.nodes", "rcm_control.demo.runner"}
+ROS_MODULES = {"rcm_control.bench.nodes", "rcm_control.bench.mock", "rcm_control.demo.runner"}
 CORE = sorted(
     m.name
     for m in pkgutil.walk_packages([str(Path(rcm_control.__file__).parent)], "rcm_control.")

@@ -42,6 +42,8 @@ MIN_TRACKED_FRAMES = 8  # of the 80 served stereo pairs
 MAX_MEDIAN_POSITION_M = 0.003
 TRACKER = load_yaml("tracker_node", node="rcm_tracker")
 TS = default_typestore()
+#: What the source serves: the mock's image topics (the sample bag holds .../image_raw/compressed).
+LEFT, RIGHT = "/endoscope/left/image_rect_color", "/endoscope/right/image_rect_color"
 T = TS.types
 T0 = 1_700_000_000 * 10**9
 
@@ -81,11 +83,13 @@ def test_live_tracker_runs_on_the_served_sample(
         },
     )
     images = []
-    probe.create_subscription(
-        Image, "/endoscope/right/image_raw", lambda m: images.append((m.encoding, m.height)), 50
-    )
+    probe.create_subscription(Image, RIGHT, lambda m: images.append((m.encoding, m.height)), 50)
     log = tmp_path / "tracker.log"
-    tracker = NodeProcess("rcm_control.nodes.tracker_node", domain_id, log_path=log).start()
+    # the mock's image names (the source serves them), whatever the tracker's defaults
+    topics = ["-p", f"left_image_topic:={LEFT}", "-p", f"right_image_topic:={RIGHT}"]
+    tracker = NodeProcess(
+        "rcm_control.nodes.tracker_node", domain_id, topics, log_path=log
+    ).start()
     try:
         # the source starts once the tracker subscribes to the left images
         src = source(
@@ -104,8 +108,7 @@ def test_live_tracker_runs_on_the_served_sample(
     finally:
         assert tracker.stop() == 0, log.read_text()
     assert spin_until(executor, lambda: len(got["/PSM1/measured_js"]) == 10 * frames, 5)
-    assert src.counts["/endoscope/left/image_raw"] == src.counts["/endoscope/right/image_raw"]
-    assert src.counts["/endoscope/left/image_raw"] == frames
+    assert src.counts[LEFT] == src.counts[RIGHT] == frames
     assert len(images) == frames and set(images) == {("bgr8", 512)}
     assert len(got["/endoscope/left/camera_info"]) == frames
     lumped = got["/rcm_tracker/lumped_error"]
@@ -184,8 +187,8 @@ def test_bag_stamps_clock_and_generated_camera_info(ros_context, executor, spin_
     got = collect(
         probe,
         {
-            "/endoscope/left/image_raw": Image,
-            "/endoscope/right/image_raw": Image,
+            LEFT: Image,
+            RIGHT: Image,
             "/endoscope/right/camera_info": CameraInfo,
             "/PSM1/measured_js": JointState,
             "/clock": Clock,
@@ -201,13 +204,13 @@ def test_bag_stamps_clock_and_generated_camera_info(ros_context, executor, spin_
     js = got["/PSM1/measured_js"]
     assert [m.position[0] for m in js] == list(range(25))
     assert [ns(m.header.stamp) for m in js] == [T0 + i * 20_000_000 for i in range(25)]
-    for topic in ("/endoscope/left/image_raw", "/endoscope/right/image_raw"):
+    for topic in (LEFT, RIGHT):
         ims = got[topic]
         assert [ns(m.header.stamp) for m in ims] == [T0 + i * 100_000_000 for i in range(5)]
         out = cv.image_to_array(ims[0])
         assert ims[0].encoding == "bgr8" and ims[0].header.frame_id == "cam"
         assert np.abs(out.astype(int) - img.astype(int)).mean() < 4.0  # JPEG: nearly equal
-    np.testing.assert_array_equal(cv.image_to_array(got["/endoscope/left/image_raw"][0]), img)
+    np.testing.assert_array_equal(cv.image_to_array(got[LEFT][0]), img)
     infos = got["/endoscope/right/camera_info"]
     cam = StereoCamera.from_config("camera")
     assert [ns(m.header.stamp) for m in infos] == [T0 + i * 100_000_000 for i in range(5)]
@@ -229,7 +232,7 @@ def test_bad_bags_are_refused(ros_context, tmp_path, small_bag):
     path = tmp_path / "no_images"
     with BagWriter(path, BagWriterConfig.from_yaml()) as w:
         w.add_topic("/PSM1/measured_js", "sensor_msgs/msg/JointState")
-    with pytest.raises(BagError, match="image_raw"):
+    with pytest.raises(BagError, match=r"no left images: none of .*image_rect_color.*image_raw"):
         source(ros_context, path)
 
 
@@ -248,4 +251,4 @@ def test_undecodable_messages_are_dropped_and_the_rest_served(
     executor.add_node(src)
     assert spin_until(executor, lambda: src.done, 20)
     assert src.counts["/PSM1/measured_js"] == 24
-    assert src.counts["/endoscope/right/image_raw"] == 5
+    assert src.counts[RIGHT] == 5
