@@ -366,3 +366,77 @@ def test_recorder_records_the_console_state(domain_id, ros_context, executor, tm
     ]
     warnings = [m.msg.data for m in got if m.topic == "/PSM1/warning"]
     assert warnings and "servo_jv refused, arm not ready (state DISABLED" in warnings[0], warnings
+
+
+def start_rig(domain_id, tmp_path, mock_args):
+    procs = [
+        NodeProcess(
+            "rcm_control.nodes.mock_psm_node",
+            domain_id,
+            ["-p", "camera_rate_hz:=0.0", *mock_args],
+            tmp_path / "mock.log",
+        ),
+        NodeProcess(
+            "rcm_control.nodes.controller_node", domain_id, CTRL_ARGS, tmp_path / "ctrl.log"
+        ),
+    ]
+    for p in procs:
+        p.start()
+    return procs
+
+
+WRONG_TOOL = "LARGE_NEEDLE_DRIVER:420006"  # the configured tool file is lnd_400006
+
+
+def test_tool_type_mismatch_refuses_to_command_and_names_both_tools(
+    domain_id, ros_context, executor, tmp_path
+):
+    ready = ["-p", "console_initial_state:=ENABLED", "-p", "console_initial_homed:=true"]
+    procs = start_rig(domain_id, tmp_path, [*ready, "-p", f"console_tool_type:={WRONG_TOOL}"])
+    try:
+        u = User(ros_context, executor)
+        assert u.spin(until=lambda: u.q is not None and u.state is not None, timeout=30)
+        assert u.state[:3] == ("ENABLED", True, False)  # the arm itself is ready
+        assert u.spin(until=lambda: u.status.startswith("tool_mismatch"), timeout=30), u.status
+        assert WRONG_TOOL in u.status and "lnd_400006" in u.status, u.status
+        u.goal([0.15, -0.1, 0.01, 0.3, 0.2, -0.2])
+        n = len(u.jv)
+        assert u.still(2.0) == 0.0, "the arm moved with the wrong tool"
+        assert len(u.jv) > n and u.moving_commands_after(0.0) == 0
+        assert u.status.startswith("tool_mismatch"), u.status
+        log = (tmp_path / "ctrl.log").read_text()
+        assert WRONG_TOOL in log and "lnd_400006" in log, log
+        assert all(p.running() for p in procs)
+    finally:
+        for p in procs:
+            p.stop()
+
+
+TOOL_NOT_ENGAGED = "tool not engaged (disc_* joint names)"  # shared_interfaces.md 3
+
+
+def test_pre_engage_disc_names_hold_the_controller_until_the_tool_is_engaged(
+    domain_id, ros_context, executor, tmp_path
+):
+    procs = start_rig(domain_id, tmp_path, ["-p", "console_disc_names_until_homed:=true"])
+    try:
+        u = User(ros_context, executor)
+        assert u.spin(until=lambda: u.q is not None and u.state is not None, timeout=30)
+        assert len(u.q) == 7  # yaw, pitch, insertion, disc_1..disc_4
+        assert u.spin(until=lambda: TOOL_NOT_ENGAGED in u.status, timeout=30), u.status
+        u.command("enable")
+        assert u.spin(until=lambda: u.state[:3] == ("ENABLED", False, False), timeout=5)
+        u.spin(0.5)
+        assert TOOL_NOT_ENGAGED in u.status, u.status
+        assert u.moving_commands_after(0.0) == 0
+        assert all(p.running() for p in procs), "a node exited on the disc_* names"
+        u.command("home")
+        assert u.spin(until=lambda: u.state[:3] == ("ENABLED", True, False), timeout=10)
+        assert u.spin(until=lambda: len(u.q) == 6, timeout=5)
+        assert u.spin(until=lambda: u.status.startswith("no_goal"), timeout=10), u.status
+        u.goal([0.15, -0.1, 0.01, 0.3, 0.2, -0.2])
+        assert u.spin(until=lambda: u.moving_commands_after(0.0) > 0, timeout=10), u.status
+        assert all(p.running() for p in procs)
+    finally:
+        for p in procs:
+            p.stop()
