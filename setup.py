@@ -92,6 +92,7 @@ setup(
             "rcm-bench-tracker = rcm_control.bench.tracker:main",
             "rcm-bench-kinematics = rcm_control.bench.kinematics:main",
             "rcm-bench-nodes = rcm_control.bench.nodes:main",
+            "rcm-bench-mock = rcm_control.bench.mock:main",
             "rcm-bench-bags = rcm_control.bench.bags:main",
             "rcm-bench-tables = rcm_control.bench.tables:main",
         ],

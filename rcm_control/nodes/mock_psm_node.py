@@ -26,6 +26,7 @@ import numpy as np
 from crtk_msgs.msg import OperatingState, StringStamped
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
@@ -34,6 +35,7 @@ from std_msgs.msg import String
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.config import param
 from rcm_control.exceptions import InputError
+from rcm_control.linalg import matrix_to_quat
 from rcm_control.mock_psm import ConsoleConfig, MockConsole, MockPsm, MockPsmConfig
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import KinematicsParams, now_s, report_dropped, run
@@ -103,7 +105,7 @@ class MockPsmNode(Node):
             self.arm, declare_config(self, ConsoleConfig, defaults), p.arm_name
         )
         self.names = list(kin.joint_names)
-        pub = self.create_publisher
+        pub = self._publisher
         self.pub_js = pub(JointState, p.measured_js_topic, 10)
         self.pub_sp = pub(JointState, p.setpoint_js_topic, 10)
         self.pub_jaw = pub(JointState, p.jaw_measured_js_topic, 10)
@@ -125,6 +127,11 @@ class MockPsmNode(Node):
         self.cam = StereoCamera.from_config(p.camera_config)
         rig = p.stereo_rig.rstrip("/")
         self.frame_ids = {e: f"{rig}/{e}_frame" for e in ("left", "right")}
+        self.out_cp, self.out_local_cp = PoseOut(p.base_frame_id), PoseOut(p.local_frame_id)
+        self.out_gt_tip, self.out_gt_jaw = (
+            PoseOut(self.frame_ids["left"]),
+            PoseOut(self.frame_ids["left"]),
+        )
         # (time, true joints, true jaw) of the last physics step: what the camera shows
         self._shown = (now_s(self), self.arm.q_true, self.arm.jaw_true)
         # physics and commands in one group, the camera in another: with the two-thread executor
@@ -139,8 +146,8 @@ class MockPsmNode(Node):
             (p.servo_jp_topic, self._on_servo_jp),
             (p.jaw_servo_jp_topic, self._on_jaw),
         ):
-            self.create_subscription(JointState, topic, callback, depth, callback_group=arm_group)
-        self.create_subscription(
+            self._subscription(JointState, topic, callback, depth, callback_group=arm_group)
+        self._subscription(
             StringStamped,
             p.state_command_topic,
             self._on_state_command,
@@ -155,7 +162,7 @@ class MockPsmNode(Node):
             self._start_camera(rig, camera_group)
 
     def _start_camera(self, rig: str, group: MutuallyExclusiveCallbackGroup) -> None:
-        p, cam, pub = self.p, self.cam, self.create_publisher
+        p, cam, pub = self.p, self.cam, self._publisher
         eyes = ("left", "right")
         image = {e: f"{rig}/{e}/{p.stereo_image}" for e in eyes}
         self.pub_img = {e: pub(Image, image[e], 2) for e in eyes}
@@ -192,6 +199,18 @@ class MockPsmNode(Node):
         self.camera_timer = self.create_timer(
             1.0 / p.camera_rate_hz, self._camera, callback_group=group
         )
+
+    # Without the default QoS-event handlers (incompatible QoS / type warnings): each is a
+    # waitable the executor adds to every wait set, two per publisher and subscription, and the
+    # 100 Hz physics loop paid for them at each wake-up.
+    def _publisher(self, cls: Any, topic: str, qos: Any) -> Any:
+        return self.create_publisher(
+            cls, topic, qos, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False)
+        )
+
+    def _subscription(self, cls: Any, topic: str, callback: Any, qos: Any, **kw: Any) -> Any:
+        events = SubscriptionEventCallbacks(use_default_callbacks=False)
+        return self.create_subscription(cls, topic, callback, qos, event_callbacks=events, **kw)
 
     # commands -----------------------------------------------------------------
     # The send time orders servo_jv against servo_jp (see rcm_control.mock_psm): the DDS source
@@ -259,16 +278,16 @@ class MockPsmNode(Node):
         self.pub_sp.publish(cv.joint_state(t, names, lagged))
         self._setpoint = np.array(position, copy=True)
         self.pub_jaw.publish(cv.joint_state(t, ["jaw"], [arm.jaw_read]))
+        stamp = cv.s_to_stamp(t)
         T_base_tip = arm.T_base_tip_read()
-        self.pub_cp.publish(cv.pose_stamped(t, self.p.base_frame_id, T_base_tip))
-        self.pub_local_cp.publish(cv.pose_stamped(t, self.p.local_frame_id, T_base_tip))
+        self.pub_cp.publish(self.out_cp.fill(stamp, T_base_tip))
+        self.pub_local_cp.publish(self.out_local_cp.fill(stamp, T_base_tip))
         self.pub_gt_js.publish(
             cv.joint_state(t, [*self.names, "jaw"], [*arm.q_true, arm.jaw_true])
         )
-        cam_frame = self.frame_ids["left"]
-        self.pub_gt_tip.publish(cv.pose_stamped(t, cam_frame, arm.T_c_tip_true()))
+        self.pub_gt_tip.publish(self.out_gt_tip.fill(stamp, arm.T_c_tip_true()))
         if self.kin.jaw is not None:
-            self.pub_gt_jaw.publish(cv.pose_stamped(t, cam_frame, arm.T_c_jaw_tip_true()))
+            self.pub_gt_jaw.publish(self.out_gt_jaw.fill(stamp, arm.T_c_jaw_tip_true()))
 
     def _camera(self) -> None:
         """Publish the last finished frame, then ask for the newest pose (one frame in flight)."""
@@ -322,6 +341,25 @@ class MockPsmNode(Node):
         if self.worker is not None:
             self.worker.close()
             self.worker = None
+
+
+class PoseOut:
+    """One prebuilt PoseStamped of a 100 Hz stream, filled in place; publish before the next fill.
+
+    The poses are the mock's own FK, valid transforms by construction: no per-message check.
+    """
+
+    def __init__(self, frame_id: str) -> None:
+        self.msg = PoseStamped()
+        self.msg.header.frame_id = frame_id
+
+    def fill(self, stamp: Any, T: Any) -> PoseStamped:
+        m = self.msg
+        m.header.stamp = stamp
+        p, o = m.pose.position, m.pose.orientation
+        p.x, p.y, p.z = float(T[0, 3]), float(T[1, 3]), float(T[2, 3])
+        o.x, o.y, o.z, o.w = matrix_to_quat(T[:3, :3])
+        return m
 
 
 def rgb8_image(stamp: Any, frame_id: str, img: Any) -> Image:
