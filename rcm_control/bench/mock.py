@@ -3,10 +3,10 @@
 Runs the mock PSM, the tracker and the controller as processes (DDS on loopback), enables and
 homes the arm as a user does, sends the demo's thread-point goals one after another, and measures
 over ``--duration`` seconds: the gaps between consecutive ``measured_js`` (header stamps, the time
-the mock's physics step ran, and arrival times in this process) p50/p99/max, the stereo image
-rate, the tracker's processed rate (its diagnostics) and the controller's ``servo_jv`` rate. With
-``--compare`` the same run is made twice: the renderer in the mock's own process
-(``render_process: false``, as before the render worker) and in its render process.
+the mock's physics step ran, and arrival times in this process) p50/p99/max, the stereo frame
+rate (its camera_info), the tracker's processed rate (its diagnostics) and the controller's
+``servo_jv`` rate. With ``--compare`` the same run is made twice: the renderer in the mock's own
+process (``render_process: false``, as before the render worker) and in its render process.
 ``--json PATH`` writes the figures (:mod:`rcm_control.bench.record`).
 """
 
@@ -25,7 +25,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from sensor_msgs.msg import Image, JointState
+from sensor_msgs.msg import CameraInfo, JointState
 
 from rcm_control.bench.record import write_json
 from rcm_control.camera import StereoCamera, load_hand_eye
@@ -54,6 +54,7 @@ def mock_topics() -> dict[str, str]:
         "operating_state": p["operating_state_topic"],
         "left": f"{rig}/left/{p['stereo_image']}",
         "right": f"{rig}/right/{p['stereo_image']}",
+        "left_info": f"{rig}/left/camera_info",
         "rig": p["stereo_rig"],
     }
 
@@ -82,7 +83,9 @@ class Probe:
         self.state: tuple[str, bool, bool] | None = None
         self.diag: dict[str, str] = {}
         n.create_subscription(JointState, topics["measured_js"], self._on_js, 100)
-        n.create_subscription(Image, topics["left"], self._on_image, 10)
+        # camera_info, one per stereo frame with the images' stamp: counts frames without this
+        # process taking 2 MB per frame off the wire
+        n.create_subscription(CameraInfo, topics["left_info"], self._on_image, 10)
         n.create_subscription(JointState, ctrl["servo_jv_topic"], self._on_jv, 100)
         n.create_subscription(DiagnosticArray, ctrl["diagnostics_topic"], self._on_diag, 10)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -95,7 +98,7 @@ class Probe:
         self.js_stamp.append(cv.stamp_to_s(m.header.stamp))
         self.js_arrival.append(time.monotonic())
 
-    def _on_image(self, m: Image) -> None:
+    def _on_image(self, m: CameraInfo) -> None:
         self.image_stamp.append(cv.stamp_to_s(m.header.stamp))
         self.image_arrival.append(time.monotonic())
 
