@@ -21,6 +21,7 @@ demo:
   image_margin_px: 60.0               # [px] tool tip and wrist at grasp and approach stay this far inside
                                       #      both images (the tracker needs the markers in view)
   max_draws: 2000                     # [-] thread-point draws allowed to find n_goals such goals
-  controller_rate_hz: 100.0           # [Hz] controller rate in the demo (node default 200 Hz), same budget
-  camera_rate_hz: 15.0                # [Hz] mock endoscope rate in the demo: mock + tracker +
-                                      #      controller + recorder must share 2 cores
+  controller_rate_hz: 200.0           # [Hz] controller rate in the demo (the node default)
+  camera_rate_hz: 30.0                # [Hz] mock endoscope rate in the demo (the mock's default);
+                                      #      mock (+ its render process), tracker, controller and
+                                      #      recorder share the machine

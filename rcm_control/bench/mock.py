@@ -56,6 +56,7 @@ def mock_topics() -> dict[str, str]:
         "right": f"{rig}/right/{p['stereo_image']}",
         "left_info": f"{rig}/left/camera_info",
         "rig": p["stereo_rig"],
+        "image": p["stereo_image"],
     }
 
 
@@ -172,6 +173,8 @@ def run_once(
                 f"right_image_topic:={topics['right']}",
                 "-p",
                 f"rig:={topics['rig']}",
+                "-p",
+                f"image:={topics['image']}",
             ],
         ),
         "rcm_controller": (

@@ -5,6 +5,12 @@ loopback, one domain id for the run), this process enables and homes the arm on 
 ``state_command`` as a user does (the mock starts DISABLED, as a console), sends the approach and
 grasp goals of 20 thread points, scores every grasp from the mock's ground truth, and stops the
 nodes with SIGINT. Writes ``report.json`` and ``report.md`` and the nodes' logs to ``--out``.
+
+The report's real-time figures per trial (:mod:`rcm_control.demo.timing`): the tracker's
+processed frame rate and frames dropped over the goals (its ``/diagnostics``, the camera's
+``camera_info`` count), the mock's ``measured_js`` gaps (header stamps) and the controller's
+``measured_js`` -> ``servo_jv`` latency (the recorder's receive times), both from the recorded bag
+(from this process's subscription when not recording; no latency then).
 """
 
 from __future__ import annotations
@@ -18,12 +24,13 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from crtk_msgs.msg import OperatingState, StringStamped
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Bool, String
 
 from rcm_control.bag.reader import BagReader
@@ -37,9 +44,16 @@ from rcm_control.demo.thread_trial import (
     grasp_error,
     make_goals,
 )
+from rcm_control.demo.timing import gap_figures, latency_figures, tracker_figures
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.launch import NodeProcess, fresh_domain_id, use_loopback_discovery
+
+#: Name of the tracker node's status in /diagnostics.
+TRACKER_DIAGNOSTICS = "rcm_tracker"
+#: [messages] queue of this process's measured_js subscription: deep, so that its own stalls do
+#: not look like gaps of the mock.
+JS_QUEUE_DEPTH = 1000
 
 NODES = {
     "mock_psm": "rcm_control.nodes.mock_psm_node",
@@ -75,6 +89,29 @@ class DemoProbe(Node):
         self.create_subscription(
             OperatingState, mock_params["operating_state_topic"], self._on_arm_state, latched
         )
+        # real-time figures: the tracker's diagnostics, camera frames, joint-state stamps
+        self.diag: dict[str, str] = {}
+        self.camera_frames = 0
+        self.js_stamps: list[float] = []
+        self.create_subscription(
+            DiagnosticArray, ctrl_params["diagnostics_topic"], self._on_diag, 10
+        )
+        rig = mock_params["stereo_rig"].rstrip("/")
+        self.create_subscription(CameraInfo, f"{rig}/left/camera_info", self._on_info, 10)
+        self.create_subscription(
+            JointState, mock_params["measured_js_topic"], self._on_js, JS_QUEUE_DEPTH
+        )
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name == TRACKER_DIAGNOSTICS:
+                self.diag = {kv.key: kv.value for kv in st.values}
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        self.camera_frames += 1
+
+    def _on_js(self, msg: JointState) -> None:
+        self.js_stamps.append(cv.stamp_to_s(msg.header.stamp))
 
     def _on_arm_state(self, msg: OperatingState) -> None:
         self.arm_state = (msg.state, msg.is_homed, msg.is_busy)
@@ -116,6 +153,27 @@ def spin_for(ex: SingleThreadedExecutor, predicate, timeout_s: float) -> bool:
     return False
 
 
+def tracker_args(mock_params: dict) -> list[str]:
+    """The mock's image topics for the tracker, under both spellings of its parameters.
+
+    ``left_image_topic``/``right_image_topic``, or ``rig`` and ``image``; a node ignores the
+    parameters it does not declare.
+    """
+    rig = mock_params["stereo_rig"]
+    image = mock_params["stereo_image"]
+    topics = {e: f"{rig.rstrip('/')}/{e}/{image}" for e in ("left", "right")}
+    return [
+        "-p",
+        f"left_image_topic:={topics['left']}",
+        "-p",
+        f"right_image_topic:={topics['right']}",
+        "-p",
+        f"rig:={rig}",
+        "-p",
+        f"image:={image}",
+    ]
+
+
 def run_trial(
     name: str,
     goals: list[GraspGoal],
@@ -123,13 +181,15 @@ def run_trial(
     domain_id: int,
     log_dir: Path,
     bag_dir: Path | None = None,
-) -> tuple[list[GoalResult], str]:
+) -> tuple[list[GoalResult], str, dict]:
     """One controller's trial (recorded into ``bag_dir/<name>`` unless None).
 
-    Returns the results and a note if start-up failed or a process exited with an error.
+    Returns the results, a note if start-up failed or a process exited with an error, and the
+    trial's live real-time figures (the bag's are added by :func:`bag_timing`).
     """
     ctrl_params = load_yaml("controller_node", node="rcm_controller")
     mock_params = load_yaml("mock_psm", node="mock_psm")
+    timing: dict = {}
     procs = [
         NodeProcess(
             mod,
@@ -142,6 +202,7 @@ def run_trial(
                     f"rate_hz:={cfg.controller_rate_hz}",
                 ],
                 "mock_psm": ["-p", f"camera_rate_hz:={cfg.camera_rate_hz}"],
+                "rcm_tracker": tracker_args(mock_params),
             }.get(key, []),
             log_dir / f"{name}_{key}.log",
             key,
@@ -188,10 +249,15 @@ def run_trial(
         )
         if not ready:
             dead = [p.name for p in procs if not p.running()]
-            return [], (
-                f"{name}: nodes not ready after {cfg.startup_timeout_s} s "
-                f"(arm {probe.arm_state}, status {probe.status!r}, exited: {dead})"
+            return (
+                [],
+                (
+                    f"{name}: nodes not ready after {cfg.startup_timeout_s} s "
+                    f"(arm {probe.arm_state}, status {probe.status!r}, exited: {dead})"
+                ),
+                timing,
             )
+        diag_start, frames_start, t_start = dict(probe.diag), probe.camera_frames, time.monotonic()
         for g in goals:
             t0 = time.monotonic()
 
@@ -223,6 +289,13 @@ def run_trial(
                 f"{'OK ' if results[-1].success else 'MISS'} ({results[-1].final_status})",
                 flush=True,
             )
+        timing["tracker"] = tracker_figures(
+            diag_start,
+            probe.diag,
+            probe.camera_frames - frames_start,
+            time.monotonic() - t_start,
+        )
+        timing["measured_js"] = {"source": "live", **gap_figures(probe.js_stamps)}
         ex.remove_node(probe)
         probe.destroy_node()
     finally:
@@ -231,7 +304,7 @@ def run_trial(
         bad = {k: v for k, v in codes.items() if v not in (0, None)}
         if bad:
             note = (note + " " if note else "") + f"{name}: non-zero exit codes {bad}"
-    return results, note
+    return results, note, timing
 
 
 def fresh_run_dir(parent: Path) -> Path:
@@ -244,8 +317,16 @@ def fresh_run_dir(parent: Path) -> Path:
     return path
 
 
-def bag_summary(bag_dir: Path, controllers: tuple[str, ...]) -> list[str]:
-    """One line per recorded bag, read back with the bag reader: messages per topic."""
+def bag_summary(
+    bag_dir: Path, controllers: tuple[str, ...], timing: dict[str, dict] | None = None
+) -> list[str]:
+    """One line per recorded bag, read back with the bag reader: messages per topic.
+
+    Also puts each bag's ``measured_js`` gaps and ``measured_js`` -> ``servo_jv`` latency into
+    ``timing[controller]`` (see the module docstring).
+    """
+    mock = load_yaml("mock_psm", node="mock_psm")
+    js_topic, jv_topic = mock["measured_js_topic"], mock["servo_jv_topic"]
     lines = []
     for name in controllers:
         path = bag_dir / name
@@ -253,8 +334,20 @@ def bag_summary(bag_dir: Path, controllers: tuple[str, ...]) -> list[str]:
             lines.append(f"bag {path}: missing")
             continue
         reader = BagReader(path, strict=False)  # a damaged bag is reported, never fatal
+        counts: Counter[str] = Counter()
+        js_stamps, js_times, jv_times = [], [], []
         with reader:
-            counts = Counter(topic for topic, *_ in reader.messages())
+            for m in reader.messages():
+                counts[m.topic] += 1
+                if m.topic == js_topic:
+                    js_stamps.append(cv.stamp_to_s(m.msg.header.stamp))
+                    js_times.append(m.t_ns * 1e-9)
+                elif m.topic == jv_topic:
+                    jv_times.append(m.t_ns * 1e-9)
+        if timing is not None:
+            t = timing.setdefault(name, {})
+            t["measured_js"] = {"source": "bag", **gap_figures(js_stamps)}
+            t["controller"] = latency_figures(js_times, jv_times)
         if reader.problems:
             lines.append(f"bag {path}: problems {[str(p) for p in reader.problems]}")
         lines.append(
@@ -295,14 +388,15 @@ def main(argv: list[str] | None = None) -> int:
     bag_dir = None if args.no_record else fresh_run_dir(args.out / "bags")
     failed = False
     for name in controllers:
-        results, note = run_trial(name, goals, cfg, domain_id, args.out, bag_dir)
+        results, note, timing = run_trial(name, goals, cfg, domain_id, args.out, bag_dir)
         report.results += results
+        report.timing[name] = timing
         if note:
             report.notes.append(note)
             print("  " + note, flush=True)
             failed = failed or "non-zero exit codes" in note
     if bag_dir is not None:
-        report.notes += bag_summary(bag_dir, controllers)
+        report.notes += bag_summary(bag_dir, controllers, report.timing)
     report.notes.append(f"wall time {time.monotonic() - t_start:.1f} s")
     report.write(args.out, controllers, cfg.success_tolerance_m)
     print("\n" + report.table_markdown(controllers))

@@ -13,6 +13,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -184,6 +185,8 @@ class TrialReport:
 
     results: list[GoalResult] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    #: controller -> real-time figures of its trial (rcm_control.demo.timing; None = not measured)
+    timing: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def successes(self, controller: str) -> tuple[int, int]:
         rs = [r for r in self.results if r.controller == controller]
@@ -208,6 +211,41 @@ class TrialReport:
         )
         return head + row + med
 
+    def timing_markdown(self, controllers: tuple[str, ...]) -> list[str]:
+        """The real-time table (one column per controller's trial), or nothing if not measured."""
+        if not any(self.timing.get(c) for c in controllers):
+            return []
+        rows = (
+            ("Tracker processed frames [Hz]", "tracker", "rate_hz", "{:.1f}"),
+            ("Tracker frames dropped", "tracker", "frames_dropped", "{:.0f}"),
+            ("Camera frames published", "tracker", "camera_frames", "{:.0f}"),
+            ("measured_js gap p50 [ms]", "measured_js", "gap_p50_ms", "{:.1f}"),
+            ("measured_js gap p99 [ms]", "measured_js", "gap_p99_ms", "{:.1f}"),
+            ("measured_js gap max [ms]", "measured_js", "gap_max_ms", "{:.1f}"),
+            ("measured_js -> servo_jv p50 [ms]", "controller", "latency_p50_ms", "{:.2f}"),
+            ("measured_js -> servo_jv p99 [ms]", "controller", "latency_p99_ms", "{:.2f}"),
+        )
+
+        def cell(c: str, group: str, key: str, fmt: str) -> str:
+            v = self.timing.get(c, {}).get(group, {}).get(key)
+            return "-" if v is None else fmt.format(v)
+
+        lines = [
+            "## Real time",
+            "",
+            "Tracker over the goals (its /diagnostics; dropped = camera frames it did not "
+            "process); measured_js gaps from the recorded header stamps; latency from the "
+            "recorder's receive times of each servo_jv and the measured_js before it.",
+            "",
+            "| | " + " | ".join(controllers) + " |",
+            "|---|" + "---|" * len(controllers),
+        ]
+        lines += [
+            f"| {label} | " + " | ".join(cell(c, g, k, f) for c in controllers) + " |"
+            for label, g, k, f in rows
+        ]
+        return [*lines, ""]
+
     def write(self, out_dir: Path, controllers: tuple[str, ...], tolerance_m: float) -> None:
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "report.json").write_text(
@@ -219,6 +257,7 @@ class TrialReport:
                         for c in controllers
                     },
                     "success_tolerance_mm": tolerance_m * 1e3,
+                    "timing": self.timing,
                     "notes": self.notes,
                 },
                 indent=2,
@@ -230,6 +269,7 @@ class TrialReport:
             f"Success: true jaw tip within {tolerance_m * 1e3:.2f} mm of the thread point.",
             "",
             self.table_markdown(controllers),
+            *self.timing_markdown(controllers),
             "## Per goal",
             "",
             "| controller | goal | success | grasp error [mm] | approach reached | "
