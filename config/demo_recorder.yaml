@@ -16,6 +16,8 @@ rcm_recorder:
       - /rcm_controller/status
       - /ground_truth/PSM1/tool_pose
       - /ground_truth/PSM1/jaw_tip_pose
+      - /PSM1/operating_state
+      - /diagnostics                # the tracker's and controller's status (1 Hz)
     all_topics: false
     discovery_period_s: 0.5       # [s]
     qos_depth: 1000               # [messages] deep: a reliable re-send burst after a lost sample must fit

@@ -337,10 +337,14 @@ class MockPsmNode(Node):
             self.pub_info[eye].publish(info)
 
     def close(self) -> None:
-        """Stop the render process (called by ``run`` on shutdown)."""
+        """Stop the render process (called by ``run`` on shutdown and by ``destroy_node``)."""
         if self.worker is not None:
             self.worker.close()
             self.worker = None
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
 
 
 class PoseOut:

@@ -141,6 +141,40 @@ def test_sigint_and_sigterm_stop_the_node_and_its_render_process(sig, domain_id,
     assert "Traceback" not in log.read_text(), log.read_text()
 
 
+def test_a_dead_render_process_stops_the_camera_not_the_arm(
+    domain_id, ros_context, executor, tmp_path
+):
+    log = tmp_path / "mock.log"
+    proc = NodeProcess(
+        "rcm_control.nodes.mock_psm_node", domain_id, ["-p", "camera_rate_hz:=10.0"], log
+    ).start()
+    try:
+        node = rclpy.create_node("probe_dead_worker", context=ros_context)
+        executor.add_node(node)
+        js, info = [], []
+        node.create_subscription(JointState, "/PSM1/measured_js", js.append, 500)
+        node.create_subscription(CameraInfo, f"{RIG}/left/camera_info", info.append, 50)
+        end = time.monotonic() + STARTUP_S
+        while time.monotonic() < end and len(info) < 3:
+            executor.spin_once(timeout_sec=0.05)
+        assert len(info) >= 3, log.read_text()
+        kids = [c for c in children(proc.pid) if "render_worker" in _cmdline(c)]
+        os.kill(kids[0], signal.SIGKILL)
+        end = time.monotonic() + STARTUP_S
+        while time.monotonic() < end and "camera stopped" not in log.read_text():
+            executor.spin_once(timeout_sec=0.05)
+        assert "camera stopped: render worker: exited" in log.read_text(), log.read_text()
+        n_js, n_info = len(js), len(info)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        assert len(js) > n_js + 50, "measured_js stopped with the camera"
+        assert len(info) == n_info
+        assert proc.running()
+    finally:
+        assert proc.stop() == 0, log.read_text()
+
+
 def _cmdline(pid):
     try:
         return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
