@@ -149,8 +149,13 @@ def run_once(
     controller_rate_hz: float,
     domain_id: int,
     log_dir: Path | None,
-) -> dict[str, Any]:
-    """One run of mock + tracker + controller; the figures (``None`` where not measured)."""
+) -> tuple[dict[str, Any], bool]:
+    """One run of mock + tracker + controller.
+
+    Returns:
+        The figures (``None`` where not measured), and whether the nodes came up and exited
+        cleanly.
+    """
     topics = mock_topics()
     mode = "render_process" if render_process else "render_in_node"
     nodes = {
@@ -201,7 +206,8 @@ def run_once(
         probe = Probe(ctx, topics)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(probe.node)
-        if not spin(ex, STARTUP_TIMEOUT_S, until=probe.ready):
+        ready = spin(ex, STARTUP_TIMEOUT_S, until=probe.ready)
+        if not ready:
             print(
                 f"{PROG}: not ready after {STARTUP_TIMEOUT_S:g} s (arm {probe.state}, "
                 f"tracker {probe.diag}, exited {[p.name for p in procs if not p.running()]})"
@@ -241,14 +247,17 @@ def run_once(
         except (KeyError, ValueError):
             return None
 
-    return {
+    figures = {
         "measured_js": js,
         "camera": camera,
         "tracker": {"rate_hz": num("rate_hz"), "frames": num("frames")},
         "controller_servo_jv_rate_hz": probe.jv / window,
         "goals_sent": sent["k"],
-        "exit_codes_ok": all(c == 0 for c in codes.values()),
     }
+    bad = {k: c for k, c in codes.items() if c != 0}
+    if bad:
+        print(f"{PROG}: {mode}: non-zero exit codes {bad}")
+    return figures, ready and not bad
 
 
 def print_figures(mode: str, f: dict[str, Any]) -> None:
@@ -288,9 +297,10 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.controller_rate:g} Hz, {args.duration:g} s per run (domain {domain_id}):"
     )
     figures: dict[str, Any] = {}
+    ok = True
     modes = ((False, "render_in_node"),) if args.compare else ()
     for render_process, mode in (*modes, (True, "render_process")):
-        figures[mode] = run_once(
+        figures[mode], fine = run_once(
             render_process,
             args.duration,
             args.camera_rate,
@@ -299,6 +309,7 @@ def main(argv: list[str] | None = None) -> int:
             args.logs,
         )
         print_figures(mode, figures[mode])
+        ok = ok and fine
     if args.json:
         settings = {
             "duration_s": args.duration,
@@ -308,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
             "rmw": rclpy.get_rmw_implementation_identifier(),
         }
         write_json(args.json, PROG, argv, settings, figures)
-    return 0
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
