@@ -5,7 +5,9 @@ homes the arm as a user does, sends the demo's thread-point goals one after anot
 over ``--duration`` seconds: the gaps between consecutive ``measured_js`` (header stamps, the time
 the mock's physics step ran, and arrival times in this process) p50/p99/max, the stereo frame
 rate (its camera_info), the tracker's processed rate (its diagnostics) and the controller's
-``servo_jv`` rate. With ``--compare`` the same run is made twice: the renderer in the mock's own
+``servo_jv`` rate, and the CPU time of each node process (the mock's with its render process,
+in cores) with the load average at the start: on a shared machine the gaps follow the load.
+With ``--compare`` the same run is made twice: the renderer in the mock's own
 process (``render_process: false``, as before the render worker) and in its render process.
 ``--json PATH`` writes the figures (:mod:`rcm_control.bench.record`).
 """
@@ -13,6 +15,7 @@ process (``render_process: false``, as before the render worker) and in its rend
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -58,6 +61,26 @@ def mock_topics() -> dict[str, str]:
         "rig": p["stereo_rig"],
         "image": p["stereo_image"],
     }
+
+
+def cpu_s(pid: int) -> float:
+    """CPU time [s] of a process and its living children (Linux /proc; utime + stime)."""
+    tick = os.sysconf("SC_CLK_TCK")
+
+    def own(p: int) -> float:
+        try:
+            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            return 0.0
+        return (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+
+    kids: list[int] = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            kids += [int(k) for k in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return own(pid) + sum(own(k) for k in kids)
 
 
 def gap_figures(stamps: list[float]) -> dict[str, float | None]:
@@ -157,6 +180,7 @@ def run_once(
         cleanly.
     """
     topics = mock_topics()
+    load_start = os.getloadavg()[0]
     mode = "render_process" if render_process else "render_in_node"
     nodes = {
         "mock_psm": (
@@ -222,9 +246,11 @@ def run_once(
 
         spin(ex, 1.0, tick=next_goal)
         probe.clear()
+        cpu0 = {p.name: cpu_s(p.pid) for p in procs}
         t0 = time.monotonic()
         spin(ex, duration_s, tick=next_goal)
         window = time.monotonic() - t0
+        cpu1 = {p.name: cpu_s(p.pid) for p in procs}
         diag = dict(probe.diag)
         js = {
             "stamp": gap_figures(probe.js_stamp),
@@ -253,6 +279,9 @@ def run_once(
         "tracker": {"rate_hz": num("rate_hz"), "frames": num("frames")},
         "controller_servo_jv_rate_hz": probe.jv / window,
         "goals_sent": sent["k"],
+        # CPU time per second of wall time [-] (1 = one core), with the children (render process)
+        "cpu_cores": {k: (cpu1[k] - cpu0[k]) / window for k in cpu0},
+        "load_avg_1min_start": load_start,
     }
     bad = {k: c for k, c in codes.items() if c != 0}
     if bad:
@@ -273,6 +302,8 @@ def print_figures(mode: str, f: dict[str, Any]) -> None:
         f"servo_jv {f['controller_servo_jv_rate_hz']:6.1f} Hz",
         flush=True,
     )
+    cores = ", ".join(f"{k} {v:.2f}" for k, v in f["cpu_cores"].items())
+    print(f"  {'':15s} CPU [cores]: {cores}; load average at start {f['load_avg_1min_start']:.1f}")
 
 
 def main(argv: list[str] | None = None) -> int:

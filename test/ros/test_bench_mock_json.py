@@ -32,3 +32,6 @@ def test_mock_json_with_both_render_modes(tmp_path, domain_id):
         assert run["controller_servo_jv_rate_hz"] > 0 and run["goals_sent"] >= 1
         assert set(run["tracker"]) == {"rate_hz", "frames"}
         assert run["tracker"]["frames"] > 0  # ready means the tracker processed a frame
+        assert set(run["cpu_cores"]) == {"mock_psm", "rcm_tracker", "rcm_controller"}
+        assert all(v > 0 for v in run["cpu_cores"].values()), run["cpu_cores"]
+        assert run["load_avg_1min_start"] >= 0
