@@ -8,9 +8,9 @@ nodes with SIGINT. Writes ``report.json`` and ``report.md`` and the nodes' logs 
 
 The report's real-time figures per trial (:mod:`rcm_control.demo.timing`): the tracker's
 processed frame rate and frames dropped over the goals (its ``/diagnostics``, the camera's
-``camera_info`` count), the mock's ``measured_js`` gaps (header stamps) and the controller's
-``measured_js`` -> ``servo_jv`` latency (the recorder's receive times), both from the recorded bag
-(from this process's subscription when not recording; no latency then).
+``camera_info`` count), the mock's ``measured_js`` gaps and the controller's ``measured_js`` ->
+``servo_jv`` latency, both from the header stamps in the recorded bag (the gaps from this
+process's subscription when not recording; no latency then).
 """
 
 from __future__ import annotations
@@ -258,6 +258,8 @@ def run_trial(
                 timing,
             )
         diag_start, frames_start, t_start = dict(probe.diag), probe.camera_frames, time.monotonic()
+        wall_start = probe.get_clock().now().nanoseconds * 1e-9
+        probe.js_stamps.clear()
         for g in goals:
             t0 = time.monotonic()
 
@@ -296,6 +298,8 @@ def run_trial(
             time.monotonic() - t_start,
         )
         timing["measured_js"] = {"source": "live", **gap_figures(probe.js_stamps)}
+        # the goals' window on the nodes' clock: the bag's figures cover the same span
+        timing["window"] = (wall_start, probe.get_clock().now().nanoseconds * 1e-9)
         ex.remove_node(probe)
         probe.destroy_node()
     finally:
@@ -322,8 +326,9 @@ def bag_summary(
 ) -> list[str]:
     """One line per recorded bag, read back with the bag reader: messages per topic.
 
-    Also puts each bag's ``measured_js`` gaps and ``measured_js`` -> ``servo_jv`` latency into
-    ``timing[controller]`` (see the module docstring).
+    Also puts each bag's ``measured_js`` gaps and ``measured_js`` -> ``servo_jv`` latency over
+    the trial's goals (``timing[controller]["window"]``, taken out) into ``timing[controller]``
+    (see the module docstring).
     """
     mock = load_yaml("mock_psm", node="mock_psm")
     js_topic, jv_topic = mock["measured_js_topic"], mock["servo_jv_topic"]
@@ -335,19 +340,20 @@ def bag_summary(
             continue
         reader = BagReader(path, strict=False)  # a damaged bag is reported, never fatal
         counts: Counter[str] = Counter()
-        js_stamps, js_times, jv_times = [], [], []
+        js_stamps, jv_stamps = [], []
         with reader:
             for m in reader.messages():
                 counts[m.topic] += 1
                 if m.topic == js_topic:
                     js_stamps.append(cv.stamp_to_s(m.msg.header.stamp))
-                    js_times.append(m.t_ns * 1e-9)
                 elif m.topic == jv_topic:
-                    jv_times.append(m.t_ns * 1e-9)
-        if timing is not None:
-            t = timing.setdefault(name, {})
-            t["measured_js"] = {"source": "bag", **gap_figures(js_stamps)}
-            t["controller"] = latency_figures(js_times, jv_times)
+                    jv_stamps.append(cv.stamp_to_s(m.msg.header.stamp))
+        if timing is not None and name in timing and "window" in timing[name]:
+            t = timing[name]
+            t0, t1 = t.pop("window")
+            js = [x for x in js_stamps if t0 <= x <= t1]
+            t["measured_js"] = {"source": "bag", **gap_figures(js)}
+            t["controller"] = latency_figures(js, [x for x in jv_stamps if t0 <= x <= t1])
         if reader.problems:
             lines.append(f"bag {path}: problems {[str(p) for p in reader.problems]}")
         lines.append(
@@ -397,6 +403,8 @@ def main(argv: list[str] | None = None) -> int:
             failed = failed or "non-zero exit codes" in note
     if bag_dir is not None:
         report.notes += bag_summary(bag_dir, controllers, report.timing)
+    for t in report.timing.values():
+        t.pop("window", None)  # used by bag_summary only
     report.notes.append(f"wall time {time.monotonic() - t_start:.1f} s")
     report.write(args.out, controllers, cfg.success_tolerance_m)
     print("\n" + report.table_markdown(controllers))

@@ -234,8 +234,8 @@ class TrialReport:
             "## Real time",
             "",
             "Tracker over the goals (its /diagnostics; dropped = camera frames it did not "
-            "process); measured_js gaps from the recorded header stamps; latency from the "
-            "recorder's receive times of each servo_jv and the measured_js before it.",
+            "process); measured_js gaps and latency from the recorded header stamps (each "
+            "servo_jv's stamp minus the newest earlier measured_js stamp).",
             "",
             "| | " + " | ".join(controllers) + " |",
             "|---|" + "---|" * len(controllers),

@@ -4,9 +4,11 @@ Pure functions of recorded times (seconds), so the demo's report and the tests s
 
 - :func:`gap_figures`: gaps between consecutive ``measured_js`` header stamps (when the mock's
   physics step ran): a stalled arm shows as a long gap.
-- :func:`latency_figures`: for each ``servo_jv``, the time since the newest ``measured_js``
-  before it, both as received by one observer (the recorder): the controller's reaction across
-  processes, up to one period in timer mode.
+- :func:`latency_figures`: for each ``servo_jv``, its header stamp (the controller's clock when
+  it computed the command) minus the header stamp of the newest ``measured_js`` before it (the
+  mock's clock when it published the reading; both processes on one host): the controller's
+  reaction across processes, plus up to one period in timer mode. Header stamps, not the
+  recorder's receive times: a recorder short of CPU takes messages in bursts.
 - :func:`tracker_figures`: the tracker node's diagnostics (``rate_hz``, ``frames`` and any
   dropped-frame count it publishes) as numbers.
 """
