@@ -14,7 +14,8 @@ demo:
   approach_timeout_s: 4.0             # [s] max time to reach the approach pose
   reach_timeout_s: 4.0                # [s] max time to reach the grasp pose
   settle_s: 0.3                       # [s] goal_reached must hold this long to count as reached
-  startup_timeout_s: 40.0             # [s] max time for the nodes to come up and the tracker to lock
+  startup_timeout_s: 90.0             # [s] max time for the nodes to come up and the tracker to lock
+                                      #     (the first lock takes long on a loaded 2-core machine)
   success_tolerance_m: 0.00177        # [m] true jaw tip within this of the thread point: the half gap
                                       #     a 20 deg opening leaves at the tip (10.2 mm * sin 10 deg)
   target_rr_ik: 17                    # [-] paper target: RR and IK at least 17/20

@@ -135,7 +135,8 @@ class MockPsmNode(Node):
         # (time, true joints, true jaw) of the last physics step: what the camera shows
         self._shown = (now_s(self), self.arm.q_true, self.arm.jaw_true)
         # physics and commands in one group, the camera in another: with the two-thread executor
-        # of main() a slow render never delays measured_js
+        # of main() the camera's wait for its render process (or, with render_process false, the
+        # render itself) never blocks the physics timer's thread
         arm_group, camera_group = (
             MutuallyExclusiveCallbackGroup(),
             MutuallyExclusiveCallbackGroup(),
