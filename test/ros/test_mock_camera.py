@@ -165,10 +165,10 @@ def test_a_dead_render_process_stops_the_camera_not_the_arm(
             executor.spin_once(timeout_sec=0.05)
         assert "camera stopped: render worker: exited" in log.read_text(), log.read_text()
         n_js, n_info = len(js), len(info)
-        end = time.monotonic() + 2.0
-        while time.monotonic() < end:
+        end = time.monotonic() + STARTUP_S
+        while time.monotonic() < end and len(js) < n_js + 100:  # 1 s at 100 Hz, unloaded
             executor.spin_once(timeout_sec=0.05)
-        assert len(js) > n_js + 50, "measured_js stopped with the camera"
+        assert len(js) >= n_js + 100, "measured_js stopped with the camera"
         assert len(info) == n_info
         assert proc.running()
     finally:
