@@ -14,13 +14,15 @@ demo:
   approach_timeout_s: 4.0             # [s] max time to reach the approach pose
   reach_timeout_s: 4.0                # [s] max time to reach the grasp pose
   settle_s: 0.3                       # [s] goal_reached must hold this long to count as reached
-  startup_timeout_s: 40.0             # [s] max time for the nodes to come up and the tracker to lock
+  startup_timeout_s: 90.0             # [s] max time for the nodes to come up and the tracker to lock
+                                      #     (the first lock takes long on a loaded 2-core machine)
   success_tolerance_m: 0.00177        # [m] true jaw tip within this of the thread point: the half gap
                                       #     a 20 deg opening leaves at the tip (10.2 mm * sin 10 deg)
   target_rr_ik: 17                    # [-] paper target: RR and IK at least 17/20
   image_margin_px: 60.0               # [px] tool tip and wrist at grasp and approach stay this far inside
                                       #      both images (the tracker needs the markers in view)
   max_draws: 2000                     # [-] thread-point draws allowed to find n_goals such goals
-  controller_rate_hz: 100.0           # [Hz] controller rate in the demo (node default 200 Hz), same budget
-  camera_rate_hz: 15.0                # [Hz] mock endoscope rate in the demo: mock + tracker +
-                                      #      controller + recorder must share 2 cores
+  controller_rate_hz: 200.0           # [Hz] controller rate in the demo (the node default)
+  camera_rate_hz: 30.0                # [Hz] mock endoscope rate in the demo (the mock's default);
+                                      #      mock (+ its render process), tracker, controller and
+                                      #      recorder share the machine
