@@ -17,7 +17,7 @@ rcm_controller:
                                       #   integrated from the command + velocity, as the dVRK console takes it
                                       #   (integrator settings: config/servo_jv_bridge.yaml)
     gain_per_s: 4.0                   # [1/s] error decay rate; per tick alpha = gain_per_s / rate_hz
-    camera_frame_id: endoscope_left_optical   # the only frame goals may be given in
+    camera_frame_id: /endoscope/left_frame    # the only frame goals may be given in (the left camera_info frame_id)
     # topics
     measured_js_topic: /PSM1/measured_js
     jaw_measured_js_topic: /PSM1/jaw/measured_js

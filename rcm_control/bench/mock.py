@@ -192,14 +192,10 @@ def run_once(
                 f"render_process:={str(render_process).lower()}",
             ],
         ),
-        # both spellings of the tracker's image topics: its own names, or the rig's
+        # the tracker on the mock's rig and image names
         "rcm_tracker": (
             "rcm_control.nodes.tracker_node",
             [
-                "-p",
-                f"left_image_topic:={topics['left']}",
-                "-p",
-                f"right_image_topic:={topics['right']}",
                 "-p",
                 f"rig:={topics['rig']}",
                 "-p",

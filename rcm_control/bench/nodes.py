@@ -273,7 +273,7 @@ def controller_latency_and_rate(
             nan = float("nan")
             return dict.fromkeys(RATE_KEYS, nan)
         pub_g.publish(
-            cv.pose_stamped(now(), "endoscope_left_optical", T_c_bminus @ kin.tip_pose(q_mid))
+            cv.pose_stamped(now(), "/endoscope/left_frame", T_c_bminus @ kin.tip_pose(q_mid))
         )
         _spin(ex, 1.0, tick)
         state["lat"].clear()

@@ -154,19 +154,10 @@ def spin_for(ex: SingleThreadedExecutor, predicate, timeout_s: float) -> bool:
 
 
 def tracker_args(mock_params: dict) -> list[str]:
-    """The mock's image topics for the tracker, under both spellings of its parameters.
-
-    ``left_image_topic``/``right_image_topic``, or ``rig`` and ``image``; a node ignores the
-    parameters it does not declare.
-    """
+    """The mock's image topics for the tracker: its ``rig`` and ``image`` parameters."""
     rig = mock_params["stereo_rig"]
     image = mock_params["stereo_image"]
-    topics = {e: f"{rig.rstrip('/')}/{e}/{image}" for e in ("left", "right")}
     return [
-        "-p",
-        f"left_image_topic:={topics['left']}",
-        "-p",
-        f"right_image_topic:={topics['right']}",
         "-p",
         f"rig:={rig}",
         "-p",

@@ -75,7 +75,7 @@ def loop(ros_context, executor):
     return mock, ctrl, probe, oracle, got, pub_goal, pub_js
 
 
-def goal_msg(probe, T, frame="endoscope_left_optical"):
+def goal_msg(probe, T, frame="/endoscope/left_frame"):
     return cv.pose_stamped(probe.get_clock().now().nanoseconds * 1e-9, frame, T)
 
 

@@ -218,7 +218,7 @@ class User:
     def goal(self, dq):
         q = self.q + np.asarray(dq)
         self.pub_goal.publish(
-            self.cv.pose_stamped(0.0, "endoscope_left_optical", self.T_c_b @ self.kin.tip_pose(q))
+            self.cv.pose_stamped(0.0, "/endoscope/left_frame", self.T_c_b @ self.kin.tip_pose(q))
         )
 
     def moving_commands_after(self, t_state):

@@ -60,7 +60,7 @@ def test_jaw_goal_step_is_sent_as_a_ramp(ros_context, executor, spin_until):
     pub_jaw = probe.create_publisher(JointState, "/rcm_controller/jaw_goal", 10)
     assert spin_until(executor, lambda: status and status[-1].startswith("no_goal"), 10), status
     T_goal = arm.T_c_b_true @ kin.tip_pose(arm.q_true)  # hold the pose: only the jaw moves
-    pub_goal.publish(cv.pose_stamped(0.0, "endoscope_left_optical", T_goal))
+    pub_goal.publish(cv.pose_stamped(0.0, "/endoscope/left_frame", T_goal))
     assert spin_until(executor, lambda: status[-1].startswith(("ok", "goal_reached")), 10)
     assert spin_until(executor, lambda: len(jaw_read) > 3, 5)
     start = jaw_read[-1]

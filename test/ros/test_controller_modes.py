@@ -100,7 +100,7 @@ class Probe:
 
     def goal_at(self, q):
         self.pub_goal.publish(
-            cv.pose_stamped(0.0, "endoscope_left_optical", T_C_B @ KIN.tip_pose(q))
+            cv.pose_stamped(0.0, "/endoscope/left_frame", T_C_B @ KIN.tip_pose(q))
         )
 
 

@@ -75,7 +75,7 @@ def test_tracker_in_the_loop_reaches_goal_then_sigint_stops_all(
         + [0.05, -0.04, 0.01, 0.2, 0.1, -0.1]
     )
     T_c_goal = T_c_b @ kin.tip_pose(q_goal)
-    pub_goal.publish(cv.pose_stamped(0.0, "endoscope_left_optical", T_c_goal))
+    pub_goal.publish(cv.pose_stamped(0.0, "/endoscope/left_frame", T_c_goal))
 
     def err():
         return np.linalg.norm(truth["T"][:3, 3] - T_c_goal[:3, 3]) if "T" in truth else np.inf
