@@ -26,6 +26,7 @@ naming both.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,6 +42,7 @@ from rcm_control.bag.images import decode_compressed
 from rcm_control.camera import MarkerGeometry, StereoCamera, check_camera_info, load_hand_eye
 from rcm_control.config import param
 from rcm_control.exceptions import ConfigError, InputError, RcmError
+from rcm_control.latest_work import LatestWorker
 from rcm_control.linalg import position_orientation_error
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import LOG_THROTTLE_S, KinematicsParams, now_s, report_dropped, run
@@ -166,6 +168,12 @@ class TrackerNode(Node):
         self.T_c_bminus = self._hand_eye()
         self.cam: StereoCamera | None = None
         self.tracker: LumpedErrorTracker | None = None
+        self.tracker_lock = threading.Lock()
+        # the filter runs in its own thread on the newest pair; the executor keeps serving the
+        # readings, camera_info and tool_type meanwhile
+        self.worker: LatestWorker[tuple[float, Any, Any, np.ndarray, float | None]] = LatestWorker(
+            self._process, "rcm_tracker_worker"
+        )
         self.builds = 0
         if p.camera_model == "camera_config":
             self._build(StereoCamera.from_config(p.camera_config), "camera_config")
@@ -177,6 +185,7 @@ class TrackerNode(Node):
         self.js = ReadingHistory("measured_js", p.joint_state_buffer, p.joint_state_timeout_s)
         self.jaw = ReadingHistory("jaw/measured_js", p.joint_state_buffer, p.joint_state_timeout_s)
         self.pending: tuple[float, Any, Any] | None = None
+        self.pending_replaced = 0
         self.tool_error: str | None = None
         self.tool_name: str | None = None
         self.t_start = now_s(self)
@@ -203,8 +212,10 @@ class TrackerNode(Node):
                 lambda m, e=eye: self._on_camera_info(m, e),
                 QoSProfile(depth=2, reliability=reliability),
             )
-        self.create_subscription(JointState, p.measured_js_topic, self._on_js, 10)
-        self.create_subscription(JointState, p.jaw_measured_js_topic, self._on_jaw, 10)
+        # readings: as deep as the buffer, so that none is lost while the executor is starved
+        depth = p.joint_state_buffer
+        self.create_subscription(JointState, p.measured_js_topic, self._on_js, depth)
+        self.create_subscription(JointState, p.jaw_measured_js_topic, self._on_jaw, depth)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(String, p.tool_type_topic, self._on_tool_type, latched)
         if p.live_base_frame:
@@ -242,8 +253,7 @@ class TrackerNode(Node):
 
     def _build(self, cam: StereoCamera, why: str) -> None:
         """(Re)build the tracker for a camera model and the current hand-eye."""
-        self.cam = cam
-        self.tracker = LumpedErrorTracker(
+        tracker = LumpedErrorTracker(
             self.kin,
             cam,
             self.tracker_cfg,
@@ -251,6 +261,8 @@ class TrackerNode(Node):
             np.random.default_rng(self.p.seed),
             self.markers,
         )
+        with self.tracker_lock:
+            self.cam, self.tracker = cam, tracker
         self.builds += 1
         self.get_logger().info(f"tracker built ({why}): camera {describe(cam)}")
 
@@ -338,6 +350,7 @@ class TrackerNode(Node):
             report_dropped(self, f"{eye} image", err)
             return
         if pair is not None:
+            self.pending_replaced += self.pending is not None
             self.pending = pair  # the newest pair replaces one still waiting for its readings
             self._try_pending()
 
@@ -349,8 +362,14 @@ class TrackerNode(Node):
         newest = self.js.newest_s
         if newest is None or newest < t_read:
             return  # the reading taken at the image time may still be in the queue
-        pending, self.pending = self.pending, None
-        self._process(*pending)
+        (t, left, right), self.pending = self.pending, None
+        try:  # the readings at the image time, taken here: the worker never reads the buffers
+            q_read = self.js.at(t_read)
+            jaw_read = float(self.jaw.at(t_read)[0]) if self.jaw.newest_s is not None else None
+        except RcmError as err:
+            report_dropped(self, "stereo pair", err)
+            return
+        self.worker.submit((t, left, right, q_read, jaw_read))
 
     # ------------------------------------------------------------------ one pair
     def _image(self, msg: Any, eye: str) -> np.ndarray:
@@ -369,7 +388,9 @@ class TrackerNode(Node):
             img = self.rectifiers[eye].rectify(img, self.info[eye])
         return img
 
-    def _process(self, t: float, left: Any, right: Any) -> None:
+    def _process(self, work: tuple[float, Any, Any, np.ndarray, float | None]) -> None:
+        """One stereo pair, in the worker thread (only the newest waiting pair is processed)."""
+        t, left, right, q_read, jaw = work
         problems = [self.tool_error] if self.tool_error else []
         if self.tool_name is None and now_s(self) - self.t_start < self.p.tool_type_wait_s:
             problems.append(
@@ -381,19 +402,18 @@ class TrackerNode(Node):
         if problems:
             report_dropped(self, "stereo pair", InputError("; ".join(problems)))
             return
-        assert self.tracker is not None
         try:
-            t_read = t - self.p.video_latency_s
-            q_read = self.js.at(t_read)
-            jaw_read = float(self.jaw.at(t_read)[0]) if self.jaw.newest_s is not None else 0.0
-            out = self.tracker.step(
-                self._image(left, "left"), self._image(right, "right"), q_read, jaw_read, t
-            )
-            conf = tracker_confidence(self.tracker, self.thresholds)
+            images = self._image(left, "left"), self._image(right, "right")
+            with self.tracker_lock:  # a camera_info change rebuilds the tracker meanwhile
+                tracker = self.tracker
+                if tracker is None:
+                    return
+                out = tracker.step(*images, q_read, 0.0 if jaw is None else jaw, t)
+                conf = tracker_confidence(tracker, self.thresholds)
         except RcmError as err:
             report_dropped(self, "stereo pair", err)
             return
-        if self.jaw.newest_s is None:
+        if jaw is None:
             self.get_logger().warning(
                 "no jaw/measured_js received: jaw reading 0 rad assumed",
                 throttle_duration_sec=LOG_THROTTLE_S,
@@ -426,6 +446,18 @@ class TrackerNode(Node):
             return info.frame_id
         return self.cam.frame_id("left") if self.cam is not None else ""
 
+    def sync_dropped(self) -> int:
+        """Pairs replaced while waiting for their readings (before the worker)."""
+        return self.pending_replaced
+
+    def close(self) -> None:
+        """Stop the worker thread (called by nodes.common.run before destroy_node)."""
+        self.worker.close()
+
+    def destroy_node(self) -> None:
+        self.worker.close()  # in-process users (tests) destroy the node without close()
+        super().destroy_node()
+
     # ------------------------------------------------------------------ diagnostics
     def _diagnostics(self) -> None:
         elapsed = 0.0 if self.t_first is None else now_s(self) - self.t_first
@@ -452,6 +484,7 @@ class TrackerNode(Node):
         st.values = [
             KeyValue(key="rate_hz", value=f"{rate:.2f}"),
             KeyValue(key="frames", value=str(self.frames)),
+            KeyValue(key="frames_dropped", value=str(self.worker.dropped + self.sync_dropped())),
             KeyValue(key="features", value=str(0 if out is None else out.n_features)),
             KeyValue(key="confidence", value=f"{0.0 if out is None else out.confidence:.3f}"),
             KeyValue(key="lost", value=str(lost)),

@@ -178,12 +178,10 @@ def test_tracker_drops_images_while_camera_info_disagrees(
             Parameter("image", Parameter.Type.STRING, image),
         ],
     )
-    pairs = []  # stereo pairs that reached the tracker's processing step
-    process = tracker._process
-    tracker._process = lambda *a: (pairs.append(a[0]), process(*a))
     for n in (mock, tracker):
         executor.add_node(n)
     assert spin_until(executor, lambda: "left" in tracker.camera_mismatch, 30)
     assert "P" in tracker.camera_mismatch["left"]
-    assert spin_until(executor, lambda: len(pairs) >= 10, 60)  # waited for, not slept
+    # stereo pairs that reached the tracker's processing step: waited for, not slept
+    assert spin_until(executor, lambda: tracker.worker.processed >= 10, 60)
     assert tracker.frames == 0  # every pair dropped while the calibration disagrees

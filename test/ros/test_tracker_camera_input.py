@@ -59,18 +59,23 @@ def uncorrected_error_m() -> float:
 
 def run(
     mode, params, executor, spin_until, ros_context, domain_id, tmp_path, tool_type=None,
-    duration_s=DURATION_S,
+    duration_s=DURATION_S, pub_args=(),
 ):  # fmt: skip
     """Publisher + tracker processes; the probe collects the tracker's outputs."""
     import rclpy
 
     probe = rclpy.create_node("probe", context=ros_context)
     executor.add_node(probe)
-    got = {"pose": [], "lumped": [], "cov": [], "gt": [], "diag": []}
+    got = {"pose": [], "lumped": [], "cov": [], "gt": [], "diag": [], "lag_s": []}
+
+    def on_lumped(m):
+        got["lumped"].append(m)
+        got["lag_s"].append(
+            probe.get_clock().now().nanoseconds * 1e-9 - cv.stamp_to_s(m.header.stamp)
+        )
+
     probe.create_subscription(PoseStamped, "/rcm_tracker/tool_pose", got["pose"].append, 100)
-    probe.create_subscription(
-        TransformStamped, "/rcm_tracker/lumped_error", got["lumped"].append, 100
-    )
+    probe.create_subscription(TransformStamped, "/rcm_tracker/lumped_error", on_lumped, 100)
     probe.create_subscription(
         PoseWithCovarianceStamped, "/rcm_tracker/lumped_error_covariance", got["cov"].append, 100
     )
@@ -85,7 +90,7 @@ def run(
     log = tmp_path / f"tracker_{mode}.log"
     tracker = NodeProcess("rcm_control.nodes.tracker_node", domain_id, args, log_path=log).start()
     pub = subprocess.Popen(
-        [sys.executable, PUBLISHER, mode, str(duration_s)],
+        [sys.executable, PUBLISHER, mode, str(duration_s), *pub_args],
         env=ros_env(domain_id),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -177,3 +182,26 @@ def test_wrong_console_tool_stops_the_tracker_naming_both(
     assert got["pose"] == []
     msg = got["diag"][-1].status[0].message
     assert "420006" in msg and "lnd_400006" in msg, msg
+
+
+# 40 Hz stereo is more than the filter processes next to its publisher on 2 cores: a queue of pairs
+# would make its outputs lag by seconds by the end of the run (about 0.7 x 20 s); newest-pair-wins
+# keeps the lag at one processing time.
+FAST_RATE_HZ = 40.0
+MAX_LAG_S = 2.0
+
+
+def test_a_slow_tracker_drops_stale_pairs_instead_of_queueing_them(
+    executor, spin_until, ros_context, domain_id, tmp_path
+):
+    got, log = run(
+        "rect", {}, executor, spin_until, ros_context, domain_id, tmp_path,
+        pub_args=("--rate-hz", str(FAST_RATE_HZ)),
+    )  # fmt: skip
+    assert len(got["lumped"]) >= MIN_POSES, log
+    late = got["lag_s"][len(got["lag_s"]) // 2 :]
+    assert max(late) < MAX_LAG_S, (np.round(got["lag_s"], 3).tolist(), log)
+    keys = {kv.key: kv.value for kv in got["diag"][-1].status[0].values}
+    frames, dropped = int(keys["frames"]), int(keys["frames_dropped"])
+    assert dropped > 0, keys
+    print(f"processed {frames}, dropped {dropped}, late lags [s] {np.round(late, 3).tolist()}")
