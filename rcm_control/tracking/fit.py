@@ -13,30 +13,42 @@ twist of link n_b and the corrections. Residuals:
   outward image normal to the nearest metal-to-background crossing
   (:meth:`~rcm_control.tracking.silhouette.EdgeMap.boundary_offset`).
 
-Huber weights on every 2-D residual and outline point; finite-difference Jacobians; Marquardt
-damping. The prior is either on the corrections alone (:class:`CorrectionPrior`, the reset and
-the initialisation) or a Gaussian on the whole state about the start (:class:`StatePrior`, the
+Huber weights on every 2-D residual and outline point; analytic Jacobians
+(:meth:`Fitter.predict`: the chain rule through the in-view kinematics, the projection, the
+jaw contours and the shaft's contour lines; touching discs merged as in the likelihood are
+differentiated through their merge by a step along those derivatives; checked against
+central differences in ``test/core/test_tracker_speed.py``); Marquardt damping. The prior is
+either on the corrections alone (:class:`CorrectionPrior`, the reset and the
+initialisation) or a Gaussian on the whole state about the start (:class:`StatePrior`, the
 output filter's prediction).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
+from rcm_control.linalg import skew_batch
 from rcm_control.tracking.association import gated_assignment
 from rcm_control.tracking.config import FitConfig, LikelihoodConfig
 from rcm_control.tracking.features import Observation
 from rcm_control.tracking.likelihood import line_gate
-from rcm_control.tracking.projection import ToolProjection, perturb
-from rcm_control.tracking.silhouette import covered_outline, jaw_outline
+from rcm_control.tracking.projection import (
+    ToolProjection,
+    View,
+    perturb,
+    pixel_jacobian,
+    shaft_lines_jacobian,
+)
+from rcm_control.tracking.silhouette import JAW_RADIUS, covered_outline, jaw_outline
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Finite-difference step of the Jacobians [m, rad].
-_FD_STEP = 1e-6
+#: Step [m, rad] along the analytic derivatives through the merge of touching discs.
+_MERGE_STEP = 1e-6
 #: Marquardt damping (relative to the diagonal of J^T J).
 _GN_DAMPING = 1e-3
 #: Ridge of the normal equations (relative to trace(J^T J)).
@@ -86,6 +98,31 @@ class FitOptions:
 
 
 @dataclass(frozen=True)
+class EyePrediction:
+    """What one state shows one eye, with the derivatives by the state (9 = twist, corrections).
+
+    Attributes:
+        uv: (M, 2) expected marker pixels (touching discs merged), ``vis`` (M,) the mask.
+        J_uv: (M, 2, 9) their derivatives [px per m or rad].
+        lines: (2, 2) shaft contour lines ``(rho, theta)``, None when the eye is inside the shaft;
+            ``J_lines`` (2, 2, 9).
+        outline: (Q, 2) jaw-outline pixels (both jaws), None without an outline term;
+            ``keep`` (Q,) not covered by another part; ``J_outline`` (Q, 2, 9); ``normal``
+            (Q, 2) unit image normals (away from each jaw's axis).
+    """
+
+    uv: FloatArray
+    vis: npt.NDArray[np.bool_]
+    J_uv: FloatArray
+    lines: FloatArray | None
+    J_lines: FloatArray
+    outline: FloatArray | None = None
+    keep: npt.NDArray[np.bool_] | None = None
+    J_outline: FloatArray | None = None
+    normal: FloatArray | None = None
+
+
+@dataclass(frozen=True)
 class FitResult:
     """The fitted state, and the information (9, 9) of the last step (None: no step taken)."""
 
@@ -123,6 +160,124 @@ class Fitter:
             CorrectionPrior(c0, self.cfg.correction_prior_sigma),
         )
 
+    def predict(
+        self,
+        E: FloatArray,
+        c: FloatArray,
+        q: FloatArray,
+        jaw: float,
+        outline: OutlineTerm | None = None,
+    ) -> list[EyePrediction]:
+        """The features a state ``(E (4, 4), c)`` predicts per eye (left, right), with derivatives.
+
+        The derivatives are by a body twist ``[v; w]`` of link n_b (``perturb(E, A, xi)``) and
+        the corrections, at readings ``(q, jaw)``. Visibility, occlusion, merges and covered
+        outline points are those of this state.
+        """
+        proj = self.projection
+        cam, model, kin = proj.cam, proj.model, proj.kin
+        min_cos = self.cfg.marker_min_cos
+        view = proj.view(E[None], c[None], q, jaw)
+        T = view.T_c_nb[0]
+        R, t = T[:3, :3], T[:3, 3]
+        parts = model.cylinders(view.T_c_nb, view.frames)
+        cosv, hidden = proj.facing_and_hidden(view, proj.eyes, parts, min_cos)
+        P, nrm = view.points[0], view.normals[0]  # (M, 3) left camera
+        links = model.marker_links
+        J_P = R @ model.state_jacobian(view.frames, links, (P - t) @ R)
+        J_n = R @ model.state_jacobian(view.frames, links, nrm @ R, direction=True)
+        out_pts = out_J = None
+        if outline is not None and kin.jaw is not None:
+            out_pts, out_J = self._outline_jacobian(view)
+        out: list[EyePrediction] = []
+        n_par = 6 + self.n_corr
+        lines_e, valid_e, J_l = shaft_lines_jacobian(T, model.shaft_radius, cam, proj.eyes[:, 0])
+        J_lines_e = np.zeros((len(proj.eyes), 2, 2, n_par))
+        J_lines_e[..., :6] = J_l
+        for e, offset in enumerate(proj.eyes[:, 0].tolist()):
+            uv, vis, cos_e = proj.visible(view, offset, min_cos, hidden[e], cosv[e])
+            J_uv = pixel_jacobian(cam, P, offset) @ J_P  # (M, 2, 9)
+            uv_m, vis_m = proj.merged(uv, vis, view.points, view.normals, cos_e, offset)
+            if not np.array_equal(vis_m, vis):  # touching discs merged: through the merge
+                J_uv = self._merge_jacobian(P, nrm, J_P, J_n, uv[0], vis, J_uv, offset)
+            lines = lines_e[e] if valid_e[e] else None
+            pred = EyePrediction(uv_m[0], vis_m[0], J_uv, lines, J_lines_e[e])
+            if out_pts is not None and out_J is not None and outline is not None:
+                uv_o = cam.project_eye(out_pts, offset)  # (2, 2 K, 2)
+                nominal = [(p0[:1], p1[:1], r) for p0, p1, r in parts]
+                keep = ~covered_outline(nominal, cam, uv_o[None], offset, outline.cover_margin)
+                half = out_pts.shape[1] // 2  # the jaw axis points behind the two contours
+                axis_pts = 0.5 * (out_pts[:, :half] + out_pts[:, half:])
+                axis_pts = np.concatenate((axis_pts, axis_pts), axis=1)
+                uv0 = uv_o.reshape(-1, 2)
+                normal = uv0 - cam.project_eye(axis_pts, offset).reshape(-1, 2)
+                normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), _MIN_NORMAL_PX)
+                pts = out_pts.reshape(-1, 3)
+                J_o = pixel_jacobian(cam, pts, offset) @ out_J.reshape(-1, 3, n_par)
+                pred = dataclasses.replace(
+                    pred, outline=uv0, keep=keep[0].reshape(-1), J_outline=J_o, normal=normal
+                )
+            out.append(pred)
+        return out
+
+    def _merge_jacobian(
+        self,
+        P: FloatArray,
+        nrm: FloatArray,
+        J_P: FloatArray,
+        J_n: FloatArray,
+        uv: FloatArray,
+        vis: npt.NDArray[np.bool_],
+        J_uv: FloatArray,
+        offset: float,
+    ) -> FloatArray:
+        """Derivatives (M, 2, 9) of the merged marker pixels: a step along each derivative."""
+        proj, h = self.projection, _MERGE_STEP
+        steps = np.vstack((np.zeros(J_P.shape[2]), h * np.eye(J_P.shape[2])))  # (10, 9)
+        Ps = P[None] + np.einsum("mip,sp->smi", J_P, steps)
+        ns = nrm[None] + np.einsum("mip,sp->smi", J_n, steps)
+        uvs = uv[None] + np.einsum("mip,sp->smi", J_uv, steps)
+        to_eye = np.array([offset, 0.0, 0.0]) - Ps
+        cos_s = (ns * to_eye).sum(axis=2) / np.linalg.norm(to_eye, axis=2)
+        vis_s = np.broadcast_to(vis, cos_s.shape)
+        uv_m, _ = proj.merged(uvs, vis_s, Ps, ns, cos_s, offset)
+        return np.moveaxis((uv_m[1:] - uv_m[:1]) / h, 0, -1)
+
+    def _outline_jacobian(self, view: View) -> tuple[FloatArray, FloatArray]:
+        """Jaw-outline points (2, 2 K, 3) of one state (left camera) and derivatives (2, 2 K, 3, 9).
+
+        The contour points ``P -+ R s``, ``s = y x P / |y x P|`` (:func:`jaw_outline`), with
+        ``P`` and ``y`` moving with the jaw.
+        """
+        model, kin = self.projection.model, self.projection.kin
+        frac = self.lik.silhouette_fractions
+        pts, _ = jaw_outline(model, view.T_c_nb, view.frames, frac)
+        T = view.T_c_nb[0]
+        R, t = T[:3, :3], T[:3, 3]
+        length = kin.jaw.length if kin.jaw is not None else 0.0
+        f = length * np.asarray(frac, dtype=np.float64)
+        K = len(f)
+        n_par = 6 + self.n_corr
+        jaws = (kin.n + 1, kin.n + 2)
+        F = np.stack([view.frames[link][0] for link in jaws])  # (2, 4, 4)
+        y_nb = F[:, :3, 1]
+        p_nb = (F[:, None, :3, 3] + f[None, :, None] * y_nb[:, None]).reshape(-1, 3)  # (2 K, 3)
+        links = np.repeat(np.array(jaws), K)
+        J_p = R @ model.state_jacobian(view.frames, links, p_nb)  # (2 K, 3, 9) axis points
+        J_y = R @ model.state_jacobian(view.frames, np.array(jaws), y_nb, direction=True)
+        J_y = np.repeat(J_y, K, axis=0)
+        P_c = p_nb @ R.T + t
+        y_c = np.repeat(y_nb @ R.T, K, axis=0)
+        Sy = skew_batch(y_c)
+        u = (Sy @ P_c[..., None])[..., 0]  # y x P (2 K, 3)
+        du = Sy @ J_p - skew_batch(P_c) @ J_y  # y x dP + dy x P
+        norm = np.sqrt((u * u).sum(axis=1))
+        s = u / norm[:, None]
+        ds = (du - s[:, :, None] * (s[:, None, :] @ du)) / norm[:, None, None]
+        J_p, ds = J_p.reshape(2, K, 3, n_par), ds.reshape(2, K, 3, n_par)
+        J = np.concatenate((J_p + JAW_RADIUS * ds, J_p - JAW_RADIUS * ds), axis=1)
+        return pts[0], J
+
     def fit(
         self,
         E: FloatArray,
@@ -134,12 +289,9 @@ class Fitter:
     ) -> FitResult:
         """Fit the state started at ``(E (4, 4), c)`` to ``obs`` at readings ``(q, jaw)``."""
         lik, proj = self.lik, self.projection
-        cam, model = proj.cam, proj.model
         A = proj.kin.nb_pose(q)
         n_corr = self.n_corr
         n_par = 6 + n_corr
-        min_cos = self.cfg.marker_min_cos
-        steps = np.vstack((np.zeros(n_par), _FD_STEP * np.eye(n_par)))
         theta_w = lik.line_gamma_theta / lik.line_gamma_rho if lik.line_gamma_rho > 0 else 0.0
         line_w = lik.line_gamma_rho / lik.point_gamma  # lines weigh as in the likelihood
         gate_l = line_gate(lik)
@@ -155,68 +307,47 @@ class Fitter:
         xi_moved = np.zeros(6)  # the fit's move of link n_b from the start (first order)
         H: FloatArray | None = None
         for gate in options.gates:
-            E_b = perturb(np.broadcast_to(E, (n_par + 1, 4, 4)), A, steps[:, :6])
-            c_b = c[None, :] + steps[:, 6:]
-            view = proj.view(E_b, c_b, q, jaw)
-            T_c_nb = view.T_c_nb
+            preds = self.predict(E, c, q, jaw, term if use_outline else None)
             res, jac, norms = [], [], []
             n_points = 0
-            parts = model.cylinders(T_c_nb, view.frames)
-            cosv, hidden = proj.facing_and_hidden(view, proj.eyes, parts, min_cos)
-            outline = None
-            if use_outline:
-                outline, _ = jaw_outline(model, T_c_nb, view.frames, lik.silhouette_fractions)
-                nominal = [(p0[:1], p1[:1], r) for p0, p1, r in parts]
-                half = outline.shape[2] // 2  # the jaw axis points behind the two contours
-                axis_pts = 0.5 * (outline[0, :, :half] + outline[0, :, half:])
-                axis_pts = np.concatenate((axis_pts, axis_pts), axis=1)
-            for e, (offset, dets, lines, edges) in enumerate(obs.per_eye(cam.baseline)):
-                uv, vis = proj.expected(view, offset, min_cos, hidden=hidden[e], cosv=cosv[e])
+            for pred, (_, dets, lines, edges) in zip(preds, obs.per_eye(0.0), strict=True):
                 if len(dets):
-                    s = np.linalg.norm(uv[:1, :, None, :] - dets[None, None], axis=3)
-                    s[~vis[:1]] = np.inf
+                    s = np.linalg.norm(pred.uv[None, :, None, :] - dets[None, None], axis=3)
+                    s[0, ~pred.vis] = np.inf
                     _, col = gated_assignment(s, gate)
                     rows = np.flatnonzero(col[0] >= 0)
                     n_points += rows.size
-                    r_m = uv[0, rows] - dets[col[0, rows]]
+                    r_m = pred.uv[rows] - dets[col[0, rows]]
                     res.append(r_m.reshape(-1))
-                    jac.append(((uv[1:, rows] - uv[:1, rows]) / _FD_STEP).reshape(n_par, -1).T)
+                    jac.append(pred.J_uv[rows].reshape(-1, n_par))
                     norms.append(np.repeat(np.linalg.norm(r_m, axis=1), 2))
-                if outline is not None and edges is not None and term is not None:
-                    uv_o = cam.project_eye(outline, offset)  # (n_par + 1, 2, 2 K, 2)
-                    keep = ~covered_outline(nominal, cam, uv_o[:1], offset, term.cover_margin)
-                    keep = keep[0].reshape(-1)
-                    uv0 = uv_o[0].reshape(-1, 2)
-                    normal = uv0 - cam.project_eye(axis_pts, offset).reshape(-1, 2)
-                    normal /= np.maximum(
-                        np.linalg.norm(normal, axis=1, keepdims=True), _MIN_NORMAL_PX
+                if pred.outline is not None and edges is not None and term is not None:
+                    assert pred.keep is not None and pred.normal is not None
+                    assert pred.J_outline is not None
+                    keep, normal = pred.keep, pred.normal
+                    t_b = np.full(len(keep), np.nan)
+                    t_b[keep] = edges.boundary_offset(
+                        pred.outline[keep], normal[keep], term.search_step
                     )
-                    t_b = np.full(len(uv0), np.nan)
-                    t_b[keep] = edges.boundary_offset(uv0[keep], normal[keep], term.search_step)
                     ok = np.isfinite(t_b)
                     # point-to-boundary distance along the outline's normal, normal held fixed
                     r_s = -term.weight * t_b[ok]
-                    duv = (uv_o[1:].reshape(n_par, -1, 2) - uv0[None])[:, ok] / _FD_STEP
                     res.append(r_s)
-                    jac.append(term.weight * np.einsum("pmi,mi->mp", duv, normal[ok]))
+                    jac.append(
+                        term.weight * np.einsum("mip,mi->mp", pred.J_outline[ok], normal[ok])
+                    )
                     norms.append(np.abs(r_s))
-                if len(lines):
-                    pred, valid = proj.shaft_lines(T_c_nb, offset)
-                    if not valid.all():
-                        continue
-                    d_rho = pred[:, :, None, 0] - lines[None, None, :, 0]
-                    d_th = np.angle(np.exp(1j * (pred[:, :, None, 1] - lines[None, None, :, 1])))
+                if len(lines) and pred.lines is not None:
+                    d_rho = pred.lines[:, None, 0] - lines[None, :, 0]
+                    d_th = np.angle(np.exp(1j * (pred.lines[:, None, 1] - lines[None, :, 1])))
                     s_l = lik.line_gamma_rho * np.abs(d_rho) + lik.line_gamma_theta * np.abs(d_th)
-                    _, col = gated_assignment(s_l[:1], gate_l)
+                    _, col = gated_assignment(s_l[None], gate_l)
                     for i in np.flatnonzero(col[0] >= 0):
                         j = col[0, i]
-                        r_i = line_w * np.array([d_rho[0, i, j], theta_w * d_th[0, i, j]])
-                        J_i = (
-                            line_w * np.stack((d_rho[1:, i, j], theta_w * d_th[1:, i, j]), axis=1)
-                            - r_i[None]
-                        ) / _FD_STEP
+                        r_i = line_w * np.array([d_rho[i, j], theta_w * d_th[i, j]])
+                        J_i = line_w * pred.J_lines[i] * np.array([1.0, theta_w])[:, None]
                         res.append(r_i)
-                        jac.append(J_i.T)
+                        jac.append(J_i)
                         norms.append(np.repeat(np.linalg.norm(r_i), 2))
             if n_points < _GN_MIN_POINTS:
                 break

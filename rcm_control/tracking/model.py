@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
+from rcm_control.linalg import skew_batch
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -37,6 +38,10 @@ CLEVIS_OVERHANG = 0.0015
 WRIST_RADIUS = 0.00275
 #: the jaws' radius (the jaw markers sit on their side faces at +-0.75 mm).
 JAW_RADIUS = 0.00075
+#: Slack [m] of the exact pair test of :func:`occluder_pairs` (round-off), and the smallest
+#: squared segment length [m^2] that has a direction there.
+_PAIR_TOLERANCE = 1e-9
+_TINY_SQUARE = 1e-18
 #: A marker counts as hidden by the shaft when the ray enters the cylinder at least this far [m]
 #: before reaching it (markers on the shaft itself lie on its surface).
 OCCLUSION_MARGIN = 5e-4
@@ -230,28 +235,93 @@ class ToolModel:
         A partly covered disc is a sliver whose centroid lies off its centre (1.3-1.5 px on
         the bench), so it is counted hidden. The rim points lie ``radius`` [m] from the
         centre along two orthogonal directions in the disc's plane (``normals`` (N, M, 3)).
+        Only the (marker, part) pairs that :func:`occluder_pairs` cannot rule out for every
+        state are tested.
 
         Returns:
             (E, N, M) boolean.
         """
         if parts is None:
             parts = self.cylinders(T_c_nb, frames)
-        out = self.hidden(P_c, T_c_nb, frames, eyes, parts, candidates)
-        ref = np.zeros_like(normals)
-        along_z = np.abs(normals[..., 2]) > _DISC_AXIS_SWITCH
+        N, M = P_c.shape[:2]
+        out = np.zeros((len(eyes), N, M), dtype=bool)
+        cols = np.arange(M) if candidates is None else np.flatnonzero(candidates)
+        if cols.size == 0:
+            return out
+        p0 = np.stack([p[0] for p in parts], axis=1)  # (N, C, 3)
+        p1 = np.stack([p[1] for p in parts], axis=1)
+        radii = np.array([p[2] for p in parts])
+        P, nrm = P_c[:, cols], normals[:, cols]
+        m_idx, k_idx = occluder_pairs(P, p0, p1, radii, eyes, radius)
+        if m_idx.size == 0:
+            return out
+        P, nrm = P[:, m_idx], nrm[:, m_idx]  # (N, K, 3): one row per pair
+        ref = np.zeros_like(nrm)
+        along_z = np.abs(nrm[..., 2]) > _DISC_AXIS_SWITCH
         ref[..., 2] = ~along_z  # any direction not along the normal
         ref[..., 0] = along_z
-        u = np.cross(normals, ref)
-        u /= np.linalg.norm(u, axis=-1, keepdims=True)
-        v = np.cross(normals, u)
-        for d in (u, -u, v, -v):
-            todo = ~out.all(axis=(0, 1))
-            if candidates is not None:
-                todo &= candidates
-            if not todo.any():
-                break
-            out |= self.hidden(P_c + radius * d, T_c_nb, frames, eyes, parts, todo)
+        u = _cross(nrm, ref)
+        u /= np.sqrt(_dot(u, u))[..., None]
+        v = _cross(nrm, u)
+        pts = np.stack((P, P + radius * u, P - radius * u, P + radius * v, P - radius * v), axis=2)
+        e = eyes[:, None, None, None, :]
+        hid = _ray_hidden(
+            pts[None] - e,
+            p0[None, :, k_idx, None] - e,
+            p1[None, :, k_idx, None] - e,
+            radii[k_idx, None],
+        ).any(axis=-1)  # (E, N, K)
+        # OR of each marker's pairs: a one-hot (K, M') product
+        onehot = np.zeros((m_idx.size, cols.size), dtype=np.float32)
+        onehot[np.arange(m_idx.size), m_idx] = 1.0
+        out[:, :, cols] = (hid.astype(np.float32) @ onehot) > 0.0
         return out
+
+    def state_jacobian(
+        self,
+        frames: dict[int, FloatArray],
+        links: IntArray,
+        p: FloatArray,
+        direction: bool = False,
+    ) -> FloatArray:
+        r"""Derivatives (K, 3, 6 + n_in + 1) of points (or directions) in frame n_b by the state.
+
+        The state is a body twist ``[v; w]`` of link n_b (``T_c_nb exp(xi)``), then the in-view
+        joint corrections and the jaw correction; columns ``v: I``, ``w: -[p]x``, joint k:
+        ``z_k x (p - o_k)`` (revolute) or ``z_k`` (prismatic) for links it moves, jaw:
+        ``+-z_n x (p - o_n) / 2`` for the two jaws (links n+1, n+2).
+
+        Args:
+            frames: :meth:`in_view_frames` of one state (N = 1).
+            links: (K,) 1-based link of each point.
+            p: (K, 3) points (or unit directions, ``direction``) in frame n_b.
+            direction: directions: no translation columns, no joint origins.
+        """
+        kin = self.kin
+        n_out, n, n_in = kin.n_out, kin.n, kin.n_in
+        K = p.shape[0]
+        J = np.zeros((K, 3, 6 + n_in + 1))
+        if not direction:
+            J[:, :, :3] = np.eye(3)
+        J[:, :, 3:6] = -skew_batch(p)  # w x p = -[p]x w
+
+        def turn(axis: FloatArray, origin: FloatArray) -> FloatArray:
+            return (p if direction else p - origin) @ skew_batch(axis).T  # axis x (p - o)
+
+        for k, (M, prismatic) in enumerate(zip(self._placements, self._prismatic, strict=True)):
+            F = frames[n_out + k][0] @ M  # joint n_out + 1 + k turns about z of this frame
+            moved = links >= n_out + 1 + k
+            if prismatic:
+                if not direction:
+                    J[moved, :, 6 + k] = F[:3, 2]
+            else:
+                J[moved, :, 6 + k] = turn(F[:3, 2], F[:3, 3])[moved]
+        Fn = frames[n][0]
+        jaw_turn = turn(Fn[:3, 2], Fn[:3, 3])
+        for link, sign in ((n + 1, 0.5), (n + 2, -0.5)):
+            on = links == link
+            J[on, :, 6 + n_in] = sign * jaw_turn[on]
+        return J
 
     def markers_in_nb(self, q_in: FloatArray, jaw: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Marker positions and unit normals (N, M, 3) each, in frame n_b."""
@@ -282,6 +352,113 @@ def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross product over the last axis (3), broadcast (faster than np.cross on small arrays)."""
+    return np.stack(
+        (
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ),
+        axis=-1,
+    )
+
+
+def segment_distance(a0: FloatArray, a1: FloatArray, b0: FloatArray, b1: FloatArray) -> FloatArray:
+    """Distances (...) between the segments ``a0 a1`` and ``b0 b1`` (..., 3), broadcast.
+
+    The closest points of the two lines, clamped to the segments (Ericson, Real-Time Collision
+    Detection, 5.1.9); the first segment must not be degenerate.
+    """
+    d1, d2, r = a1 - a0, b1 - b0, a0 - b0
+    a, e, f = _dot(d1, d1), _dot(d2, d2), _dot(d2, r)
+    c, b = _dot(d1, r), _dot(d1, d2)
+    denom = a * e - b * b
+    general = denom > _TINY_SQUARE
+    s = np.where(general, np.clip((b * f - c * e) / np.where(general, denom, 1.0), 0.0, 1.0), 0.0)
+    e_ok = e > _TINY_SQUARE
+    t = np.where(e_ok, (b * s + f) / np.where(e_ok, e, 1.0), 0.0)
+    s = np.where(
+        ~e_ok | (t < 0.0),
+        np.clip(-c / a, 0.0, 1.0),
+        np.where(t > 1.0, np.clip((b - c) / a, 0.0, 1.0), s),
+    )
+    t = np.clip(t, 0.0, 1.0)
+    gap = a0 + s[..., None] * d1 - b0 - t[..., None] * d2
+    return np.sqrt(_dot(gap, gap))
+
+
+def occluder_pairs(
+    P: FloatArray,
+    p0: FloatArray,
+    p1: FloatArray,
+    radii: FloatArray,
+    eyes: FloatArray,
+    pad: float,
+) -> tuple[IntArray, IntArray]:
+    """(marker, part) pairs ``(m (K,), k (K,))`` where part k may hide a point near marker m.
+
+    A part hides a point only if the segment from the eye to the point comes within the
+    part's radius of its axis segment. The segment distance moves by at most the sum of the
+    endpoints' moves, so a pair is ruled out for all N states when, at the states' mean, it
+    exceeds ``radius + pad + spread_m + spread_k`` in every eye (the spreads: the farthest
+    state from the mean; ``pad`` [m]: points within it of the marker, the disc's rim).
+
+    Args:
+        P: (N, M, 3) marker centres [m].
+        p0: (N, C, 3) start of each part's axis [m].
+        p1: (N, C, 3) its end [m].
+        radii: (C,) the parts' radii [m].
+        eyes: (E, 3) optical centres [m].
+        pad: [m] extra reach around each marker centre.
+    """
+    P_ref, p0_ref, p1_ref = P.mean(axis=0), p0.mean(axis=0), p1.mean(axis=0)
+
+    def spread(x: FloatArray, ref: FloatArray) -> FloatArray:
+        dx = x - ref
+        return np.sqrt(_dot(dx, dx).max(axis=0))
+
+    s_m = spread(P, P_ref)  # (M,)
+    s_k = np.maximum(spread(p0, p0_ref), spread(p1, p1_ref))  # (C,)
+    D = segment_distance(
+        eyes[:, None, None, :], P_ref[None, :, None, :], p0_ref[None, None], p1_ref[None, None]
+    )  # (E, M, C)
+    bound = radii[None, :] + pad + s_m[:, None] + s_k[None, :] + _PAIR_TOLERANCE
+    m_idx, k_idx = np.nonzero((D <= bound[None]).any(axis=0))
+    return m_idx, k_idx
+
+
+def _ray_hidden(
+    P: FloatArray, p0: FloatArray, p1: FloatArray, radii: FloatArray
+) -> npt.NDArray[np.bool_]:
+    """Whether cylinders (axes ``p0 p1``, ``radii``) hide points ``P`` from the eye at the origin.
+
+    All broadcast against each other: P, p0, p1 (..., 3), radii (...). See
+    :func:`hidden_by_cylinders`.
+    """
+    axis = p1 - p0
+    length = np.sqrt(_dot(axis, axis))
+    d = axis / np.where(length > 0.0, length, 1.0)[..., None]
+    P_ax = _dot(P, d)
+    p0_ax = _dot(p0, d)
+    # with a = P - (P.d) d and b = p0 - (p0.d) d: a.a, a.b, b.b from plain dot products
+    qa = _dot(P, P) - P_ax * P_ax
+    qb = _dot(P, p0) - P_ax * p0_ax
+    qc = _dot(p0, p0) - p0_ax * p0_ax - radii * radii
+    disc = qb * qb - qa * qc
+    ok = (disc > 0.0) & (qa > 0.0)
+    s1 = (qb - np.sqrt(np.where(ok, disc, 0.0))) / np.where(qa > 0.0, qa, 1.0)
+    dist = np.sqrt(_dot(P, P))
+    axial = s1 * P_ax - p0_ax
+    return (
+        ok
+        & (s1 > 0.0)
+        & (s1 * dist < dist - OCCLUSION_MARGIN)
+        & (axial >= 0.0)
+        & (axial <= length)
+    )
+
+
 def hidden_by_cylinders(
     P: FloatArray, p0: FloatArray, p1: FloatArray, radii: FloatArray
 ) -> npt.NDArray[np.bool_]:
@@ -296,27 +473,7 @@ def hidden_by_cylinders(
     Returns:
         (..., M) boolean.
     """
-    axis = p1 - p0
-    length = np.sqrt(_dot(axis, axis))  # (..., C)
-    d = axis / np.where(length > 0.0, length, 1.0)[..., None]
-    Pm = P[..., None, :, :]  # (..., 1, M, 3)
-    dk, p0k = d[..., :, None, :], p0[..., :, None, :]  # (..., C, 1, 3)
-    P_ax = _dot(Pm, dk)  # (..., C, M)
-    p0_ax = _dot(p0k, dk)  # (..., C, 1)
-    # with a = P - (P.d) d and b = p0 - (p0.d) d: a.a, a.b, b.b from plain dot products
-    qa = _dot(Pm, Pm) - P_ax * P_ax
-    qb = _dot(Pm, p0k) - P_ax * p0_ax
-    qc = _dot(p0k, p0k) - p0_ax * p0_ax - (radii * radii)[:, None]
-    disc = qb * qb - qa * qc
-    ok = (disc > 0.0) & (qa > 0.0)
-    s1 = (qb - np.sqrt(np.where(ok, disc, 0.0))) / np.where(qa > 0.0, qa, 1.0)
-    dist = np.sqrt(_dot(P, P))[..., None, :]  # (..., 1, M)
-    axial = s1 * P_ax - p0_ax
-    hidden = (
-        ok
-        & (s1 > 0.0)
-        & (s1 * dist < dist - OCCLUSION_MARGIN)
-        & (axial >= 0.0)
-        & (axial <= length[..., None])
+    hidden = _ray_hidden(
+        P[..., None, :, :], p0[..., :, None, :], p1[..., :, None, :], radii[:, None]
     )
     return hidden.any(axis=-2)
