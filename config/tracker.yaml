@@ -41,6 +41,8 @@ rcm_tracker:
       line_gamma_theta: 7.5              # [1/rad] gamma_theta
       line_gate_rho: 30.0                # [px] rho_th of the gate gamma_rho*rho_th + gamma_theta*theta_th
       line_gate_theta: 0.3               # [rad] theta_th
+      occlusion_per_state: false         # [-] true: each particle's own marker occlusion test; false: the
+                                         #     particles' mean's, once per frame (the fits: their own state's)
       use_silhouette: true               # [-] add the jaw-silhouette term (needs the metal ramps above)
       silhouette_fractions: [0.4, 0.6, 0.8, 1.0]  # [-] outline samples along each jaw (1 = tip corners)
       silhouette_gamma: 2.0              # [1/px] term -gamma * mean truncated boundary distance, per eye
@@ -103,6 +105,7 @@ rcm_tracker:
       huber: 1.0                         # [px] Huber threshold of the residuals
       correction_prior_sigma: 0.05       # [rad] prior: in-view corrections ~ N(reading, this^2)
       marker_min_cos: 0.05               # [-] a marker is expected when cos(normal, view) > this
+      relinearise_px: 3.0                # [px] fits keep the last linearisation until they move a feature this far
     initialisation:  # rcm_control/tracking/initialisation.py: hypotheses, short and full refinements
       stereo_row_tolerance: 4.0          # [px] rectified left/right blobs match within this row gap
       min_depth: 0.03                    # [m] triangulated markers outside [min, max] depth are dropped

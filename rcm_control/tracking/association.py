@@ -37,6 +37,13 @@ def gated_assignment(s: FloatArray, gate: float) -> tuple[FloatArray, IntArray]:
     col = np.full((N, R), -1, dtype=np.intp)
     if D == 0 or R == 0:
         return cost, col
+    if N == 1:  # one state (the fits): the Hungarian directly is cheaper than the test below
+        g = np.minimum(s[0], gate)
+        rows, cols = linear_sum_assignment(g)
+        keep = g[rows, cols] < gate
+        cost[0, rows[keep]] = g[rows[keep], cols[keep]]
+        col[0, rows[keep]] = cols[keep]
+        return cost, col
     j = np.argmin(s, axis=2)
     m = np.take_along_axis(s, j[..., None], axis=2)[..., 0]
     kept = m < gate

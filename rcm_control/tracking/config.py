@@ -96,6 +96,9 @@ class LikelihoodConfig:
     line_gamma_theta: float = param("[1/rad] line likelihood gamma_theta", 0.0, 1000.0)
     line_gate_rho: float = param("[px] line gate rho_th", 0.0, 1e4)
     line_gate_theta: float = param("[rad] line gate theta_th", 0.0, 3.2)
+    occlusion_per_state: bool = param(
+        "[-] each particle's own marker occlusion test (false: the particles' mean's, once)"
+    )
     use_silhouette: bool = param("[-] add the jaw-silhouette likelihood")
     silhouette_fractions: tuple[float, ...] = param(
         "[-] outline samples along each jaw, fractions of its length", 0.0, 1.0
@@ -207,6 +210,11 @@ class FitConfig:
     )
     marker_min_cos: float = param(
         "[-] visibility threshold of a model marker in the fits", 0.0, 1.0
+    )
+    relinearise_px: float = param(
+        "[px] steps that move every predicted feature less than this keep the linearisation",
+        0.0,
+        100.0,
     )
 
 

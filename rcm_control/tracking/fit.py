@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from rcm_control.linalg import skew_batch
+from rcm_control.linalg import inverse, log6, skew_batch
 from rcm_control.tracking.association import gated_assignment
 from rcm_control.tracking.config import FitConfig, LikelihoodConfig
 from rcm_control.tracking.features import Observation
@@ -57,6 +57,20 @@ _GN_RIDGE = 1e-12
 _GN_MIN_POINTS = 4
 #: An outline point this close [px] to its jaw axis's image has no normal (it is dropped).
 _MIN_NORMAL_PX = 1e-9
+
+
+def _moved_px(preds: list[EyePrediction], dx: FloatArray) -> float:
+    """Largest move [px] of a predicted marker, outline point or line offset under a step dx (9,)."""
+    moved = 0.0
+    for p in preds:
+        for J in (
+            p.J_uv[p.vis],
+            p.J_outline,
+            p.J_lines[..., 0:1, :] if p.lines is not None else None,
+        ):
+            if J is not None and J.size:
+                moved = max(moved, float(np.abs(J @ dx).max()))
+    return moved
 
 
 @dataclass(frozen=True)
@@ -145,6 +159,14 @@ class Fitter:
     ) -> None:
         self.projection, self.lik, self.cfg = projection, likelihood, cfg
         self.n_corr = projection.kin.n_in + 1
+        #: The outline every linearisation computes when the frame has jaw edges (the output
+        #: filter's), so that the fits of one frame can share a linearisation.
+        self.shared_outline: OutlineTerm | None = None
+        # the last linearisation: (q, jaw), its state (E, c), its predictions, their outline
+        self._lin: (
+            tuple[bytes, float, FloatArray, FloatArray, list[EyePrediction], OutlineTerm | None]
+            | None
+        ) = None
 
     def gate_schedule(self, iterations: int) -> FloatArray:
         """Gates (iterations,) [px] shrinking from the likelihood's ``point_gate`` to ``gate``."""
@@ -278,6 +300,35 @@ class Fitter:
         J = np.concatenate((J_p + JAW_RADIUS * ds, J_p - JAW_RADIUS * ds), axis=1)
         return pts[0], J
 
+    def _shared_linearisation(
+        self,
+        E: FloatArray,
+        c: FloatArray,
+        q: FloatArray,
+        jaw: float,
+        A: FloatArray,
+        outline: OutlineTerm | None,
+    ) -> tuple[list[EyePrediction], FloatArray]:
+        """The last linearisation if it is of these readings and within ``relinearise_px``.
+
+        Returns its predictions and its state relative to ``(E, c)`` (the start of a fit:
+        twist 0), or ``([], 0)``.
+        """
+        none: tuple[list[EyePrediction], FloatArray] = ([], np.zeros(6 + self.n_corr))
+        if self._lin is None or self.cfg.relinearise_px <= 0.0:
+            return none
+        q_key, jaw_key, E_lin, c_lin, preds, lin_outline = self._lin
+        if q_key != q.tobytes() or jaw_key != float(jaw):
+            return none
+        if outline is not None and (
+            lin_outline is None or lin_outline.cover_margin != outline.cover_margin
+        ):
+            return none
+        x_lin = np.concatenate((log6(inverse(E @ A) @ E_lin @ A), c_lin))
+        if _moved_px(preds, np.concatenate((np.zeros(6), c)) - x_lin) > self.cfg.relinearise_px:
+            return none
+        return preds, x_lin
+
     def fit(
         self,
         E: FloatArray,
@@ -296,7 +347,6 @@ class Fitter:
         line_w = lik.line_gamma_rho / lik.point_gamma  # lines weigh as in the likelihood
         gate_l = line_gate(lik)
         term = options.outline
-        use_outline = term is not None and proj.kin.jaw is not None and obs.has_edges
         prior = options.prior
         if isinstance(prior, StatePrior):
             L_prior: FloatArray | None = np.linalg.cholesky(prior.information).T
@@ -306,18 +356,28 @@ class Fitter:
         x_start = np.concatenate((np.zeros(6), c))
         xi_moved = np.zeros(6)  # the fit's move of link n_b from the start (first order)
         H: FloatArray | None = None
+        pred_term = term if term is not None else self.shared_outline
+        if pred_term is None or proj.kin.jaw is None or not obs.has_edges:
+            pred_term = None
+        preds, x_lin = self._shared_linearisation(E, c, q, jaw, A, pred_term)
         for gate in options.gates:
-            preds = self.predict(E, c, q, jaw, term if use_outline else None)
+            x_now = np.concatenate((xi_moved, c))
+            if not preds or _moved_px(preds, x_now - x_lin) > self.cfg.relinearise_px:
+                preds = self.predict(E, c, q, jaw, pred_term)
+                self._lin = (q.tobytes(), float(jaw), E.copy(), c.copy(), preds, pred_term)
+                x_lin = x_now
+            dx = x_now - x_lin  # first order: the features move by J dx from the linearisation
             res, jac, norms = [], [], []
             n_points = 0
             for pred, (_, dets, lines, edges) in zip(preds, obs.per_eye(0.0), strict=True):
                 if len(dets):
-                    s = np.linalg.norm(pred.uv[None, :, None, :] - dets[None, None], axis=3)
+                    uv = pred.uv + pred.J_uv @ dx
+                    s = np.linalg.norm(uv[None, :, None, :] - dets[None, None], axis=3)
                     s[0, ~pred.vis] = np.inf
                     _, col = gated_assignment(s, gate)
                     rows = np.flatnonzero(col[0] >= 0)
                     n_points += rows.size
-                    r_m = pred.uv[rows] - dets[col[0, rows]]
+                    r_m = uv[rows] - dets[col[0, rows]]
                     res.append(r_m.reshape(-1))
                     jac.append(pred.J_uv[rows].reshape(-1, n_par))
                     norms.append(np.repeat(np.linalg.norm(r_m, axis=1), 2))
@@ -325,10 +385,9 @@ class Fitter:
                     assert pred.keep is not None and pred.normal is not None
                     assert pred.J_outline is not None
                     keep, normal = pred.keep, pred.normal
+                    uv_o = pred.outline + pred.J_outline @ dx
                     t_b = np.full(len(keep), np.nan)
-                    t_b[keep] = edges.boundary_offset(
-                        pred.outline[keep], normal[keep], term.search_step
-                    )
+                    t_b[keep] = edges.boundary_offset(uv_o[keep], normal[keep], term.search_step)
                     ok = np.isfinite(t_b)
                     # point-to-boundary distance along the outline's normal, normal held fixed
                     r_s = -term.weight * t_b[ok]
@@ -338,8 +397,9 @@ class Fitter:
                     )
                     norms.append(np.abs(r_s))
                 if len(lines) and pred.lines is not None:
-                    d_rho = pred.lines[:, None, 0] - lines[None, :, 0]
-                    d_th = np.angle(np.exp(1j * (pred.lines[:, None, 1] - lines[None, :, 1])))
+                    pl = pred.lines + pred.J_lines @ dx
+                    d_rho = pl[:, None, 0] - lines[None, :, 0]
+                    d_th = np.angle(np.exp(1j * (pl[:, None, 1] - lines[None, :, 1])))
                     s_l = lik.line_gamma_rho * np.abs(d_rho) + lik.line_gamma_theta * np.abs(d_th)
                     _, col = gated_assignment(s_l[None], gate_l)
                     for i in np.flatnonzero(col[0] >= 0):

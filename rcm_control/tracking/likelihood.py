@@ -41,9 +41,21 @@ class Likelihood:
         self.projection, self.cfg = projection, cfg
 
     def __call__(
-        self, E: FloatArray, c: FloatArray, obs: Observation, q: FloatArray, jaw: float
+        self,
+        E: FloatArray,
+        c: FloatArray,
+        obs: Observation,
+        q: FloatArray,
+        jaw: float,
+        reference: tuple[FloatArray, FloatArray] | None = None,
     ) -> tuple[FloatArray, IntArray, IntArray]:
-        """Log-likelihood (N,) of states ``(E (N, 4, 4), c (N, n_in + 1))``, matched and expected counts."""
+        """Log-likelihood (N,) of states ``(E (N, 4, 4), c (N, n_in + 1))``, matched and expected counts.
+
+        ``reference``: a state ``(E (4, 4), c)`` near all of them (the particles' mean) whose
+        occlusions (markers hidden, jaw-outline points covered by another part) hold for every
+        state unless ``occlusion_per_state``; None: each state's own (states far apart, e.g.
+        initialisation hypotheses).
+        """
         cfg, proj = self.cfg, self.projection
         cam = proj.cam
         view = proj.view(E, c, q, jaw)
@@ -54,11 +66,25 @@ class Likelihood:
         expected = np.zeros(N, dtype=np.intp)
         point_gate = cfg.point_gamma * cfg.point_gate
         gate_l = line_gate(cfg)
-        parts = proj.model.cylinders(T_c_nb, view.frames)
-        cosv, hidden = proj.facing_and_hidden(view, proj.eyes, parts)
-        outline = None
+        per_state = reference is None or cfg.occlusion_per_state
+        # the states whose parts hide markers and cover outline points: each, or the reference
+        occ_view = view if per_state else proj.view(reference[0][None], reference[1][None], q, jaw)
+        parts = proj.model.cylinders(occ_view.T_c_nb, occ_view.frames)
+        if per_state:
+            cosv, hidden = proj.facing_and_hidden(view, proj.eyes, parts)
+        else:  # once per frame: the occlusion at the reference state, for every state
+            cosv = [proj.facing(view, float(eye[0])) for eye in proj.eyes]
+            _, hidden_ref = proj.facing_and_hidden(occ_view, proj.eyes, parts)
+            hidden = np.broadcast_to(hidden_ref, (len(proj.eyes), N, hidden_ref.shape[2]))
+        outline = occ_outline = None
         if cfg.silhouette_gamma > 0.0 and obs.has_edges:
-            outline, _ = jaw_outline(proj.model, T_c_nb, view.frames, cfg.silhouette_fractions)
+            fractions = cfg.silhouette_fractions
+            outline, _ = jaw_outline(proj.model, T_c_nb, view.frames, fractions)
+            occ_outline = (
+                outline
+                if per_state
+                else jaw_outline(proj.model, occ_view.T_c_nb, occ_view.frames, fractions)[0]
+            )
         for e, (offset, dets, lines, edges) in enumerate(obs.per_eye(cam.baseline)):
             uv, vis = proj.expected(view, offset, hidden=hidden[e], cosv=cosv[e])
             du = uv[:, :, None, 0] - dets[None, None, :, 0]
@@ -82,9 +108,10 @@ class Likelihood:
             log_l += np.log(l_sum)
             matched += l_kept
             expected += 2 * valid
-            if edges is not None and outline is not None:
+            if edges is not None and outline is not None and occ_outline is not None:
                 uv_outline = cam.project_eye(outline, offset)
-                covered = covered_outline(parts, cam, uv_outline, offset)
+                uv_occ = uv_outline if per_state else cam.project_eye(occ_outline, offset)
+                covered = covered_outline(parts, cam, uv_occ, offset)
                 log_l -= cfg.silhouette_gamma * silhouette_distance(
                     edges.lookup(uv_outline), covered, cfg.silhouette_covered_distance
                 )

@@ -53,6 +53,8 @@ class OutputFilter:
                 cfg.pixel_sigma / cfg.outline_sigma, cfg.cover_margin, cfg.search_step
             ),
         )
+        if cfg.enabled:  # the reset fit's linearisation then serves this filter's update too
+            fitter.shared_outline = self._options.outline
 
     @property
     def state(self) -> tuple[FloatArray, FloatArray, FloatArray] | None:

@@ -262,7 +262,12 @@ class LumpedErrorTracker:
             E_new, c_new = self._reset_candidates(obs, q, jaw, k, t)
             # one batched likelihood for the particles and the reset candidates
             log_l, matched, expected = self.likelihood(
-                np.concatenate((pf.E, E_new)), np.concatenate((pf.c, c_new)), obs, q, jaw
+                np.concatenate((pf.E, E_new)),
+                np.concatenate((pf.c, c_new)),
+                obs,
+                q,
+                jaw,
+                self._pf_mean,
             )
             pf.log_w = pf.log_w + scale * log_l[:N]
             w = pf.weights()
