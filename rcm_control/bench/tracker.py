@@ -14,6 +14,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -173,11 +174,32 @@ COLUMNS = (
 
 
 def run(
-    bench: BenchConfig, tcfg: TrackerConfig, overlay: Path | None = None, quiet: bool = False
+    bench: BenchConfig,
+    tcfg: TrackerConfig,
+    overlay: Path | None = None,
+    quiet: bool = False,
+    repeat: int = 1,
 ) -> dict[str, object]:
-    """Run the sequence; return the figures."""
+    """Run the sequence ``repeat`` times (the tracker is seeded: the same estimates); the figures.
+
+    The CPU rate is the median over the runs; ``tracker_cpu_rate_hz_runs`` lists them and
+    ``load_average_1min`` the machine's 1-minute load average before and after (other
+    processes share the cores: the rate falls with the load).
+    """
+    load_before = os.getloadavg()[0]
     a, t_render, t_track, c_track = simulate(bench, tcfg, overlay)
-    return summarise(bench, tcfg, a, t_render, t_track, c_track, quiet)
+    n = len(a) - 1
+    rates = [n / c_track if c_track > 0 else math.nan]
+    for _ in range(repeat - 1):
+        _, _, _, c_k = simulate(bench, tcfg)
+        rates.append(n / c_k if c_k > 0 else math.nan)
+    c_median = n / float(np.median(rates)) if all(math.isfinite(r) for r in rates) else c_track
+    figures = summarise(bench, tcfg, a, t_render, t_track, c_median, True)
+    figures["tracker_cpu_rate_hz_runs"] = rates
+    figures["load_average_1min"] = [load_before, os.getloadavg()[0]]
+    if not quiet:
+        print(json.dumps(figures, indent=2))
+    return figures
 
 
 def simulate(
@@ -515,6 +537,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="override the duration [s]")
     ap.add_argument("--particles", type=int, default=None, help="override num_particles")
     ap.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="run each sequence this many times: the CPU rate is their median (the spread and "
+        "the load average go into the JSON)",
+    )
+    ap.add_argument(
         "--seed",
         type=int,
         default=None,
@@ -572,6 +601,8 @@ def _setting(text: str) -> tuple[str, object]:
 
 
 def _run_cli(args: argparse.Namespace) -> int:
+    if args.repeat < 1:
+        raise ConfigError("--repeat", args.repeat, "must be >= 1")
     bench = BenchConfig.from_yaml()
     if args.duration is not None:
         bench = dataclasses.replace(bench, duration=args.duration)
@@ -585,14 +616,14 @@ def _run_cli(args: argparse.Namespace) -> int:
         tcfg = tcfg.replace(**{k.replace(".", "__", 1): v for k, v in settings.items()})
     if args.seeds is not None:
         runs = [
-            run(dataclasses.replace(bench, seed=seed), tcfg, None, quiet=True)
+            run(dataclasses.replace(bench, seed=seed), tcfg, None, quiet=True, repeat=args.repeat)
             for seed in args.seeds
         ]
         out = {"settings": settings, "runs": runs}
         args.seeds_json.write_text(json.dumps(out, indent=2) + "\n")
         print(seed_table(args.seeds_json))
         return 0
-    figures = run(bench, tcfg, args.png)
+    figures = run(bench, tcfg, args.png, repeat=args.repeat)
     figures["settings"] = settings
     if args.static_check:
         amp = np.array(bench.q_amplitude)
@@ -609,10 +640,12 @@ def _run_cli(args: argparse.Namespace) -> int:
             f"{sweep['not_converged']} not within {bench.startup_duration:g} s"
         )
     args.json.write_text(json.dumps(figures, indent=2) + "\n")
+    runs = " ".join(f"{r:.1f}" for r in figures["tracker_cpu_rate_hz_runs"])  # type: ignore[attr-defined]
     print(
         f"tracker rate: {figures['tracker_rate_hz']:.1f} Hz wall clock, "
-        f"{figures['tracker_cpu_rate_hz']:.1f} Hz of CPU time (one thread), "
-        f"{tcfg.particle_filter.num_particles} particles"
+        f"{figures['tracker_cpu_rate_hz']:.1f} Hz of CPU time (one thread; runs {runs}), "
+        f"{tcfg.particle_filter.num_particles} particles, load average "
+        f"{figures['load_average_1min'][0]:.1f} -> {figures['load_average_1min'][1]:.1f}"  # type: ignore[index]
     )
     return 0
 

@@ -35,7 +35,7 @@ from rcm_control.linalg import inverse, log6, skew_batch
 from rcm_control.tracking.association import gated_assignment
 from rcm_control.tracking.config import FitConfig, LikelihoodConfig
 from rcm_control.tracking.features import Observation
-from rcm_control.tracking.likelihood import line_gate
+from rcm_control.tracking.likelihood import line_gate, wrap_angle
 from rcm_control.tracking.projection import (
     ToolProjection,
     View,
@@ -399,16 +399,17 @@ class Fitter:
                 if len(lines) and pred.lines is not None:
                     pl = pred.lines + pred.J_lines @ dx
                     d_rho = pl[:, None, 0] - lines[None, :, 0]
-                    d_th = np.angle(np.exp(1j * (pl[:, None, 1] - lines[None, :, 1])))
+                    d_th = wrap_angle(pl[:, None, 1] - lines[None, :, 1])
                     s_l = lik.line_gamma_rho * np.abs(d_rho) + lik.line_gamma_theta * np.abs(d_th)
                     _, col = gated_assignment(s_l[None], gate_l)
-                    for i in np.flatnonzero(col[0] >= 0):
+                    i = np.flatnonzero(col[0] >= 0)
+                    if i.size:
                         j = col[0, i]
-                        r_i = line_w * np.array([d_rho[i, j], theta_w * d_th[i, j]])
-                        J_i = line_w * pred.J_lines[i] * np.array([1.0, theta_w])[:, None]
-                        res.append(r_i)
-                        jac.append(J_i)
-                        norms.append(np.repeat(np.linalg.norm(r_i), 2))
+                        w_rt = line_w * np.array([1.0, theta_w])
+                        r_l = np.stack((d_rho[i, j], d_th[i, j]), axis=1) * w_rt  # (L, 2)
+                        res.append(r_l.reshape(-1))
+                        jac.append((pred.J_lines[i] * w_rt[:, None]).reshape(-1, n_par))
+                        norms.append(np.repeat(np.sqrt((r_l * r_l).sum(axis=1)), 2))
             if n_points < _GN_MIN_POINTS:
                 break
             r, J = np.concatenate(res), np.vstack(jac)

@@ -24,6 +24,11 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 
 
+def wrap_angle(x: FloatArray) -> FloatArray:
+    """Angles [rad] wrapped into [-pi, pi)."""
+    return np.remainder(x + np.pi, 2.0 * np.pi) - np.pi
+
+
 def line_gate(cfg: LikelihoodConfig) -> float:
     """Scaled gate of the shaft lines, ``gamma_rho rho_th + gamma_theta theta_th``."""
     return cfg.line_gamma_rho * cfg.line_gate_rho + cfg.line_gamma_theta * cfg.line_gate_theta
@@ -99,9 +104,7 @@ class Likelihood:
             end = cam.project_eye(T_c_nb[:, None, :3, 3], offset)[:, 0]
             valid &= cam.in_image(end)
             d_rho = np.abs(pred[:, :, None, 0] - lines[None, None, :, 0])
-            d_theta = np.abs(
-                np.angle(np.exp(1j * (pred[:, :, None, 1] - lines[None, None, :, 1])))
-            )
+            d_theta = np.abs(wrap_angle(pred[:, :, None, 1] - lines[None, None, :, 1]))
             s_l = cfg.line_gamma_rho * d_rho + cfg.line_gamma_theta * d_theta
             s_l[~valid] = np.inf
             l_sum, l_kept = sum_likelihood(s_l, gate_l)

@@ -66,20 +66,19 @@ def shaft_lines(
     """
     p0 = T_c_nb[:, :3, 3] - np.array([eye_offset, 0.0, 0.0])
     d = T_c_nb[:, :3, 2]
-    perp = p0 - np.einsum("ni,ni->n", p0, d)[:, None] * d
-    A = np.einsum("ni,ni->n", perp, perp) - radius * radius
+    dp = (p0 * d).sum(axis=1)
+    perp = p0 - dp[:, None] * d
+    A = (perp * perp).sum(axis=1) - radius * radius
     valid = A > 0.0
     scale = radius / np.sqrt(np.where(valid, A, 1.0))
     cross = np.cross(perp, d)
-    out = np.empty((T_c_nb.shape[0], 2, 2))
-    for s, sign in enumerate((1.0, -1.0)):
-        k = scale[:, None] * perp - sign * cross
-        F, G = k[:, 0] / cam.fx, k[:, 1] / cam.fy
-        D = -k[:, 2] + F * cam.cx + G * cam.cy
-        flip = np.where(D < 0.0, -1.0, 1.0)
-        F, G, D = F * flip, G * flip, D * flip
-        out[:, s, 0] = D / np.hypot(F, G)
-        out[:, s, 1] = np.arctan2(G, F)
+    sign = np.array([1.0, -1.0])[None, :, None]  # the two contours
+    k = scale[:, None, None] * perp[:, None] - sign * cross[:, None]  # (N, 2, 3)
+    F, G = k[..., 0] / cam.fx, k[..., 1] / cam.fy
+    D = -k[..., 2] + F * cam.cx + G * cam.cy
+    flip = np.where(D < 0.0, -1.0, 1.0)
+    F, G, D = F * flip, G * flip, D * flip
+    out = np.stack((D / np.hypot(F, G), np.arctan2(G, F)), axis=-1)
     return out, valid
 
 

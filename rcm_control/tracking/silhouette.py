@@ -80,11 +80,15 @@ class EdgeMap:
         m = bilinear(self.metal, pts[..., 0] - self.x0, pts[..., 1] - self.y0, np.nan)
         a, b = m[:, :-1], m[:, 1:]
         cross = (a >= 0.5) & (b < 0.5)  # NaN (outside the window) compares False
+        if not cross.any():
+            return out
         frac = np.where(cross, (a - 0.5) / np.where(cross, a - b, 1.0), 0.0)
         t_c = np.where(cross, t[None, :-1] + step * frac, np.inf)
+        rows = np.arange(M)
         best = np.argmin(np.abs(t_c), axis=1)
-        found = np.isfinite(t_c[np.arange(M), best])
-        out[found] = t_c[np.arange(M), best][found]
+        t_best = t_c[rows, best]
+        found = np.isfinite(t_best)
+        out[found] = t_best[found]
         return out
 
 
@@ -92,19 +96,18 @@ def bilinear(grid: FloatArray, u: FloatArray, v: FloatArray, fill: float) -> Flo
     """Bilinear values of ``grid`` (h, w) at (...) positions ``u, v`` [px].
 
     Pixel centres are at integers; ``fill`` outside the grid (including its last row and
-    column) or at NaN.
+    column) or at NaN and infinity.
     """
     h, w = grid.shape
-    u = np.nan_to_num(u, nan=-2.0)
-    v = np.nan_to_num(v, nan=-2.0)
+    u = np.where(np.isfinite(u), u, -2.0)
+    v = np.where(np.isfinite(v), v, -2.0)
     iu, iv = np.floor(u).astype(np.intp), np.floor(v).astype(np.intp)
     inside = (iu >= 0) & (iu < w - 1) & (iv >= 0) & (iv < h - 1)
     out = np.full(u.shape, fill)
     a, b = u[inside] - iu[inside], v[inside] - iv[inside]
     i, j = iv[inside], iu[inside]
-    out[inside] = (1.0 - b) * ((1.0 - a) * grid[i, j] + a * grid[i, j + 1]) + b * (
-        (1.0 - a) * grid[i + 1, j] + a * grid[i + 1, j + 1]
-    )
+    g00, g01, g10, g11 = grid[i, j], grid[i, j + 1], grid[i + 1, j], grid[i + 1, j + 1]
+    out[inside] = (1.0 - b) * ((1.0 - a) * g00 + a * g01) + b * ((1.0 - a) * g10 + a * g11)
     return out
 
 
