@@ -38,6 +38,8 @@ CLEVIS_OVERHANG = 0.0015
 WRIST_RADIUS = 0.00275
 #: the jaws' radius (the jaw markers sit on their side faces at +-0.75 mm).
 JAW_RADIUS = 0.00075
+#: From this many states on, disc_hidden first rules out (marker, part) pairs for all of them.
+_PRUNE_MIN_STATES = 8
 #: Slack [m] of the exact pair test of :func:`occluder_pairs` (round-off), and the smallest
 #: squared segment length [m^2] that has a direction there.
 _PAIR_TOLERANCE = 1e-9
@@ -235,8 +237,8 @@ class ToolModel:
         A partly covered disc is a sliver whose centroid lies off its centre (1.3-1.5 px on
         the bench), so it is counted hidden. The rim points lie ``radius`` [m] from the
         centre along two orthogonal directions in the disc's plane (``normals`` (N, M, 3)).
-        Only the (marker, part) pairs that :func:`occluder_pairs` cannot rule out for every
-        state are tested.
+        With many states, only the (marker, part) pairs that :func:`occluder_pairs` cannot
+        rule out for every state are tested.
 
         Returns:
             (E, N, M) boolean.
@@ -252,7 +254,10 @@ class ToolModel:
         p1 = np.stack([p[1] for p in parts], axis=1)
         radii = np.array([p[2] for p in parts])
         P, nrm = P_c[:, cols], normals[:, cols]
-        m_idx, k_idx = occluder_pairs(P, p0, p1, radii, eyes, radius)
+        if N >= _PRUNE_MIN_STATES:
+            m_idx, k_idx = occluder_pairs(P, p0, p1, radii, eyes, radius)
+        else:  # a few states: every pair is cheaper than the bound
+            m_idx, k_idx = (a.ravel() for a in np.indices((cols.size, len(radii))))
         if m_idx.size == 0:
             return out
         P, nrm = P[:, m_idx], nrm[:, m_idx]  # (N, K, 3): one row per pair

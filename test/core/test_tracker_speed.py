@@ -124,18 +124,17 @@ def _brute_force_disc_hidden(model, P, nrm, radius, parts, eyes):
     return out
 
 
-@pytest.mark.parametrize("spread", [1e-4, 1e-3, 5e-3])
-def test_pruned_occlusion_test_equals_the_plain_one(world, spread):
-    """Clouds of states (0.1-5 mm, 1-50 mrad and corrections spread) along the bench
-    trajectory: the disc occlusion with pruned (marker, part) pairs equals the plain test of
-    every disc point against every part, and some discs are hidden."""
+@pytest.mark.parametrize(("spread", "N"), [(1e-4, 60), (1e-3, 60), (5e-3, 60), (5e-3, 1)])
+def test_pruned_occlusion_test_equals_the_plain_one(world, spread, N):
+    """Clouds of states (0.1-5 mm, 1-50 mrad and corrections spread; and single states)
+    along the bench trajectory: the disc occlusion with pruned (marker, part) pairs equals the
+    plain test of every disc point against every part, and some discs are hidden."""
     *_, trk = world
     proj = trk.projection
     rng = np.random.default_rng(7)
     n_hidden = n_visible = 0
     for t in np.linspace(0.0, 20.0, 15):
         q, jaw, E, c, A = _state(world, float(t), rng)
-        N = 60
         xi = rng.normal(size=(N, 6)) * np.array([spread] * 3 + [10 * spread] * 3)
         E_n = perturb(np.broadcast_to(E, (N, 4, 4)), A, xi)
         c_n = c + rng.normal(size=(N, len(c))) * 10 * spread
