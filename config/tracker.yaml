@@ -105,7 +105,7 @@ rcm_tracker:
       huber: 1.0                         # [px] Huber threshold of the residuals
       correction_prior_sigma: 0.05       # [rad] prior: in-view corrections ~ N(reading, this^2)
       marker_min_cos: 0.05               # [-] a marker is expected when cos(normal, view) > this
-      relinearise_px: 3.0                # [px] fits keep the last linearisation until they move a feature this far
+      relinearise_px: 1.0                # [px] fits keep the last linearisation until they move a feature this far
     initialisation:  # rcm_control/tracking/initialisation.py: hypotheses, short and full refinements
       stereo_row_tolerance: 4.0          # [px] rectified left/right blobs match within this row gap
       min_depth: 0.03                    # [m] triangulated markers outside [min, max] depth are dropped
