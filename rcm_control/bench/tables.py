@@ -49,6 +49,7 @@ SOURCES: dict[str, str] = {
     "study": "docs/benchmark/study.json",
     "tracker": "docs/tracker/bench.json",
     "tracker_seeds": "docs/tracker/bench_seeds.json",
+    "tracker_untuned": "docs/tracker/bench_seeds_untuned.json",
     "demo": "docs/demo/report.json",
     "kinematics": "docs/bench/kinematics.json",
     "nodes": "docs/bench/nodes.json",
@@ -428,6 +429,13 @@ def table_tracker_seeds(s: dict[str, Source]) -> str:
     return seed_table(_file(s["tracker_seeds"]))
 
 
+def table_tracker_untuned(s: dict[str, Source]) -> str:
+    """docs/tracker: the seeds no setting was tuned on, drawn like the per-seed table."""
+    from rcm_control.bench.tracker import seed_table
+
+    return seed_table(_file(s["tracker_untuned"]))
+
+
 def table_tracker_options(s: dict[str, Source]) -> str:
     """docs/tracker: the defaults' seed 1, then each ``option_*.json`` beside the seeds file."""
     from rcm_control.bench.tracker import options_table
@@ -671,6 +679,7 @@ TABLES: dict[str, Table] = {
     "tracker": Table(("tracker", "tracker_seeds"), table_tracker),
     "tracker-bench": Table(("tracker",), table_tracker_bench),
     "tracker-seeds": Table(("tracker_seeds",), table_tracker_seeds),
+    "tracker-untuned": Table(("tracker_untuned",), table_tracker_untuned),
     "tracker-options": Table(("tracker_seeds",), table_tracker_options),
     "demo": Table(("demo",), table_demo),
     "demo-sample": Table(("demo",), table_demo_sample),
