@@ -24,6 +24,11 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 
 
+def wrap_angle(x: FloatArray) -> FloatArray:
+    """Angles [rad] wrapped into [-pi, pi)."""
+    return np.remainder(x + np.pi, 2.0 * np.pi) - np.pi
+
+
 def line_gate(cfg: LikelihoodConfig) -> float:
     """Scaled gate of the shaft lines, ``gamma_rho rho_th + gamma_theta theta_th``."""
     return cfg.line_gamma_rho * cfg.line_gate_rho + cfg.line_gamma_theta * cfg.line_gate_theta
@@ -41,9 +46,21 @@ class Likelihood:
         self.projection, self.cfg = projection, cfg
 
     def __call__(
-        self, E: FloatArray, c: FloatArray, obs: Observation, q: FloatArray, jaw: float
+        self,
+        E: FloatArray,
+        c: FloatArray,
+        obs: Observation,
+        q: FloatArray,
+        jaw: float,
+        reference: tuple[FloatArray, FloatArray] | None = None,
     ) -> tuple[FloatArray, IntArray, IntArray]:
-        """Log-likelihood (N,) of states ``(E (N, 4, 4), c (N, n_in + 1))``, matched and expected counts."""
+        """Log-likelihood (N,) of states ``(E (N, 4, 4), c (N, n_in + 1))``, matched and expected counts.
+
+        ``reference``: a state ``(E (4, 4), c)`` near all of them (the particles' mean) whose
+        occlusions (markers hidden, jaw-outline points covered by another part) hold for every
+        state unless ``occlusion_per_state``; None: each state's own (states far apart, e.g.
+        initialisation hypotheses).
+        """
         cfg, proj = self.cfg, self.projection
         cam = proj.cam
         view = proj.view(E, c, q, jaw)
@@ -54,11 +71,25 @@ class Likelihood:
         expected = np.zeros(N, dtype=np.intp)
         point_gate = cfg.point_gamma * cfg.point_gate
         gate_l = line_gate(cfg)
-        parts = proj.model.cylinders(T_c_nb, view.frames)
-        cosv, hidden = proj.facing_and_hidden(view, proj.eyes, parts)
-        outline = None
+        per_state = reference is None or cfg.occlusion_per_state
+        # the states whose parts hide markers and cover outline points: each, or the reference
+        occ_view = view if per_state else proj.view(reference[0][None], reference[1][None], q, jaw)
+        parts = proj.model.cylinders(occ_view.T_c_nb, occ_view.frames)
+        if per_state:
+            cosv, hidden = proj.facing_and_hidden(view, proj.eyes, parts)
+        else:  # once per frame: the occlusion at the reference state, for every state
+            cosv = [proj.facing(view, float(eye[0])) for eye in proj.eyes]
+            _, hidden_ref = proj.facing_and_hidden(occ_view, proj.eyes, parts)
+            hidden = np.broadcast_to(hidden_ref, (len(proj.eyes), N, hidden_ref.shape[2]))
+        outline = occ_outline = None
         if cfg.silhouette_gamma > 0.0 and obs.has_edges:
-            outline, _ = jaw_outline(proj.model, T_c_nb, view.frames, cfg.silhouette_fractions)
+            fractions = cfg.silhouette_fractions
+            outline, _ = jaw_outline(proj.model, T_c_nb, view.frames, fractions)
+            occ_outline = (
+                outline
+                if per_state
+                else jaw_outline(proj.model, occ_view.T_c_nb, occ_view.frames, fractions)[0]
+            )
         for e, (offset, dets, lines, edges) in enumerate(obs.per_eye(cam.baseline)):
             uv, vis = proj.expected(view, offset, hidden=hidden[e], cosv=cosv[e])
             du = uv[:, :, None, 0] - dets[None, None, :, 0]
@@ -73,18 +104,17 @@ class Likelihood:
             end = cam.project_eye(T_c_nb[:, None, :3, 3], offset)[:, 0]
             valid &= cam.in_image(end)
             d_rho = np.abs(pred[:, :, None, 0] - lines[None, None, :, 0])
-            d_theta = np.abs(
-                np.angle(np.exp(1j * (pred[:, :, None, 1] - lines[None, None, :, 1])))
-            )
+            d_theta = np.abs(wrap_angle(pred[:, :, None, 1] - lines[None, None, :, 1]))
             s_l = cfg.line_gamma_rho * d_rho + cfg.line_gamma_theta * d_theta
             s_l[~valid] = np.inf
             l_sum, l_kept = sum_likelihood(s_l, gate_l)
             log_l += np.log(l_sum)
             matched += l_kept
             expected += 2 * valid
-            if edges is not None and outline is not None:
+            if edges is not None and outline is not None and occ_outline is not None:
                 uv_outline = cam.project_eye(outline, offset)
-                covered = covered_outline(parts, cam, uv_outline, offset)
+                uv_occ = uv_outline if per_state else cam.project_eye(occ_outline, offset)
+                covered = covered_outline(parts, cam, uv_occ, offset)
                 log_l -= cfg.silhouette_gamma * silhouette_distance(
                     edges.lookup(uv_outline), covered, cfg.silhouette_covered_distance
                 )
