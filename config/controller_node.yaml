@@ -68,8 +68,9 @@ rcm_controller:
     command_window_s: 0.2           # [s] ... 0.2 s (the arm's lag behind its command) x the stamp difference ...
     reading_slack_rad: 0.005        # [rad] ... plus this (revolute joints; 0.3 deg of encoder noise)
     reading_slack_m: 0.0005         # [m] ... plus this (insertion)
-    estimate_jump_m: 0.003          # [m] the lumped error's translation may change 3 mm per estimate ...
+    estimate_jump_m: 0.02           # [m] the lumped error's translation may change 20 mm per estimate ... (a tracker
+                                    #   re-converging after a loss moves it ~10 mm; a wild one 5 cm)
     estimate_speed_m_per_s: 0.02    # [m/s] ... plus 20 mm/s x the stamp difference (tracker noise is ~0.2 mm)
-    estimate_jump_rad: 0.05         # [rad] its rotation 2.9 deg per estimate ...
+    estimate_jump_rad: 0.2          # [rad] its rotation 11 deg per estimate ... (a wild one 30 deg)
     estimate_speed_rad_per_s: 0.3   # [rad/s] ... plus 17 deg/s x the stamp difference
     future_stamp_tolerance_s: 0.05  # [s] inputs stamped further ahead of this host's clock stop the arm
