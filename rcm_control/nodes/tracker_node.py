@@ -26,7 +26,6 @@ naming both.
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,7 +41,6 @@ from rcm_control.bag.images import decode_compressed
 from rcm_control.camera import MarkerGeometry, StereoCamera, check_camera_info, load_hand_eye
 from rcm_control.config import param
 from rcm_control.exceptions import ConfigError, InputError, RcmError
-from rcm_control.latest_work import LatestWorker
 from rcm_control.linalg import position_orientation_error
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import LOG_THROTTLE_S, KinematicsParams, now_s, report_dropped, run
@@ -168,12 +166,11 @@ class TrackerNode(Node):
         self.T_c_bminus = self._hand_eye()
         self.cam: StereoCamera | None = None
         self.tracker: LumpedErrorTracker | None = None
-        self.tracker_lock = threading.Lock()
-        # the filter runs in its own thread on the newest pair; the executor keeps serving the
-        # readings, camera_info and tool_type meanwhile
-        self.worker: LatestWorker[tuple[float, Any, Any, np.ndarray, float | None]] = LatestWorker(
-            self._process, "rcm_tracker_worker"
-        )
+        # the filter runs in the executor's thread: a worker thread measured 34 % slower (6.4 vs
+        # 9.6 pairs/s next to the mock, the GIL handed to the executor at every message); the
+        # readings queue in DDS meanwhile (subscriptions as deep as their buffer) and a slow step
+        # skips to the newest pair (image queue depth 1)
+        self.processed = 0
         self.builds = 0
         if p.camera_model == "camera_config":
             self._build(StereoCamera.from_config(p.camera_config), "camera_config")
@@ -186,6 +183,7 @@ class TrackerNode(Node):
         self.jaw = ReadingHistory("jaw/measured_js", p.joint_state_buffer, p.joint_state_timeout_s)
         self.pending: tuple[float, Any, Any] | None = None
         self.pending_replaced = 0
+        self.pairs_received = 0
         self.tool_error: str | None = None
         self.tool_name: str | None = None
         self.t_start = now_s(self)
@@ -261,8 +259,7 @@ class TrackerNode(Node):
             np.random.default_rng(self.p.seed),
             self.markers,
         )
-        with self.tracker_lock:
-            self.cam, self.tracker = cam, tracker
+        self.cam, self.tracker = cam, tracker
         self.builds += 1
         self.get_logger().info(f"tracker built ({why}): camera {describe(cam)}")
 
@@ -350,6 +347,7 @@ class TrackerNode(Node):
             report_dropped(self, f"{eye} image", err)
             return
         if pair is not None:
+            self.pairs_received += 1
             self.pending_replaced += self.pending is not None
             self.pending = pair  # the newest pair replaces one still waiting for its readings
             self._try_pending()
@@ -363,13 +361,13 @@ class TrackerNode(Node):
         if newest is None or newest < t_read:
             return  # the reading taken at the image time may still be in the queue
         (t, left, right), self.pending = self.pending, None
-        try:  # the readings at the image time, taken here: the worker never reads the buffers
+        try:  # the readings at the image time
             q_read = self.js.at(t_read)
             jaw_read = float(self.jaw.at(t_read)[0]) if self.jaw.newest_s is not None else None
         except RcmError as err:
             report_dropped(self, "stereo pair", err)
             return
-        self.worker.submit((t, left, right, q_read, jaw_read))
+        self._process((t, left, right, q_read, jaw_read))
 
     # ------------------------------------------------------------------ one pair
     def _image(self, msg: Any, eye: str) -> np.ndarray:
@@ -389,7 +387,8 @@ class TrackerNode(Node):
         return img
 
     def _process(self, work: tuple[float, Any, Any, np.ndarray, float | None]) -> None:
-        """One stereo pair, in the worker thread (only the newest waiting pair is processed)."""
+        """One stereo pair with the readings at its time."""
+        self.processed += 1
         t, left, right, q_read, jaw = work
         problems = [self.tool_error] if self.tool_error else []
         if self.tool_name is None and now_s(self) - self.t_start < self.p.tool_type_wait_s:
@@ -404,12 +403,11 @@ class TrackerNode(Node):
             return
         try:
             images = self._image(left, "left"), self._image(right, "right")
-            with self.tracker_lock:  # a camera_info change rebuilds the tracker meanwhile
-                tracker = self.tracker
-                if tracker is None:
-                    return
-                out = tracker.step(*images, q_read, 0.0 if jaw is None else jaw, t)
-                conf = tracker_confidence(tracker, self.thresholds)
+            tracker = self.tracker
+            if tracker is None:
+                return
+            out = tracker.step(*images, q_read, 0.0 if jaw is None else jaw, t)
+            conf = tracker_confidence(tracker, self.thresholds)
         except RcmError as err:
             report_dropped(self, "stereo pair", err)
             return
@@ -446,18 +444,6 @@ class TrackerNode(Node):
             return info.frame_id
         return self.cam.frame_id("left") if self.cam is not None else ""
 
-    def sync_dropped(self) -> int:
-        """Pairs replaced while waiting for their readings (before the worker)."""
-        return self.pending_replaced
-
-    def close(self) -> None:
-        """Stop the worker thread (called by nodes.common.run before destroy_node)."""
-        self.worker.close()
-
-    def destroy_node(self) -> None:
-        self.worker.close()  # in-process users (tests) destroy the node without close()
-        super().destroy_node()
-
     # ------------------------------------------------------------------ diagnostics
     def _diagnostics(self) -> None:
         elapsed = 0.0 if self.t_first is None else now_s(self) - self.t_first
@@ -484,7 +470,9 @@ class TrackerNode(Node):
         st.values = [
             KeyValue(key="rate_hz", value=f"{rate:.2f}"),
             KeyValue(key="frames", value=str(self.frames)),
-            KeyValue(key="frames_dropped", value=str(self.worker.dropped + self.sync_dropped())),
+            # pairs the node formed but did not process (a slow step or missing readings); frames
+            # the image queue (depth 1) replaced before the node saw them are not counted here
+            KeyValue(key="frames_dropped", value=str(self.pairs_received - self.processed)),
             KeyValue(key="features", value=str(0 if out is None else out.n_features)),
             KeyValue(key="confidence", value=f"{0.0 if out is None else out.confidence:.3f}"),
             KeyValue(key="lost", value=str(lost)),

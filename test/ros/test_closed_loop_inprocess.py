@@ -183,5 +183,5 @@ def test_tracker_drops_images_while_camera_info_disagrees(
     assert spin_until(executor, lambda: "left" in tracker.camera_mismatch, 30)
     assert "P" in tracker.camera_mismatch["left"]
     # stereo pairs that reached the tracker's processing step: waited for, not slept
-    assert spin_until(executor, lambda: tracker.worker.processed >= 10, 60)
+    assert spin_until(executor, lambda: tracker.processed >= 10, 60)
     assert tracker.frames == 0  # every pair dropped while the calibration disagrees

@@ -202,6 +202,7 @@ def test_a_slow_tracker_drops_stale_pairs_instead_of_queueing_them(
     late = got["lag_s"][len(got["lag_s"]) // 2 :]
     assert max(late) < MAX_LAG_S, (np.round(got["lag_s"], 3).tolist(), log)
     keys = {kv.key: kv.value for kv in got["diag"][-1].status[0].values}
-    frames, dropped = int(keys["frames"]), int(keys["frames_dropped"])
-    assert dropped > 0, keys
-    print(f"processed {frames}, dropped {dropped}, late lags [s] {np.round(late, 3).tolist()}")
+    frames = int(keys["frames"])
+    published = FAST_RATE_HZ * DURATION_S
+    assert frames < 0.5 * published, keys  # most pairs skipped, and (lag above) none queued
+    print(f"processed {frames} of {published:.0f}, late lags [s] {np.round(late, 3).tolist()}")
