@@ -51,6 +51,8 @@ from rcm_control.supervisor import (
 PROG = "rcm-bench-nodes"
 #: Seconds per measurement window, seconds between reading flips.
 WINDOW_S, FLIP_S = 6.0, 0.1
+#: [rad] the synthetic arm's yaw reading flips between q_mid -/+ this (a step the controller answers)
+FLIP_RAD = 0.05
 #: Seconds a started node may take to be ready (ticking and matched, or tracking its first frame).
 STARTUP_TIMEOUT_S = 60.0
 #: Controller ticks left out of the tick-time percentiles (caches, first allocations).
@@ -197,6 +199,8 @@ def controller_latency_and_rate(
             f"mode:={mode}",
             "-p",
             "diagnostics_period_s:=0.5",
+            "-p",  # this script's arm jumps its yaw reading by 2 x FLIP_RAD: plausible here
+            f"reading_slack_rad:={3 * FLIP_RAD}",
         ],
     ).start()
     ctx = Context()
@@ -205,7 +209,7 @@ def controller_latency_and_rate(
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     q_mid = np.array([0.0, 0.0, 0.12, 0.0, 0.0, 0.0])
-    step = np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.0])
+    step = np.array([FLIP_RAD, 0.0, 0.0, 0.0, 0.0, 0.0])
     q_a, q_b = q_mid - step, q_mid + step
     state = {"q": q_a, "flip_t": None, "sign": 1.0, "lat": [], "n": 0, "js": 0}
     diag: dict[str, str] = {}

@@ -24,7 +24,7 @@ import numpy as np
 
 from rcm_control.bag.reader import BagReader
 from rcm_control.config import from_mapping, load_yaml, param
-from rcm_control.faults.campaign import Campaign
+from rcm_control.faults.campaign import NODES, Campaign
 from rcm_control.faults.catalog import load_campaign
 
 _KIB = 1024
@@ -61,7 +61,7 @@ def percentile_ms(x: list[float], q: float) -> float | None:
 
 def run_soak(cfg: SoakConfig, out: Path) -> dict:
     """Run the soak; its figures as a JSON-able dict."""
-    campaign_cfg, _ = load_campaign(processes=frozenset())
+    campaign_cfg, _ = load_campaign(processes=frozenset(NODES))
     campaign_cfg = dataclasses.replace(campaign_cfg, relayed={})
     c = Campaign(campaign_cfg, out)
     p = c.probe

@@ -163,7 +163,9 @@ def test_a_dead_render_process_stops_the_camera_not_the_arm(
         end = time.monotonic() + STARTUP_S
         while time.monotonic() < end and "camera stopped" not in log.read_text():
             executor.spin_once(timeout_sec=0.05)
-        assert "camera stopped: render worker: exited" in log.read_text(), log.read_text()
+        # seen either on the next request (broken pipe) or on the next poll (exited)
+        text = log.read_text()
+        assert "camera stopped: render worker" in text and "exit code -9" in text, text
         n_js, n_info = len(js), len(info)
         end = time.monotonic() + STARTUP_S
         while time.monotonic() < end and len(js) < n_js + 100:  # 1 s at 100 Hz, unloaded
