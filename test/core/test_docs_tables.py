@@ -58,10 +58,11 @@ def test_edited_json_makes_its_table_stale(tmp_path, capsys) -> None:
     assert tables.main(["--root", str(root)]) == 0
     assert tables.main(["--check", "--root", str(root)]) == 0
 
-    def more_successes(d: dict) -> None:
-        d["summary"]["rr"]["successes"] = d["summary"]["rr"]["goals"]
+    def other_successes(d: dict) -> None:  # always a different count, whatever the report says
+        rr = d["summary"]["rr"]
+        rr["successes"] = (rr["successes"] + 1) % (rr["goals"] + 1)
 
-    _edit_json(root, "demo", more_successes)
+    _edit_json(root, "demo", other_successes)
     out = tables.update(root, write=False)
     assert ("README.md", "demo") in out.stale
     assert tables.main(["--check", "--root", str(root)]) == 1
@@ -69,8 +70,13 @@ def test_edited_json_makes_its_table_stale(tmp_path, capsys) -> None:
     # rewriting brings the docs back in line and puts the edited figure in the table
     assert tables.main(["--root", str(root)]) == 0
     assert tables.main(["--check", "--root", str(root)]) == 0
-    goals = json.loads((root / tables.SOURCES["demo"]).read_text())["summary"]["rr"]["goals"]
-    assert f"{goals}/{goals}" in (root / "README.md").read_text()
+    rr = json.loads((root / tables.SOURCES["demo"]).read_text())["summary"]["rr"]
+    row = next(
+        r for r in (root / "README.md").read_text().splitlines() if r.startswith("| success")
+    )
+    assert (
+        row.rstrip(" |").split("|")[-1].strip() == f"{rr['successes']}/{rr['goals']}"
+    )  # rr: last
 
 
 def test_tracker_table_from_the_seeds_file(tmp_path) -> None:
