@@ -358,7 +358,10 @@ def test_recorder_records_the_console_state(domain_id, ros_context, executor, tm
     with BagReader(tmp_path / "console") as r:
         got = list(r.messages())
     states = [operating_state(m.msg) for m in got if m.topic == "/PSM1/operating_state"]
-    assert states[0] == ("DISABLED", False, False) and states[-1] == ("ENABLED", True, False)
+    # the first recorded state is DISABLED or, when the latched DISABLED was superseded before
+    # the recorder matched (seen once in a fresh-clone run), the homing ENABLED; the last the homed
+    assert states[0] in (("DISABLED", False, False), ("ENABLED", False, False)), states
+    assert states[-1] == ("ENABLED", True, False), states
     assert ("ENABLED", False, True) in states  # homing: busy
     assert [m.msg.string for m in got if m.topic == "/PSM1/state_command"] == ["enable", "home"]
     assert [m.msg.data for m in got if m.topic == "/PSM1/tool_type"] == [
