@@ -10,7 +10,7 @@ rcm_relay:
     best_effort: false                       # reliable (false) or best-effort QoS, both sides
     control_topic: /rcm_relay/control        # std_msgs/String: JSON settings = fault on, "" = off
     active_at_start: false                   # fault active before any message on active_topic
-    release_period_s: 0.0005                 # [s] timer that sends what is due
+    release_resolution_s: 0.0005             # [s] shortest wait of the timer that sends what is due
     # the fault's default settings (rcm_control/relay.py RelayConfig); control messages override them
     mode: disturb                            # disturb | stop | freeze
     delay_s: 0.0                             # [s] added latency

@@ -199,6 +199,10 @@ class Relay(Generic[P]):
         """The corruption to apply to what :meth:`due` releases now (NONE outside a fault)."""
         return self.cfg.corruption if self.active else Corruption.NONE
 
+    def next_due(self) -> float | None:
+        """The release time [s] of the next queued payload, None when nothing is queued."""
+        return self._queue[0][0] if self._queue else None
+
     def pending(self) -> int:
         """Messages waiting for release (including one held back for reordering)."""
         return len(self._queue) + (self._held is not None)

@@ -49,7 +49,7 @@ class RelayNodeParams:
     best_effort: bool = param("best-effort QoS on both sides (else reliable)")
     control_topic: str = param("in: std_msgs/String, JSON fault settings, empty: off")
     active_at_start: bool = param("fault active before any message on active_topic")
-    release_period_s: float = param("period of the timer sending what is due [s]", 1e-4, 1.0)
+    release_resolution_s: float = param("shortest wait of the release timer [s]", 1e-4, 1.0)
 
 
 def message_class(name: str) -> type:
@@ -91,7 +91,10 @@ class RelayNode(Node):
         self.pub = self.create_publisher(msg_type, p.topic_out, qos)
         self.create_subscription(msg_type, p.topic_in, self._on_msg, qos)
         self.create_subscription(String, p.control_topic, self._on_control, 10)
-        self.create_timer(p.release_period_s, self._release)
+        # armed only while something is queued, for the next release time: an idle relay costs
+        # no CPU, a delayed topic one callback per due message
+        self.timer = self.create_timer(p.release_resolution_s, self._release)
+        self.timer.cancel()
 
     def _on_msg(self, msg: Any) -> None:
         self.relay.receive(msg, now_s(self))
@@ -121,6 +124,16 @@ class RelayNode(Node):
             if header is not None and (r.frozen or r.stamp_offset_s):
                 header.stamp = shifted(r.stamp_from.header.stamp, r.stamp_offset_s)
             self.pub.publish(msg)
+        self._arm_timer()
+
+    def _arm_timer(self) -> None:
+        t_next = self.relay.next_due()
+        if t_next is None:
+            self.timer.cancel()
+            return
+        wait = max(t_next - now_s(self), self.p.release_resolution_s)
+        self.timer.timer_period_ns = int(wait * _NS_PER_S)
+        self.timer.reset()
 
     def _corrupted(self, msg: Any) -> Any:
         """A corrupted copy of an Image or JointState (other types pass unchanged)."""

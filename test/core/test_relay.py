@@ -47,6 +47,19 @@ def test_delay_shifts_every_message_by_the_configured_latency() -> None:
     )
 
 
+def test_next_due_is_the_earliest_queued_release() -> None:
+    relay: Relay[int] = Relay(_cfg(delay_s=0.05))
+    assert relay.next_due() is None
+    relay.set_active(True)
+    relay.receive(0, 1.0)
+    relay.receive(1, 1.01)
+    assert relay.next_due() == pytest.approx(1.05)
+    relay.due(1.05)
+    assert relay.next_due() == pytest.approx(1.06)
+    relay.due(1.06)
+    assert relay.next_due() is None
+
+
 def test_drop_and_duplicate_shares_match_their_fractions() -> None:
     n = 4000
     relay: Relay[int] = Relay(_cfg(drop_fraction=0.2, duplicate_fraction=0.1, seed=7))

@@ -1,5 +1,7 @@
 """The fault relay as a process: transparent when off; delays, re-stamps, freezes and stops when on."""
 
+import os
+
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
@@ -12,6 +14,14 @@ pytestmark = pytest.mark.ros
 NAMES = ["yaw", "pitch", "insertion", "roll", "wrist_pitch", "wrist_yaw"]
 DELAY_S = 0.2
 OFFSET_S = -0.5
+IDLE_S = 2.0
+IDLE_CPU_SHARE = 0.3  # an idle relay sleeps; a timer polling its queue burnt a whole core
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process [s] (Linux /proc)."""
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def test_relay_process_applies_its_fault_only_while_active(
@@ -50,6 +60,11 @@ def test_relay_process_applies_its_fault_only_while_active(
             lambda: pub.get_subscription_count() > 0 and control.get_subscription_count() > 0,
             20,
         ), (tmp_path / "relay.log").read_text()
+        assert relay.proc is not None
+        cpu0 = cpu_seconds(relay.proc.pid)
+        spin_until(executor, lambda: False, IDLE_S)
+        idle_share = (cpu_seconds(relay.proc.pid) - cpu0) / IDLE_S
+        assert idle_share < IDLE_CPU_SHARE, f"idle relay used {idle_share:.0%} of a core"
         sent: dict[float, float] = {}  # position[0] -> send time
 
         def send(i: int) -> None:
