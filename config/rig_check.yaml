@@ -23,6 +23,11 @@ rcm_rig_check:
     max_baseline_m: 0.02              # [m] largest plausible stereo baseline
     registration_file: none           # dvrk_camera_registration JSON; none = not used (mock: camera_config hand-eye)
     registration_format: detect       # opencv, dvrk, suj or detect
+    # suj entry only: the ECM's local/measured_cp at registration, 16 numbers row-major [m]; 0 = not given
+    registration_ecm_local_cp: [0.0, 0.0, 0.0, 0.0,
+                                0.0, 0.0, 0.0, 0.0,
+                                0.0, 0.0, 0.0, 0.0,
+                                0.0, 0.0, 0.0, 0.0]
     require_registration: false       # true on a real rig: no registration file is a problem
     require_tool_type: true           # the console publishes /<arm>/tool_type (dVRK >= 2.2)
     min_rcm_distance_m: 0.05          # [m] smallest plausible RCM-to-camera distance

@@ -26,6 +26,12 @@ rcm_tracker:
     # --- hand-eye T_c_bminus (rcm_control/registration.py)
     registration_file: none           # dvrk_camera_registration JSON; none = camera_config's calibrated hand-eye
     registration_format: detect       # opencv, dvrk, suj; detect = from content and file name (never guessed)
+    # suj-fixed.json entry only: the ECM's local/measured_cp when the registration was made, 16 numbers
+    # row-major [m] (translation in the last column); all zero = not given, and a suj file is refused
+    registration_ecm_local_cp: [0.0, 0.0, 0.0, 0.0,
+                                0.0, 0.0, 0.0, 0.0,
+                                0.0, 0.0, 0.0, 0.0,
+                                0.0, 0.0, 0.0, 0.0]
     live_base_frame: false            # true: T_c_bminus = F * measured_cp * inverse(local/measured_cp) (console base-frame = camera, dVRK convention)
     live_base_tolerance_m: 0.001      # [m] live base: rebuild the tracker when the hand-eye moves more than this
     live_base_tolerance_rad: 0.01     # [rad] or turns more than this

@@ -304,6 +304,34 @@ def load_registration(
     return Registration(A, ref, kind, how, str(p), arm, dist, err)
 
 
+def load_registration_params(
+    path: str | os.PathLike[str],
+    fmt: str,
+    ecm_local_cp: Any,
+    checks: RegistrationChecks | None = None,
+) -> Registration:
+    """:func:`load_registration` from node parameters.
+
+    Args:
+        path: the JSON file.
+        fmt: ``"detect"`` or a format name.
+        ecm_local_cp: 16 numbers, the ECM's ``local/measured_cp`` at registration time, row-major;
+            used for a suj entry only; all zero means not given (a suj entry is then refused).
+        checks: as :func:`load_registration`.
+    """
+    p = Path(path)
+    named = None if fmt == "detect" else fmt
+    data, fragment = _parse(p)
+    kind, _ = _decide_format(p, data, fragment, named)
+    flat = np.asarray(ecm_local_cp, dtype=float)
+    T_ecm = None
+    if kind == "suj" and flat.any():
+        if flat.size != 16:
+            raise RegistrationCheckError(p, "ecm_local_cp", ecm_local_cp, "must be 16 numbers")
+        T_ecm = flat.reshape(4, 4)
+    return load_registration(p, named, ecm_local_cp=T_ecm, checks=checks)
+
+
 def _matrix(path: Path, data: dict[str, Any], key: str) -> FloatArray:
     if key not in data:
         raise RegistrationFormatError(path, key, None, "missing")

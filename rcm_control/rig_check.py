@@ -22,7 +22,7 @@ import numpy as np
 from rcm_control.config import from_mapping, load_yaml, param
 from rcm_control.exceptions import ConfigError, InputError, JointNameError, RcmError
 from rcm_control.kinematics import PsmKinematics
-from rcm_control.registration import RegistrationChecks, load_registration
+from rcm_control.registration import RegistrationChecks, load_registration_params
 from rcm_control.stereo_input import EYES, CameraInfoData, StereoChecks, describe, stereo_model
 from rcm_control.tool_type import check_tool
 
@@ -61,6 +61,9 @@ class RigCheckConfig:
     max_baseline_m: float = param("largest plausible baseline [m]", 0.0, 1.0)
     registration_file: str = param("registration JSON (none = not used)")
     registration_format: str = param("detect, opencv, dvrk or suj")
+    registration_ecm_local_cp: tuple[float, ...] = param(
+        "suj entry: the ECM's local/measured_cp at registration, 16 numbers row-major [m] (0: none)"
+    )
     require_registration: bool = param("a missing registration file is a problem")
     require_tool_type: bool = param("a console that publishes no tool_type is a problem")
     min_rcm_distance_m: float = param("smallest plausible RCM-to-camera distance [m]", 0.0, 10.0)
@@ -252,9 +255,13 @@ def check_registration(cfg: RigCheckConfig) -> CheckLine:
     checks = RegistrationChecks(
         base.rotation_tolerance, cfg.min_rcm_distance_m, cfg.max_rcm_distance_m
     )
-    fmt = None if cfg.registration_format == "detect" else cfg.registration_format
     try:
-        reg = load_registration(cfg.registration_file, fmt, checks=checks)
+        reg = load_registration_params(
+            cfg.registration_file,
+            cfg.registration_format,
+            cfg.registration_ecm_local_cp,
+            checks=checks,
+        )
     except RcmError as err:
         return CheckLine(item, False, str(err))
     return CheckLine(item, True, reg.summary())

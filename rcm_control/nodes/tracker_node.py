@@ -45,7 +45,7 @@ from rcm_control.linalg import position_orientation_error
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import LOG_THROTTLE_S, KinematicsParams, now_s, report_dropped, run
 from rcm_control.nodes.params import declare_config, shipped_defaults
-from rcm_control.registration import dvrk_to_opencv, live_base_frame, load_registration
+from rcm_control.registration import dvrk_to_opencv, live_base_frame, load_registration_params
 from rcm_control.stereo_input import (
     EYES,
     CameraInfoData,
@@ -105,6 +105,9 @@ class TrackerNodeParams:
     max_baseline_m: float = param("largest plausible baseline [m]", 0.0, 1.0)
     registration_file: str = param("hand-eye registration JSON (none = camera_config's hand-eye)")
     registration_format: str = param("detect, opencv, dvrk or suj (detect: never guessed)")
+    registration_ecm_local_cp: tuple[float, ...] = param(
+        "suj entry: the ECM's local/measured_cp at registration, 16 numbers row-major [m] (0: none)"
+    )
     live_base_frame: bool = param("hand-eye from measured_cp * inverse(local/measured_cp)")
     live_base_tolerance_m: float = param(
         "live base: rebuild the tracker when the hand-eye moves more than this [m]", 1e-5, 1.0
@@ -241,9 +244,8 @@ class TrackerNode(Node):
         if p.registration_file == NO_REGISTRATION:
             self.registration_summary = f"camera_config {p.camera_config}"
             return load_hand_eye(p.camera_config)[1]
-        reg = load_registration(
-            p.registration_file,
-            None if p.registration_format == "detect" else p.registration_format,
+        reg = load_registration_params(
+            p.registration_file, p.registration_format, p.registration_ecm_local_cp
         )
         self.registration_summary = reg.summary()
         self.get_logger().info(reg.summary())

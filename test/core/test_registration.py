@@ -17,6 +17,7 @@ from rcm_control.registration import (
     dvrk_to_opencv,
     live_base_frame,
     load_registration,
+    load_registration_params,
 )
 
 
@@ -80,6 +81,21 @@ def test_suj_entry_needs_the_ecm_pose_and_round_trips(tmp_path):
         load_registration(path)
     reg = load_registration(path, ecm_local_cp=T_ECM)
     assert (reg.fmt, reg.arm, reg.reference_frame) == ("suj", "PSM1", "ECM")
+    np.testing.assert_allclose(reg.T_cam_base, T_CV, atol=1e-12)
+
+
+def test_node_parameters_give_the_ecm_pose_to_a_suj_entry_only(tmp_path):
+    suj = tmp_path / "suj.json"
+    suj.write_text(json.dumps({"name": "PSM1", "measured_cp": (T_ECM @ FLIP_XY @ T_CV).tolist()}))
+    reg = load_registration_params(suj, "detect", T_ECM.ravel().tolist())
+    np.testing.assert_allclose(reg.T_cam_base, T_CV, atol=1e-12)
+    with pytest.raises(RegistrationFormatError, match="ECM"):
+        load_registration_params(suj, "detect", [0.0] * 16)  # all zero: not given
+    with pytest.raises(RegistrationCheckError, match="16 numbers"):
+        load_registration_params(suj, "suj", [1.0] * 9)
+    # an opencv file ignores the ECM pose
+    cv_file = write_opencv(tmp_path / "PSM1-registration-open-cv.json", T_CV)
+    reg = load_registration_params(cv_file, "detect", T_ECM.ravel().tolist())
     np.testing.assert_allclose(reg.T_cam_base, T_CV, atol=1e-12)
 
 

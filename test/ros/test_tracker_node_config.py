@@ -19,7 +19,7 @@ from rcm_control.linalg import exp3, inverse, make_transform
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import KinematicsParams
 from rcm_control.nodes.tracker_node import TrackerNode, TrackerNodeParams
-from rcm_control.registration import FLIP_XY, RegistrationCheckError
+from rcm_control.registration import FLIP_XY, RegistrationCheckError, RegistrationFormatError
 from rcm_control.rig_check import RigCheckConfig
 
 T_CV = make_transform(exp3(np.array([0.4, -1.1, 2.3])), np.array([0.03, -0.05, 0.11]))
@@ -57,6 +57,29 @@ def test_registration_files_of_both_conventions_give_the_hand_eye(ros_context, t
     finally:
         a.destroy_node()
         b.destroy_node()
+
+
+def test_a_suj_entry_loads_with_the_ecm_pose_parameter(ros_context, tmp_path):
+    T_ecm = make_transform(exp3(np.array([0.1, 0.2, -0.3])), np.array([0.0, 0.01, 0.2]))
+    path = tmp_path / "suj-fixed.json"
+    path.write_text(json.dumps({"name": "PSM1", "measured_cp": (T_ecm @ FLIP_XY @ T_CV).tolist()}))
+    with pytest.raises(RegistrationFormatError, match="ECM"):
+        tracker(ros_context, registration_file=str(path)).destroy_node()
+    flat = Parameter(
+        "registration_ecm_local_cp", Parameter.Type.DOUBLE_ARRAY, T_ecm.ravel().tolist()
+    )
+    node = TrackerNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("registration_file", Parameter.Type.STRING, str(path)),
+            flat,
+        ],
+    )
+    try:
+        np.testing.assert_allclose(node.T_c_bminus, T_CV, atol=1e-12)
+        assert "format suj" in node.registration_summary
+    finally:
+        node.destroy_node()
 
 
 def test_the_real_registration_file_loads(ros_context):
