@@ -187,3 +187,18 @@ def from_mapping(cls: type, data: dict[str, Any], where: str) -> Any:
                 require_range(k, x, meta.get("lo"), meta.get("hi"))
         values[name] = value
     return cls(**values)
+
+
+def from_node_yaml(cls: type, name: str, node: str, **overrides: Any) -> Any:
+    """``cls`` built from the keys of ``config/<name>.yaml`` (node ``node``) that are its fields.
+
+    For the config objects a node assembles from its parameters (e.g. the supervisor's keys of
+    config/controller_node.yaml); ``overrides`` replace single values (tests, tools).
+
+    Raises:
+        ConfigError: as :func:`from_mapping`.
+    """
+    data = load_yaml(name, node=node)
+    names = {f.name for f in dataclasses.fields(cls)}
+    picked = {k: v for k, v in data.items() if k in names} | overrides
+    return from_mapping(cls, picked, f"{name}.{node}")

@@ -31,11 +31,12 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from rcm_control.config import from_mapping, load_yaml, param
+from rcm_control.config import from_node_yaml, param
 from rcm_control.controllers import Controller
 from rcm_control.controllers.base import check_dt
 from rcm_control.exceptions import (
@@ -103,8 +104,9 @@ class SupervisorConfig:
     )
 
     @staticmethod
-    def from_yaml(name: str = "supervisor") -> SupervisorConfig:
-        return from_mapping(SupervisorConfig, load_yaml(name), name)
+    def from_yaml(**overrides: Any) -> SupervisorConfig:
+        """The shipped values (config/controller_node.yaml), some replaced by ``overrides``."""
+        return from_node_yaml(SupervisorConfig, "controller_node", "rcm_controller", **overrides)
 
 
 @dataclass(frozen=True)

@@ -236,14 +236,12 @@ from rcm_control.supervisor import (  # noqa: E402
     SupervisorConfig,
 )
 
-SUP_CFG = SupervisorConfig(
+# the shipped supervisor with short timeouts and divergence window: tests step few cycles
+SUP_CFG = SupervisorConfig.from_yaml(
     joint_state_timeout_s=0.05,
     tracker_timeout_s=0.2,
-    goal_tolerance_m=5e-4,
     goal_tolerance_rad=0.01,
-    divergence_margin_m=0.01,
     divergence_cycles=20,
-    workspace_margin_m=0.005,
 )
 QS = np.array([0.1, -0.1, 0.12, 0.2, 0.1, -0.1])
 GOAL = KIN.tip_pose(QS + np.array([0.05, -0.03, 0.01, 0.1, 0.05, 0.05]))

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from rcm_control.config import load_yaml
+from rcm_control.config import from_node_yaml
 from rcm_control.controllers import ControllerConfig, make_controller
 from rcm_control.exceptions import ImplausibleInputError
 from rcm_control.kinematics import PsmKinematics
@@ -20,19 +20,14 @@ from rcm_control.safety import SafetyLimits
 from rcm_control.supervisor import ControlSupervisor, Status, SupervisorConfig
 
 KIN = PsmKinematics.from_config("psm_classic", "lnd_400006")
-SUP_CFG = SupervisorConfig(
+# the shipped supervisor with short timeouts and divergence window: tests step few cycles
+SUP_CFG = SupervisorConfig.from_yaml(
     joint_state_timeout_s=0.05,
     tracker_timeout_s=0.2,
-    goal_tolerance_m=5e-4,
     goal_tolerance_rad=0.01,
-    divergence_margin_m=0.01,
     divergence_cycles=20,
-    workspace_margin_m=0.005,
 )
-_SHIPPED = load_yaml("controller_node", node="rcm_controller")
-CFG = PlausibilityConfig(
-    **{f.name: _SHIPPED[f.name] for f in dataclasses.fields(PlausibilityConfig)}
-)
+CFG = from_node_yaml(PlausibilityConfig, "controller_node", "rcm_controller")
 QS = np.array([0.1, -0.1, 0.12, 0.2, 0.1, -0.1])
 DT = 0.01  # 100 Hz readings
 

@@ -23,14 +23,12 @@ from rcm_control.supervisor import (
 )
 
 KIN = PsmKinematics.from_config("psm_classic", "lnd_400006")
-SUP_CFG = SupervisorConfig(
+# the shipped supervisor with short timeouts and divergence window: tests step few cycles
+SUP_CFG = SupervisorConfig.from_yaml(
     joint_state_timeout_s=0.05,
     tracker_timeout_s=0.2,
-    goal_tolerance_m=5e-4,
     goal_tolerance_rad=0.01,
-    divergence_margin_m=0.01,
     divergence_cycles=20,
-    workspace_margin_m=0.005,
 )
 CONF_CFG = ConfidenceConfig(
     confidence_reached_pos_std_m=0.002,
