@@ -18,6 +18,11 @@ rcm_tracker:
     sync_slop_s: 0.0                  # [s] left/right stamps closer than this pair up (0: half a frame period)
     video_latency_s: 0.0              # [s] images show the scene this long before their stamp (readings taken at stamp - latency)
     joint_state_timeout_s: 0.1        # [s] max gap between the two readings around an image time
+    # --- frozen camera (rcm_control/frozen_camera.py): an eye's image unchanged while the joints move
+    frozen_camera_thumbnail_px: 64    # [px] the images are compared as 64 x 64 grey thumbnails
+    frozen_camera_tolerance: 0.5      # [grey levels] largest thumbnail change counted as the same image
+    # [rad, rad, m, rad, rad, rad] joint motion since the image last changed that makes it frozen
+    frozen_camera_min_motion: [0.02, 0.02, 0.002, 0.05, 0.05, 0.05]
     joint_state_buffer: 100           # [messages] readings kept to match image stamps (1 s at 100 Hz)
     camera_info_tolerance_px: 0.5     # [px] camera_config mode: camera_info P must match camera_config this well
     stereo_tolerance_px: 0.5          # [px] left and right P must share fx, fy, cx, cy within this

@@ -41,6 +41,11 @@ from rcm_control.bag.images import decode_compressed
 from rcm_control.camera import MarkerGeometry, StereoCamera, check_camera_info, load_hand_eye
 from rcm_control.config import param
 from rcm_control.exceptions import ConfigError, InputError, RcmError
+from rcm_control.frozen_camera import (
+    FrozenCameraConfig,
+    FrozenCameraDetector,
+    FrozenCameraError,
+)
 from rcm_control.linalg import position_orientation_error
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.common import LOG_THROTTLE_S, KinematicsParams, now_s, report_dropped, run
@@ -158,6 +163,10 @@ class TrackerNode(Node):
         self.kin = self.kin_params.build()
         p = self.p = declare_config(self, TrackerNodeParams, defaults)
         self.stereo_checks = StereoChecks.pick_from(vars(p), NODE_NAME)
+        self.frozen = FrozenCameraDetector(
+            declare_config(self, FrozenCameraConfig, defaults), self.kin.n
+        )
+        self.frozen_problem: str | None = None  # on diagnostics while a camera is frozen
         self.thresholds = ConvergenceThresholds(
             p.converged_position_std_m, p.converged_rotation_std_rad
         )
@@ -405,6 +414,13 @@ class TrackerNode(Node):
             return
         try:
             images = self._image(left, "left"), self._image(right, "right")
+            try:
+                for eye, img in zip(EYES, images, strict=True):
+                    self.frozen.check(eye, img, t, q_read)
+            except FrozenCameraError as err:
+                self.frozen_problem = str(err)
+                raise
+            self.frozen_problem = None
             tracker = self.tracker
             if tracker is None:
                 return
@@ -455,6 +471,8 @@ class TrackerNode(Node):
         problems = ([self.tool_error] if self.tool_error else []) + list(
             self.camera_mismatch.values()
         )
+        if self.frozen_problem:
+            problems.append(self.frozen_problem)
         level = (
             DiagnosticStatus.ERROR
             if problems
