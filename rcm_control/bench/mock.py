@@ -22,12 +22,10 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from crtk_msgs.msg import OperatingState, StringStamped
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo, JointState
 
 from rcm_control.bench.record import write_json
@@ -36,6 +34,7 @@ from rcm_control.config import load_yaml
 from rcm_control.demo.thread_trial import ThreadTrialConfig, make_goals
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.nodes import conversions as cv
+from rcm_control.nodes.console_user import ConsoleUser
 from rcm_control.nodes.launch import NodeProcess, fresh_domain_id, use_loopback_discovery
 
 PROG = "rcm-bench-mock"
@@ -104,7 +103,6 @@ class Probe:
         self.image_stamp: list[float] = []
         self.image_arrival: list[float] = []
         self.jv = 0
-        self.state: tuple[str, bool, bool] | None = None
         self.diag: dict[str, str] = {}
         n.create_subscription(JointState, topics["measured_js"], self._on_js, 100)
         # camera_info, one per stereo frame with the images' stamp: counts frames without this
@@ -112,11 +110,8 @@ class Probe:
         n.create_subscription(CameraInfo, topics["left_info"], self._on_image, 10)
         n.create_subscription(JointState, ctrl["servo_jv_topic"], self._on_jv, 100)
         n.create_subscription(DiagnosticArray, ctrl["diagnostics_topic"], self._on_diag, 10)
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        n.create_subscription(OperatingState, topics["operating_state"], self._on_state, latched)
-        self.pub_cmd = n.create_publisher(StringStamped, topics["state_command"], 10)
+        self.console = ConsoleUser(n, topics["state_command"], topics["operating_state"])
         self.pub_goal = n.create_publisher(PoseStamped, ctrl["goal_topic"], 10)
-        self.enable_sent = False
 
     def _on_js(self, m: JointState) -> None:
         self.js_stamp.append(cv.stamp_to_s(m.header.stamp))
@@ -129,20 +124,14 @@ class Probe:
     def _on_jv(self, m: JointState) -> None:
         self.jv += 1
 
-    def _on_state(self, m: OperatingState) -> None:
-        self.state = (m.state, m.is_homed, m.is_busy)
-
     def _on_diag(self, m: DiagnosticArray) -> None:
         for st in m.status:
             if st.name == "rcm_tracker":
                 self.diag = {kv.key: kv.value for kv in st.values}
 
     def ready(self) -> bool:
-        if not self.enable_sent and self.pub_cmd.get_subscription_count() > 0:
-            for c in ("enable", "home"):
-                self.pub_cmd.publish(StringStamped(string=c))
-            self.enable_sent = True
-        return self.state == ("ENABLED", True, False) and int(self.diag.get("frames", "0")) > 0
+        armed = self.console.enable_and_home()
+        return armed and int(self.diag.get("frames", "0")) > 0
 
     def clear(self) -> None:
         for a in (self.js_stamp, self.js_arrival, self.image_stamp, self.image_arrival):
@@ -229,7 +218,7 @@ def run_once(
         ready = spin(ex, STARTUP_TIMEOUT_S, until=probe.ready)
         if not ready:
             print(
-                f"{PROG}: not ready after {STARTUP_TIMEOUT_S:g} s (arm {probe.state}, "
+                f"{PROG}: not ready after {STARTUP_TIMEOUT_S:g} s (arm {probe.console.arm_state}, "
                 f"tracker {probe.diag}, exited {[p.name for p in procs if not p.running()]})"
             )
         sent = {"k": 0, "t": 0.0}

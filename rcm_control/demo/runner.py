@@ -23,13 +23,11 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from crtk_msgs.msg import OperatingState, StringStamped
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Bool, String
 
@@ -47,6 +45,7 @@ from rcm_control.demo.thread_trial import (
 from rcm_control.demo.timing import gap_figures, latency_figures, tracker_figures
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.nodes import conversions as cv
+from rcm_control.nodes.console_user import ConsoleUser, spin_for
 from rcm_control.nodes.launch import NodeProcess, fresh_domain_id, use_loopback_discovery
 
 #: Name of the tracker node's status in /diagnostics.
@@ -80,14 +79,8 @@ class DemoProbe(Node):
             PoseStamped, mock_params["ground_truth_jaw_tip_topic"], self._on_gt, 10
         )
         # the user's side of the console: enable + home, then watch the arm's state
-        self.pub_state_cmd = self.create_publisher(
-            StringStamped, mock_params["state_command_topic"], 10
-        )
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.arm_state: tuple[str, bool, bool] | None = None
-        self.enable_sent = False
-        self.create_subscription(
-            OperatingState, mock_params["operating_state_topic"], self._on_arm_state, latched
+        self.console = ConsoleUser(
+            self, mock_params["state_command_topic"], mock_params["operating_state_topic"]
         )
         # real-time figures: the tracker's diagnostics, camera frames, joint-state stamps
         self.diag: dict[str, str] = {}
@@ -113,16 +106,13 @@ class DemoProbe(Node):
     def _on_js(self, msg: JointState) -> None:
         self.js_stamps.append(cv.stamp_to_s(msg.header.stamp))
 
-    def _on_arm_state(self, msg: OperatingState) -> None:
-        self.arm_state = (msg.state, msg.is_homed, msg.is_busy)
+    @property
+    def arm_state(self) -> tuple[str, bool, bool] | None:
+        return self.console.arm_state
 
     def enable_and_home(self) -> bool:
-        """Once the console listens, send enable + home (once); True when the arm is ready."""
-        if not self.enable_sent and self.pub_state_cmd.get_subscription_count() > 0:
-            for cmd in ("enable", "home"):
-                self.pub_state_cmd.publish(StringStamped(string=cmd))
-            self.enable_sent = True
-        return self.arm_state == ("ENABLED", True, False)
+        """Send enable + home once the console listens; True when the arm is ready."""
+        return self.console.enable_and_home()
 
     def _on_reached(self, msg: Bool) -> None:
         if msg.data and not self.reached:
@@ -142,15 +132,6 @@ class DemoProbe(Node):
         self.reached, self.reached_since = False, None
         self.pub_jaw.publish(cv.joint_state(t, ["jaw"], [jaw]))
         self.pub_goal.publish(cv.pose_stamped(t, self.frame_id, T_c_goal))
-
-
-def spin_for(ex: SingleThreadedExecutor, predicate, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        ex.spin_once(timeout_sec=0.01)
-        if predicate():
-            return True
-    return False
 
 
 def tracker_args(mock_params: dict) -> list[str]:
