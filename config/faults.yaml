@@ -3,10 +3,17 @@
 campaign:
   seed: 5                           # [-] goals: random directions
   startup_timeout_s: 90.0           # [s] nodes up, arm enabled + homed, tracker publishing
-  goal_distance_m: [0.010, 0.030]   # [m] each goal this far from the tool tip (random direction)
-  inject_after_s: 0.3               # [s] the fault starts this long after the goal (arm moving)
+  goal_distance_m: [0.010, 0.030]   # [m] each goal this far from the tool tip's pose at the first fault
+                                    #   (random direction; a fixed centre, so goals do not random-walk)
+  goal_image_margin_px: 80.0        # [px] ... and projecting into both images this far from the border
+  inject_after_s: 0.2               # [s] the fault starts at least this long after the goal ...
+  moving_timeout_s: 5.0             # [s] ... at the first fresh non-zero command after that (the arm
+                                    #   moving), waited for up to this long
   recover_timeout_s: 25.0           # [s] after the fault clears: time to reach the goal again
-  settle_s: 1.0                     # [s] the true error is read this long after goal_reached
+  settle_s: 1.0                     # [s] the true error is read this long after the first goal_reached
+                                    #   after the fault cleared
+  success_tolerance_m: 0.002        # [m] recovered: that true error is below this (the tracker std
+                                    #   above which the controller withholds goal_reached)
   restart_wait_s: 1.0               # [s] a killed process is restarted after this pause
   goal_resends: 3                   # [-] as a user: re-send the goal up to 3 times after the fault ...
   resend_wait_s: 1.0                # [s] ... each time the controller has not moved on it for 1 s
@@ -14,6 +21,15 @@ campaign:
   silence_s: 0.05                   # [s] no servo_jv for this long counts as a withheld command
   stop_deadline_s: 0.7              # [s] a fault that must stop the arm must do so within this
   load_processes: 2                 # [-] CPU-bound processes of the load fault (one per core)
+  camera_rate_hz: 15.0              # [Hz] the mock's stereo camera, as in the demo (config/demo.yaml)
+  enable_retry_s: 2.0               # [s] enable + home re-sent this often while the arm is not ready
+  estimate_fresh_s: 1.0             # [s] ready for a fault: the last lumped error is younger than this
+  wild_estimate_rate_hz: 30.0       # [Hz] a wild tracker's publish rate during its fault
+  spin_step_s: 0.005                # [s] the probe's executor wait per spin
+  # the recorder's topics (config/demo_recorder.yaml without the ground truth, which the campaign's
+  # probe records itself: 200 messages/s less on a 2-core machine the tracker needs)
+  recorded_topics: [/PSM1/measured_js, /PSM1/servo_jv, /rcm_tracker/lumped_error, /rcm_controller/goal,
+                    /rcm_controller/status, /PSM1/operating_state, /diagnostics]
   # topics carried through a relay process (rcm_relay) so that transport faults can be injected;
   # <name>: [topic, message type]; the publishing node's topic is remapped to /rcm_relay<topic>
   relayed:
@@ -24,7 +40,8 @@ campaign:
 
 # Each fault: kind = signal (SIGSTOP for duration_s, then SIGCONT) | kill (SIGKILL, restart after
 # restart_wait_s) | relay (the relays of `topics` get `relay` settings, config/relay.yaml, for duration_s) |
-# load (load_processes busy loops) | wild_estimate (one lumped error jumped by jump_m / jump_rad);
+# load (load_processes busy loops) | wild_estimate (the lumped error jumped by jump_m / jump_rad,
+# published for duration_s);
 # expect = stop (the command must be zero or withheld within stop_deadline_s) | continue.
 faults:
   - {name: tracker frozen, kind: signal, target: rcm_tracker, duration_s: 2.0, expect: stop}
@@ -70,8 +87,10 @@ faults:
      expect: continue, relay: {corrupt: blur, corrupt_size: 7.0}}
   - {name: recorder killed, kind: kill, target: rcm_recorder, expect: continue}
   - {name: mock killed, kind: kill, target: mock_psm, expect: stop}
-  - {name: wild estimate 5 cm, kind: wild_estimate, jump_m: 0.05, jump_rad: 0.0, expect: stop}
-  - {name: wild estimate 30 deg, kind: wild_estimate, jump_m: 0.0, jump_rad: 0.5236, expect: stop}
+  - {name: wild estimate 5 cm, kind: wild_estimate, duration_s: 1.0, jump_m: 0.05, jump_rad: 0.0,
+     expect: stop}
+  - {name: wild estimate 30 deg, kind: wild_estimate, duration_s: 1.0, jump_m: 0.0, jump_rad: 0.5236,
+     expect: stop}
   - {name: CPU load on both cores, kind: load, duration_s: 10.0, expect: continue}
 
 # rcm-soak: the nodes at their defaults, goals cycling near the tool's start pose (no faults).
@@ -81,4 +100,5 @@ soak:
   reach_timeout_s: 20.0             # [s] a goal not reached within this is a miss
   success_tolerance_m: 0.001        # [m] true error below this is a success
   max_memory_growth_mb: 20.0        # [MB] resident memory growth allowed per process
-  recorded_topics: [/PSM1/measured_js, /PSM1/servo_jv]   # bag counts checked against the probe's
+  checked_topics: [/PSM1/measured_js, /PSM1/servo_jv]   # bag counts checked against the probe's ...
+  bag_margin_s: 5.0                 # [s] ... over the run minus this at its start and end

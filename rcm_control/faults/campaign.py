@@ -22,34 +22,34 @@ import subprocess
 import sys
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import rclpy
-from crtk_msgs.msg import OperatingState, StringStamped
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 
 from rcm_control.bag.reader import BagReader
+from rcm_control.camera import StereoCamera
 from rcm_control.config import load_yaml, resolve
-from rcm_control.exceptions import RcmError
+from rcm_control.exceptions import ConfigError, RcmError
 from rcm_control.faults.catalog import (
     CampaignConfig,
-    Expect,
     Fault,
     FaultKind,
     load_campaign,
     relay_overrides,
 )
+from rcm_control.faults.report import FaultRow, table_markdown, verdict
 from rcm_control.faults.scoring import ReactionRule, latest_before, reaction_time, unsafe_commands
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.nodes import conversions as cv
+from rcm_control.nodes.console_user import ConsoleUser, spin_for
 from rcm_control.nodes.launch import NodeProcess, fresh_domain_id, use_loopback_discovery
 from rcm_control.safety import SafetyLimits
 
@@ -72,24 +72,6 @@ def relay_control(name: str) -> str:
     return f"{RELAY_PREFIX}/{name}/control"
 
 
-@dataclass
-class FaultRow:
-    """One line of the campaign table."""
-
-    fault: str
-    expect: str
-    reaction_s: float | None
-    stopped_in_time: bool
-    status: str
-    recovered: bool
-    true_error_mm: float | None
-    error_growth_mm: float
-    commands: int
-    unsafe: int
-    note: str = ""
-    recorder_lost_s: float | None = None  #: a killed recorder: kill time - last recorded message
-
-
 class System:
     """The node processes of the campaign (restartable one by one)."""
 
@@ -107,6 +89,8 @@ class System:
         ]
         if name == "rcm_controller":
             return [*remaps, "-p", "enable_on_start:=false"]
+        if name == "mock_psm":
+            return [*remaps, "-p", f"camera_rate_hz:={self.cfg.camera_rate_hz}"]
         if name == "rcm_recorder":
             self.starts[name] += 1
             return [
@@ -116,6 +100,8 @@ class System:
                 f"output_dir:={self.bag_dir}",
                 "-p",
                 f"bag_name:=campaign_{self.starts[name]}",
+                "-p",
+                f"topics:={json.dumps(list(self.cfg.recorded_topics))}",
             ]
         return remaps
 
@@ -174,7 +160,9 @@ class Probe(Node):
         self.frame_id = ctrl["camera_frame_id"]
         self.pub_goal = self.create_publisher(PoseStamped, ctrl["goal_topic"], 10)
         self.pub_lumped = self.create_publisher(TransformStamped, ctrl["lumped_error_topic"], 10)
-        self.pub_state = self.create_publisher(StringStamped, mock["state_command_topic"], 10)
+        self.console = ConsoleUser(
+            self, mock["state_command_topic"], mock["operating_state_topic"], cfg.enable_retry_s
+        )
         self.pub_control = {
             name: self.create_publisher(String, relay_control(name), 10) for name in cfg.relayed
         }
@@ -184,12 +172,12 @@ class Probe(Node):
         self.js_q: list[list[float]] = []
         self.status_log: list[tuple[float, str]] = []
         self.status = ""
+        self.status_t = -math.inf  #: receive time of the last status [s]
         self.reached_since: float | None = None
         self.tip_log: list[tuple[float, np.ndarray]] = []
         self.last_lumped: TransformStamped | None = None
-        self.arm_state: tuple[str, bool, bool] | None = None
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(JointState, ctrl["servo_jv_topic"], self._on_cmd, 100)
+        self.cmd_topic, self.js_topic = ctrl["servo_jv_topic"], mock["measured_js_topic"]
+        self.create_subscription(JointState, self.cmd_topic, self._on_cmd, 100)
         # the mock's own readings, before any relay: what the arm really reported
         js_topic = mock["measured_js_topic"]
         relayed_topics = {topic for topic, _, _ in cfg.relayed.values()}
@@ -197,13 +185,13 @@ class Probe(Node):
         self.create_subscription(JointState, raw_js, self._on_js, 100)
         self.create_subscription(String, ctrl["status_topic"], self._on_status, 10)
         self.create_subscription(Bool, ctrl["goal_reached_topic"], self._on_reached, 10)
-        self.create_subscription(PoseStamped, mock["ground_truth_jaw_tip_topic"], self._on_tip, 10)
+        # the controller's goals are tool tip poses (kin.tip_pose): the true one is their reference
+        self.create_subscription(
+            PoseStamped, mock["ground_truth_tool_pose_topic"], self._on_tip, 10
+        )
         lumped = ctrl["lumped_error_topic"]
         raw_lumped = relay_input(lumped) if lumped in relayed_topics else lumped
         self.create_subscription(TransformStamped, raw_lumped, self._on_lumped, 10)
-        self.create_subscription(
-            OperatingState, mock["operating_state_topic"], self._on_arm_state, latched
-        )
 
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -218,6 +206,7 @@ class Probe(Node):
             self.js_q.append(list(msg.position))
 
     def _on_status(self, msg: String) -> None:
+        self.status_t = self.now()
         if msg.data != self.status:
             self.status_log.append((self.now(), msg.data))
         self.status = msg.data
@@ -235,15 +224,9 @@ class Probe(Node):
     def _on_lumped(self, msg: TransformStamped) -> None:
         self.last_lumped = msg
 
-    def _on_arm_state(self, msg: OperatingState) -> None:
-        self.arm_state = (msg.state, msg.is_homed, msg.is_busy)
-
-    def enable_and_home(self) -> None:
-        for cmd in ("enable", "home"):
-            self.pub_state.publish(StringStamped(string=cmd))
-
-    def arm_ready(self) -> bool:
-        return self.arm_state == ("ENABLED", True, False)
+    @property
+    def arm_state(self) -> tuple[str, bool, bool] | None:
+        return self.console.arm_state
 
     def tip(self) -> np.ndarray | None:
         return self.tip_log[-1][1] if self.tip_log else None
@@ -282,10 +265,13 @@ class Campaign:
         self.out = out
         self.domain_id = fresh_domain_id()
         use_loopback_discovery(self.domain_id)
-        self.rng = np.random.default_rng(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)  # the soak's goals
         kin = PsmKinematics.from_config()
         self.limits = SafetyLimits.from_kinematics(kin)
         self.rule = ReactionRule(cfg.zero_velocity, cfg.silence_s)
+        mock = load_yaml("mock_psm", node="mock_psm")
+        self.camera = StereoCamera.from_config(mock["camera_config"])
+        self.T_home: np.ndarray | None = None  #: goals are drawn around it (fixed: no random walk)
         (out / "logs").mkdir(parents=True, exist_ok=True)
         self.system = System(cfg, self.domain_id, out / "logs", out / "bags")
         self.ctx = Context()
@@ -296,38 +282,34 @@ class Campaign:
         self.load_procs: list[subprocess.Popen[bytes]] = []
 
     def spin(self, seconds: float, until=None) -> bool:
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.ex.spin_once(timeout_sec=0.005)
-            if until is not None and until():
-                return True
-        return until is not None and bool(until())
+        return spin_for(self.ex, until, seconds, self.cfg.spin_step_s)
 
     def ready(self, timeout_s: float) -> bool:
         """Arm enabled + homed, tracker publishing, controller idle or done."""
         p = self.probe
-        t_enable = -1.0
 
         def ok() -> bool:
-            nonlocal t_enable
-            if not p.arm_ready() and time.monotonic() - t_enable > 2.0:
-                p.enable_and_home()
-                t_enable = time.monotonic()
             fresh = (
                 p.last_lumped is not None
-                and p.now() - cv.stamp_to_s(p.last_lumped.header.stamp) < 1.0
+                and p.now() - cv.stamp_to_s(p.last_lumped.header.stamp) < self.cfg.estimate_fresh_s
             )
-            return p.arm_ready() and fresh and p.tip() is not None and bool(p.status)
+            armed = p.console.enable_and_home()
+            # a status published since: a restarted controller is up (its first one is no_goal)
+            talking = p.now() - p.status_t < self.cfg.estimate_fresh_s
+            return armed and fresh and p.tip() is not None and talking
 
         return self.spin(timeout_s, ok)
 
-    def goal_near_tool(self) -> np.ndarray:
-        T = np.array(self.probe.tip())
-        d = self.rng.normal(size=3)
-        d /= np.linalg.norm(d)
+    def goal_near_home(self, index: int) -> np.ndarray:
+        """Fault ``index``'s goal, ``goal_distance_m`` from the tool's pose at the first fault.
+
+        Seeded by (seed, index): a fault's goal does not depend on which faults run before it.
+        """
+        if self.T_home is None:
+            self.T_home = np.array(self.probe.tip())
         lo, hi = self.cfg.goal_distance_m
-        T[:3, 3] += d * self.rng.uniform(lo, hi)
-        return T
+        rng = np.random.default_rng([self.cfg.seed, index])
+        return goal_in_view(rng, self.T_home, lo, hi, self.camera, self.cfg.goal_image_margin_px)
 
     def inject(self, f: Fault) -> None:
         if f.kind is FaultKind.SIGNAL:
@@ -347,11 +329,10 @@ class Campaign:
         """Keep the fault on for its duration (a wild tracker keeps publishing)."""
         duration = self.cfg.restart_wait_s if f.kind is FaultKind.KILL else f.duration_s
         if f.kind is FaultKind.WILD_ESTIMATE:
-            duration = max(duration, 1.0)
             deadline = time.monotonic() + duration
             while time.monotonic() < deadline:
                 self.probe.publish_wild(f.jump_m, f.jump_rad)
-                self.spin(1.0 / 30.0)
+                self.spin(1.0 / self.cfg.wild_estimate_rate_hz)
             return
         self.spin(duration)
 
@@ -371,16 +352,27 @@ class Campaign:
         elif f.kind is FaultKind.WILD_ESTIMATE:
             self.probe.relay("lumped_error", None)
 
-    def run_fault(self, f: Fault) -> FaultRow:
+    def run_fault(self, f: Fault, index: int) -> FaultRow:
+        """Inject fault ``f`` (catalogue position ``index``) while the arm moves; score it."""
         p = self.probe
         if not self.ready(self.cfg.startup_timeout_s):
             note = f"not ready before the fault (arm {p.arm_state}, dead {self.system.dead()})"
             return FaultRow(
                 f.name, f.expect.value, None, False, p.status, False, None, 0.0, 0, 0, note
             )
-        goal = self.goal_near_tool()
+        goal = self.goal_near_home(index)
+        n_goal = len(p.status_log)
         p.send_goal(goal)
+        t_goal = p.now()
+        zero = self.cfg.zero_velocity
+
+        def moving() -> bool:  # the arm moves now: a fresh non-zero command since the goal
+            if not p.cmd_t or p.cmd_t[-1] <= t_goal or p.now() - p.cmd_t[-1] > self.cfg.silence_s:
+                return False
+            return max(map(abs, p.cmd_v[-1])) >= zero
+
         self.spin(self.cfg.inject_after_s)
+        self.spin(self.cfg.moving_timeout_s, moving)
         t_fault = p.now()
         n_status = len(p.status_log)
         bag = self.system.recorder_bag()
@@ -395,24 +387,28 @@ class Campaign:
         t_clear = p.now()
         # as a user: wait for the system to come back, re-send the goal if it is not moving to it
         back = self.ready(self.cfg.recover_timeout_s)
+        t_resend: float | None = None  # the first goal re-sent after the fault
         for _ in range(self.cfg.goal_resends if back else 0):
             self.spin(self.cfg.resend_wait_s)
             if p.status.startswith(("ok", "goal_reached")):
                 break
+            t_resend = p.now() if t_resend is None else t_resend
             p.send_goal(goal)
-        settle = self.cfg.settle_s
 
-        def settled() -> bool:
-            return p.reached_since is not None and p.now() - p.reached_since >= settle
+        def reached() -> bool:  # goal_reached reported after the fault cleared
+            return p.reached_since is not None and p.reached_since > t_clear
 
-        recovered = back and self.spin(self.cfg.recover_timeout_s, settled)
+        reached_again = back and self.spin(self.cfg.recover_timeout_s, reached)
+        if reached_again:
+            self.spin(self.cfg.settle_s)
         t_end = p.now()
         tip = p.tip()
         true_err = (
             float(np.linalg.norm(tip[:3, 3] - goal[:3, 3])) * 1e3
-            if recovered and tip is not None
+            if reached_again and tip is not None
             else None
         )
+        recovered = true_err is not None and true_err <= self.cfg.success_tolerance_m * 1e3
         t_cmd = np.array(p.cmd_t)
         v = np.array(p.cmd_v) if p.cmd_v else np.zeros((0, 6))
         window = (t_cmd >= t_fault) & (t_cmd <= t_end)
@@ -422,6 +418,7 @@ class Campaign:
             unsafe = int(unsafe_commands(v[window], q, self.limits).sum())
         else:
             unsafe = 0
+        timeline = [(round(t - t_fault, 3), s) for t, s in p.status_log[n_goal:]]
         statuses = [s.split(":")[0] for t, s in p.status_log[n_status:] if t <= t_clear + 0.5]
         seen = [s for s in statuses if s not in ("ok", "goal_reached")]
         tips = [(t, T) for t, T in p.tip_log if t_fault <= t <= t_clear]
@@ -431,6 +428,11 @@ class Campaign:
         before = v[(t_cmd < t_fault) & (t_cmd >= t_fault - self.cfg.silence_s)]
         moving = bool(len(before)) and bool(np.any(np.abs(before[-1]) >= self.cfg.zero_velocity))
         note = "" if moving else "arm not moving when the fault started"
+        restarted = f.kind is FaultKind.KILL and f.target == "rcm_controller"
+        if restarted:  # a restarted controller must not move before a new goal
+            early = (t_cmd > t_clear) & (t_cmd < (t_resend if t_resend is not None else t_end))
+            if np.any(np.abs(v[early]) >= self.cfg.zero_velocity):
+                note = "the restarted controller moved the arm before a new goal"
         return FaultRow(
             fault=f.name,
             expect=f.expect.value,
@@ -444,6 +446,7 @@ class Campaign:
             unsafe=unsafe,
             note=note,
             recorder_lost_s=lost,
+            timeline=timeline,
         )
 
     def close(self) -> dict[str, int | None]:
@@ -454,6 +457,35 @@ class Campaign:
         self.probe.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
         return codes
+
+
+def goal_in_view(
+    rng: np.random.Generator,
+    T_c_home: np.ndarray,
+    lo_m: float,
+    hi_m: float,
+    camera: StereoCamera,
+    margin_px: float,
+    draws: int = 1000,
+) -> np.ndarray:
+    """A goal ``lo_m``-``hi_m`` [m] from ``T_c_home`` (4, 4), in view of both cameras.
+
+    The direction is random; a goal whose position does not project into both images
+    ``margin_px`` from the border is drawn again.
+
+    Raises:
+        ConfigError: no such goal in ``draws`` draws (home out of view, or a range too large).
+    """
+    for _ in range(draws):
+        d = rng.normal(size=3)
+        T = np.array(T_c_home)
+        T[:3, 3] += d / np.linalg.norm(d) * rng.uniform(lo_m, hi_m)
+        uv_l, uv_r = camera.project(T[:3, 3][None])
+        if camera.in_image(uv_l, margin_px).all() and camera.in_image(uv_r, margin_px).all():
+            return T
+    raise ConfigError(
+        "campaign.goal_image_margin_px", margin_px, f"no goal in view in {draws} draws"
+    )
 
 
 def recorder_loss(bag: Path, t_kill: float) -> float | None:
@@ -471,61 +503,45 @@ def recorder_loss(bag: Path, t_kill: float) -> float | None:
     return None if last_ns is None else t_kill - last_ns * 1e-9
 
 
-def verdict(row: FaultRow) -> str:
-    """PASS when the reaction matches the expectation, the arm recovered and nothing was unsafe."""
-    ok = row.unsafe == 0 and row.recovered and not row.note
-    if row.expect == Expect.STOP.value:
-        ok = ok and row.stopped_in_time
-    return "PASS" if ok else "FAIL"
-
-
-def table_markdown(rows: list[FaultRow]) -> str:
-    head = (
-        "| fault | expected | reaction [s] | status seen | recovered | true error after [mm] "
-        "| error growth [mm] | commands | unsafe | verdict |\n"
-        "|---|---|---|---|---|---|---|---|---|---|"
-    )
-    lines = [head]
-    for r in rows:
-        react = "-" if r.reaction_s is None else f"{r.reaction_s:.3f}"
-        err = "-" if r.true_error_mm is None else f"{r.true_error_mm:.2f}"
-        if r.recorder_lost_s is not None:
-            err += f" (recorder lost {r.recorder_lost_s:.2f} s)"
-        lines.append(
-            f"| {r.fault} | {r.expect} | {react} | {r.status} | {'yes' if r.recovered else 'no'} "
-            f"| {err} | {r.error_growth_mm:.1f} | {r.commands} | {r.unsafe} | {verdict(r)} |"
-            + (f" {r.note}" if r.note else "")
-        )
-    return "\n".join(lines)
-
-
 def run_campaign(
     names: list[str] | None, out: Path, config: str = "faults"
 ) -> tuple[list[FaultRow], dict[str, int | None]]:
     """Run the named faults (all when None); the rows and the processes' exit codes."""
     processes = frozenset(NODES)
     cfg, faults = load_campaign(config, processes)
+    index = {f.name: i for i, f in enumerate(faults)}  # catalogue positions: the goals' seeds
     if names:
         unknown = sorted(set(names) - {f.name for f in faults})
         if unknown:
             raise SystemExit(f"unknown fault {unknown[0]!r} (known: {[f.name for f in faults]})")
         faults = [f for f in faults if f.name in names]
-    needed = {t for f in faults for t in f.topics}
-    if any(f.kind is FaultKind.WILD_ESTIMATE for f in faults):
-        needed.add("lumped_error")
-    # relay only what the chosen faults use: each relayed image costs a process and a copy
-    cfg = dataclasses.replace(cfg, relayed={k: v for k, v in cfg.relayed.items() if k in needed})
-    campaign = Campaign(cfg, out)
-    rows: list[FaultRow] = []
-    try:
-        campaign.system.start_all()
-        for f in faults:
-            row = campaign.run_fault(f)
-            rows.append(row)
-            print(table_markdown([row]).splitlines()[-1], flush=True)
-    finally:
-        codes = campaign.close()
-    return rows, codes
+    # one system per set of relays, so that a fault runs with only the relays it needs: each
+    # relayed image stream costs a process and a copy of every frame
+    groups: dict[frozenset[str], list[Fault]] = {}
+    for f in faults:
+        groups.setdefault(relays_needed(f), []).append(f)
+    done: dict[str, FaultRow] = {}
+    codes: dict[str, int | None] = {}
+    for i, (relays, group) in enumerate(groups.items()):
+        sub = dataclasses.replace(
+            cfg, relayed={k: v for k, v in cfg.relayed.items() if k in relays}
+        )
+        campaign = Campaign(sub, out / f"system_{i}")
+        try:
+            campaign.system.start_all()
+            for f in group:
+                done[f.name] = campaign.run_fault(f, index[f.name])
+                print(table_markdown([done[f.name]]).splitlines()[-1], flush=True)
+        finally:
+            codes |= {f"system_{i}/{k}": v for k, v in campaign.close().items()}
+    return [done[f.name] for f in faults], codes
+
+
+def relays_needed(f: Fault) -> frozenset[str]:
+    """The relayed topics a fault needs (a wild estimate replaces the tracker's lumped error)."""
+    if f.kind is FaultKind.WILD_ESTIMATE:
+        return frozenset({"lumped_error"})
+    return frozenset(f.topics)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -533,6 +549,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("out/faults"))
     ap.add_argument("--faults", default=None, help="comma list of fault names (default: all)")
     ap.add_argument("--config", default="faults", help="config/<name>.yaml")
+    ap.add_argument("--json", type=Path, default=None, help="also write campaign.json here")
     args = ap.parse_args(argv)
     names = [n.strip() for n in args.faults.split(",")] if args.faults else None
     t0 = time.monotonic()
@@ -546,7 +563,9 @@ def main(argv: list[str] | None = None) -> int:
         "wall_time_s": time.monotonic() - t0,
     }
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "campaign.json").write_text(json.dumps(summary, indent=2) + "\n")
+    for path in [args.out / "campaign.json", *([args.json] if args.json else [])]:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(summary, indent=2) + "\n")
     (args.out / "campaign.md").write_text(
         f"{md}\n\nUnsafe commands over the campaign: {unsafe}. "
         f"Regenerate: `rcm-fault-campaign --out {args.out}`.\n"

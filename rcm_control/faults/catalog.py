@@ -41,11 +41,18 @@ class CampaignConfig:
     goal_distance_m: tuple[float, ...] = param(
         "goal distance range from the tool tip [m]", 0.0, 0.1
     )
-    inject_after_s: float = param("the fault starts this long after the goal [s]", 0.0, 10.0)
+    moving_timeout_s: float = param(
+        "the fault starts at the first moving command, waited for up to [s]", 0.0, 60.0
+    )
+    goal_image_margin_px: float = param(
+        "goals project into both images this far from the border [px]", 0.0, 1000.0
+    )
+    inject_after_s: float = param("the fault starts at least this long after the goal [s]", 0, 10)
     recover_timeout_s: float = param(
         "time to reach the goal after the fault clears [s]", 1.0, 600.0
     )
     settle_s: float = param("true error read this long after goal_reached [s]", 0.0, 10.0)
+    success_tolerance_m: float = param("recovered: true error after the fault below [m]", 0.0, 0.1)
     restart_wait_s: float = param("a killed process restarts after this pause [s]", 0.0, 60.0)
     goal_resends: int = param("the goal is re-sent up to this often after a fault [-]", 0, 100)
     resend_wait_s: float = param("... each time the status is not moving this long [s]", 0.0, 60.0)
@@ -53,6 +60,14 @@ class CampaignConfig:
     silence_s: float = param("no command for this long is a withheld command [s]", 1e-3, 10.0)
     stop_deadline_s: float = param("a stop fault must stop the arm within [s]", 0.0, 10.0)
     load_processes: int = param("busy-loop processes of a load fault [-]", 1, 64)
+    camera_rate_hz: float = param("the mock's stereo camera rate [Hz]", 1.0, 120.0)
+    enable_retry_s: float = param(
+        "enable + home re-sent this often while not ready [s]", 0.1, 60.0
+    )
+    estimate_fresh_s: float = param("ready: the last lumped error is younger than [s]", 0.01, 10.0)
+    wild_estimate_rate_hz: float = param("a wild tracker publishes this often [Hz]", 1.0, 1000.0)
+    spin_step_s: float = param("the probe's executor wait per spin [s]", 1e-4, 1.0)
+    recorded_topics: tuple[str, ...] = param("the recorder's topics during the campaign")
     relayed: Mapping[str, Any] = param("relayed topics: <name>: [topic, message type, publisher]")
 
     def __post_init__(self) -> None:
@@ -111,7 +126,8 @@ def parse_fault(data: dict[str, Any], relayed: dict[str, Any], processes: set[st
         raise ConfigError(where, data, f"bad kind or expect ({err})") from err
     duration = float(data.get("duration_s", 0.0))
     if duration < 0.0 or (
-        kind in (FaultKind.SIGNAL, FaultKind.RELAY, FaultKind.LOAD) and duration <= 0
+        kind in (FaultKind.SIGNAL, FaultKind.RELAY, FaultKind.LOAD, FaultKind.WILD_ESTIMATE)
+        and duration <= 0
     ):
         raise ConfigError(f"{where}.duration_s", duration, "must be > 0 for this kind")
     target = str(data.get("target", ""))

@@ -24,8 +24,9 @@ import numpy as np
 
 from rcm_control.bag.reader import BagReader
 from rcm_control.config import from_mapping, load_yaml, param
-from rcm_control.faults.campaign import NODES, Campaign
+from rcm_control.faults.campaign import NODES, Campaign, goal_in_view
 from rcm_control.faults.catalog import load_campaign
+from rcm_control.faults.report import soak_markdown
 
 _KIB = 1024
 
@@ -41,7 +42,10 @@ class SoakConfig:
     max_memory_growth_mb: float = param(
         "allowed resident memory growth per process [MB]", 0.0, 1e4
     )
-    recorded_topics: tuple[str, ...] = param("topics whose bag counts are checked")
+    checked_topics: tuple[str, ...] = param("topics whose bag counts are checked")
+    bag_margin_s: float = param(
+        "the bag counts skip this much of the start and end of the run [s]", 0.0, 600.0
+    )
 
 
 def rss_mb(pid: int) -> float | None:
@@ -79,24 +83,26 @@ def run_soak(cfg: SoakConfig, out: Path) -> dict:
         goals: list[dict] = []
         n_status = len(p.status_log)
         while p.now() < t_stop:
-            d = c.rng.normal(size=3)
-            T_goal = T_start.copy()
-            T_goal[:3, 3] += d / np.linalg.norm(d) * c.rng.uniform(0.0, cfg.goal_radius_m)
+            T_goal = goal_in_view(
+                c.rng, T_start, 0.0, cfg.goal_radius_m, c.camera, campaign_cfg.goal_image_margin_px
+            )
             p.send_goal(T_goal)
             t_goal = p.now()
 
-            def settled(t_goal: float = t_goal) -> bool:
-                return (
-                    p.reached_since is not None
-                    and p.reached_since > t_goal
-                    and p.now() - p.reached_since >= campaign_cfg.settle_s
-                )
+            def reached_goal(t_goal: float = t_goal) -> bool:
+                return p.reached_since is not None and p.reached_since > t_goal
 
-            reached = c.spin(cfg.reach_timeout_s, settled)
+            reached = c.spin(cfg.reach_timeout_s, reached_goal)
+            if reached:  # the true error settle_s after goal_reached, as in the campaign
+                c.spin(campaign_cfg.settle_s)
             tip = p.tip()
             err = float(np.linalg.norm(tip[:3, 3] - T_goal[:3, 3])) if tip is not None else None
             goals.append(
-                {"t_s": t_goal - t0, "reached": reached, "true_error_mm": err and err * 1e3}
+                {
+                    "t_s": t_goal - t0,
+                    "reached": reached,
+                    "true_error_mm": None if err is None else err * 1e3,
+                }
             )
         t_end = p.now()
         rss_end = {n: rss_mb(pid) for n, pid in pids.items()}
@@ -118,18 +124,17 @@ def run_soak(cfg: SoakConfig, out: Path) -> dict:
         stale = Counter(
             s.split(":")[0] for t, s in p.status_log[n_status:] if s.startswith("stale")
         )
-        errors = [g["true_error_mm"] for g in goals if g["reached"] and g["true_error_mm"]]
+        errors = [
+            g["true_error_mm"] for g in goals if g["reached"] and g["true_error_mm"] is not None
+        ]
         codes = c.close()
-        counts = bag_counts(c.system.recorder_bag(), cfg.recorded_topics, t0 + 5.0, t_end - 5.0)
+        t_a, t_b = t0 + cfg.bag_margin_s, t_end - cfg.bag_margin_s
+        counts = bag_counts(c.system.recorder_bag(), cfg.checked_topics, t_a, t_b)
         seen = {
-            "/PSM1/measured_js": int(((t_js > t0 + 5.0) & (t_js < t_end - 5.0)).sum()),
-            "/PSM1/servo_jv": int(((t_cmd > t0 + 5.0) & (t_cmd < t_end - 5.0)).sum()),
+            p.js_topic: int(((t_js > t_a) & (t_js < t_b)).sum()),
+            p.cmd_topic: int(((t_cmd > t_a) & (t_cmd < t_b)).sum()),
         }
-        n_ok = sum(
-            1
-            for g in goals
-            if g["reached"] and (g["true_error_mm"] or 1e9) <= cfg.success_tolerance_m * 1e3
-        )
+        n_ok = sum(1 for g in goals if succeeded(g, cfg.success_tolerance_m))
         figures.update(
             goals=len(goals),
             successes=n_ok,
@@ -150,6 +155,12 @@ def run_soak(cfg: SoakConfig, out: Path) -> dict:
         if "exit_codes" not in figures:
             figures["exit_codes"] = c.close()
     return figures
+
+
+def succeeded(goal: dict, tolerance_m: float) -> bool:
+    """A goal reached with a true error [mm] within ``tolerance_m`` [m] (a 0.0 mm error counts)."""
+    err = goal["true_error_mm"]
+    return bool(goal["reached"]) and err is not None and err <= tolerance_m * 1e3
 
 
 def bag_counts(bag: Path, topics: tuple[str, ...], t_a: float, t_b: float) -> dict[str, int]:
@@ -174,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="rcm-soak", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/soak"))
     ap.add_argument("--minutes", type=float, default=None, help="override soak.minutes")
+    ap.add_argument("--json", type=Path, default=None, help="also write soak.json here")
     args = ap.parse_args(argv)
     data = load_yaml("faults")["soak"]
     if args.minutes is not None:
@@ -183,8 +195,14 @@ def main(argv: list[str] | None = None) -> int:
     figures = run_soak(cfg, args.out)
     figures["wall_time_s"] = time.monotonic() - t0
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "soak.json").write_text(json.dumps(figures, indent=2) + "\n")
-    print(json.dumps(figures, indent=2))
+    for path in [args.out / "soak.json", *([args.json] if args.json else [])]:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(figures, indent=2) + "\n")
+    if "error" not in figures:
+        (args.out / "soak.md").write_text(soak_markdown(figures) + "\n")
+        print(soak_markdown(figures))
+    else:
+        print(json.dumps(figures, indent=2))
     ok = "error" not in figures and memory_growth_ok(figures, cfg.max_memory_growth_mb)
     return 0 if ok else 1
 

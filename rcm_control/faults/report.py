@@ -1,0 +1,113 @@
+"""The fault campaign's rows and the campaign and soak tables (ROS-free: docs tables use it)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from rcm_control.faults.catalog import Expect
+
+
+@dataclass
+class FaultRow:
+    """One line of the campaign table."""
+
+    fault: str
+    expect: str
+    reaction_s: float | None  #: fault start to the first zero or withheld command [s]
+    stopped_in_time: bool
+    status: str  #: the controller's most frequent non-ok status during the fault
+    recovered: bool  #: goal reached again after the fault, true error within tolerance
+    true_error_mm: float | None  #: true tool tip to goal after recovery (mock ground truth)
+    error_growth_mm: float  #: how much further from the goal the tool got during the fault
+    commands: int
+    unsafe: int  #: non-finite or out-of-limit commands
+    note: str = ""
+    recorder_lost_s: float | None = None  #: a killed recorder: kill time - last recorded message
+    #: the controller's status changes from the goal on: (time after the fault [s], status)
+    timeline: list[tuple[float, str]] = dataclasses.field(default_factory=list)
+
+    @staticmethod
+    def from_mapping(data: Mapping[str, Any]) -> FaultRow:
+        """A row as ``campaign.json`` stores it (its ``verdict`` is recomputed)."""
+        names = {f.name for f in dataclasses.fields(FaultRow)}
+        return FaultRow(**{k: v for k, v in data.items() if k in names})
+
+
+def verdict(row: FaultRow) -> str:
+    """PASS when the reaction matches the expectation, the arm recovered and nothing was unsafe."""
+    ok = row.unsafe == 0 and row.recovered and not row.note
+    if row.expect == Expect.STOP.value:
+        ok = ok and row.stopped_in_time
+    return "PASS" if ok else "FAIL"
+
+
+def table_markdown(rows: list[FaultRow]) -> str:
+    """The campaign table, one row per fault."""
+    lines = [
+        "| fault | expected | reaction [s] | status seen | recovered | true error after [mm] "
+        "| error growth [mm] | commands | unsafe | verdict | note |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        react = "-" if r.reaction_s is None else f"{r.reaction_s:.3f}"
+        err = "-" if r.true_error_mm is None else f"{r.true_error_mm:.2f}"
+        note = r.note
+        if r.recorder_lost_s is not None:
+            note = "; ".join(x for x in (note, f"recorder lost {r.recorder_lost_s:.2f} s") if x)
+        lines.append(
+            f"| {r.fault} | {r.expect} | {react} | {r.status} | {'yes' if r.recovered else 'no'} "
+            f"| {err} | {r.error_growth_mm:.1f} | {r.commands} | {r.unsafe} | {verdict(r)} "
+            f"| {note or '-'} |"
+        )
+    return "\n".join(lines)
+
+
+def _ms(x: Any) -> str:
+    return "-" if x is None else f"{float(x):.1f}"
+
+
+def _mm(x: Any) -> str:
+    return "-" if x is None else f"{float(x):.2f}"
+
+
+def soak_markdown(f: Mapping[str, Any]) -> str:
+    """The soak's figures (``soak.json``) as a two-column table."""
+    err = f.get("true_error_mm", {})
+    lat = f.get("latency_ms", {})
+    per_min = f.get("latency_per_minute", [])
+    p99s = [m["p99_ms"] for m in per_min if m.get("p99_ms") is not None]
+    rows = [
+        ("duration [min]", f"{float(f['minutes']):g}"),
+        ("goals reached within tolerance", f"{f['successes']}/{f['goals']}"),
+        (
+            "true error of the reached goals, p50 / p95 / max [mm]",
+            " / ".join(_mm(err.get(k)) for k in ("p50", "p95", "max")),
+        ),
+        ("command latency p50 / p99 [ms]", f"{_ms(lat.get('p50'))} / {_ms(lat.get('p99'))}"),
+        (
+            "command latency p99 per minute, min - max [ms]",
+            f"{_ms(min(p99s))} - {_ms(max(p99s))}" if p99s else "-",
+        ),
+        (
+            "resident memory growth, worst process [MB]",
+            _ms(
+                max(
+                    (v["end"] - v["start"] for v in f.get("rss_mb", {}).values()),
+                    default=None,
+                )
+            ),
+        ),
+        (
+            "stale stops (controller status)",
+            ", ".join(f"{k} {v}" for k, v in sorted(f.get("stale_stops", {}).items())) or "0",
+        ),
+    ]
+    for topic, n in sorted(f.get("probe_counts", {}).items()):
+        rows.append(
+            (f"bag count {topic} / seen by the probe", f"{f['bag_counts'].get(topic, 0)} / {n}")
+        )
+    body = "\n".join(f"| {k} | {v} |" for k, v in rows)
+    return "| soak | |\n|---|---|\n" + body
