@@ -37,7 +37,7 @@ from std_msgs.msg import Bool, String
 from rcm_control.bag.reader import BagReader
 from rcm_control.camera import StereoCamera
 from rcm_control.config import load_yaml, resolve
-from rcm_control.exceptions import ConfigError, RcmError
+from rcm_control.exceptions import RcmError
 from rcm_control.faults.catalog import (
     CampaignConfig,
     Fault,
@@ -45,6 +45,7 @@ from rcm_control.faults.catalog import (
     load_campaign,
     relay_overrides,
 )
+from rcm_control.faults.goals import goal_in_view
 from rcm_control.faults.report import FaultRow, table_markdown, verdict
 from rcm_control.faults.scoring import ReactionRule, latest_before, reaction_time, unsafe_commands
 from rcm_control.kinematics import PsmKinematics
@@ -457,35 +458,6 @@ class Campaign:
         self.probe.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
         return codes
-
-
-def goal_in_view(
-    rng: np.random.Generator,
-    T_c_home: np.ndarray,
-    lo_m: float,
-    hi_m: float,
-    camera: StereoCamera,
-    margin_px: float,
-    draws: int = 1000,
-) -> np.ndarray:
-    """A goal ``lo_m``-``hi_m`` [m] from ``T_c_home`` (4, 4), in view of both cameras.
-
-    The direction is random; a goal whose position does not project into both images
-    ``margin_px`` from the border is drawn again.
-
-    Raises:
-        ConfigError: no such goal in ``draws`` draws (home out of view, or a range too large).
-    """
-    for _ in range(draws):
-        d = rng.normal(size=3)
-        T = np.array(T_c_home)
-        T[:3, 3] += d / np.linalg.norm(d) * rng.uniform(lo_m, hi_m)
-        uv_l, uv_r = camera.project(T[:3, 3][None])
-        if camera.in_image(uv_l, margin_px).all() and camera.in_image(uv_r, margin_px).all():
-            return T
-    raise ConfigError(
-        "campaign.goal_image_margin_px", margin_px, f"no goal in view in {draws} draws"
-    )
 
 
 def recorder_loss(bag: Path, t_kill: float) -> float | None:

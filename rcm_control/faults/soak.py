@@ -24,8 +24,9 @@ import numpy as np
 
 from rcm_control.bag.reader import BagReader
 from rcm_control.config import from_mapping, load_yaml, param
-from rcm_control.faults.campaign import NODES, Campaign, goal_in_view
+from rcm_control.faults.campaign import NODES, Campaign
 from rcm_control.faults.catalog import load_campaign
+from rcm_control.faults.goals import goal_in_view
 from rcm_control.faults.report import soak_markdown
 
 _KIB = 1024
