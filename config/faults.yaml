@@ -49,12 +49,15 @@ faults:
   - {name: controller frozen, kind: signal, target: rcm_controller, duration_s: 1.0, expect: stop}
   - {name: controller killed, kind: kill, target: rcm_controller, expect: stop}
   - {name: mock frozen, kind: signal, target: mock_psm, duration_s: 1.0, expect: stop}
+  - {name: recorder frozen, kind: signal, target: rcm_recorder, duration_s: 2.0, expect: continue}
   - {name: joint states stop, kind: relay, topics: measured_js, duration_s: 1.0, expect: stop,
      relay: {mode: stop}}
   - {name: joint states 50 ms late, kind: relay, topics: measured_js, duration_s: 3.0, expect: continue,
      relay: {delay_s: 0.05}}
   - {name: joint states 10 % dropped, kind: relay, topics: measured_js, duration_s: 3.0, expect: continue,
      relay: {drop_fraction: 0.1}}
+  - {name: joint states jitter 0-30 ms, kind: relay, topics: measured_js, duration_s: 3.0, expect: continue,
+     relay: {delay_jitter_s: 0.03}}
   - {name: joint states reordered + duplicated, kind: relay, topics: measured_js, duration_s: 3.0,
      expect: continue, relay: {reorder_fraction: 0.1, duplicate_fraction: 0.1}}
   - {name: joint stamps 0.5 s behind, kind: relay, topics: measured_js, duration_s: 2.0, expect: stop,

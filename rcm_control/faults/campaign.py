@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -61,6 +62,7 @@ NODES = {
     "rcm_recorder": "rcm_control.nodes.recorder_node",
 }
 RELAY_MODULE = "rcm_control.nodes.relay_node"
+TRACKER_NODE = "rcm_tracker"  #: the tracker's status name on /diagnostics
 #: Prefix of a relayed topic's publisher side: the publisher writes /rcm_relay<topic>.
 RELAY_PREFIX = "/rcm_relay"
 
@@ -193,6 +195,11 @@ class Probe(Node):
         lumped = ctrl["lumped_error_topic"]
         raw_lumped = relay_input(lumped) if lumped in relayed_topics else lumped
         self.create_subscription(TransformStamped, raw_lumped, self._on_lumped, 10)
+        # what the tracker says on /diagnostics (its node name is the status name)
+        self.tracker_log: list[tuple[float, str]] = []
+        self.create_subscription(
+            DiagnosticArray, ctrl["diagnostics_topic"], self._on_diagnostics, 10
+        )
 
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -221,6 +228,11 @@ class Probe(Node):
     def _on_tip(self, msg: PoseStamped) -> None:
         self.tip_log.append((self.now(), cv.pose_to_matrix(msg.pose, "ground truth")))
         del self.tip_log[:-2000]
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name == TRACKER_NODE:
+                self.tracker_log.append((self.now(), st.message))
 
     def _on_lumped(self, msg: TransformStamped) -> None:
         self.last_lumped = msg
@@ -420,6 +432,7 @@ class Campaign:
         else:
             unsafe = 0
         timeline = [(round(t - t_fault, 3), s) for t, s in p.status_log[n_goal:]]
+        said = [m for t, m in p.tracker_log if t_fault <= t <= t_clear + 0.5 and m != "tracking"]
         statuses = [s.split(":")[0] for t, s in p.status_log[n_status:] if t <= t_clear + 0.5]
         seen = [s for s in statuses if s not in ("ok", "goal_reached")]
         tips = [(t, T) for t, T in p.tip_log if t_fault <= t <= t_clear]
@@ -448,6 +461,7 @@ class Campaign:
             note=note,
             recorder_lost_s=lost,
             timeline=timeline,
+            tracker_status=Counter(said).most_common(1)[0][0] if said else "tracking",
         )
 
     def close(self) -> dict[str, int | None]:

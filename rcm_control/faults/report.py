@@ -28,6 +28,7 @@ class FaultRow:
     recorder_lost_s: float | None = None  #: a killed recorder: kill time - last recorded message
     #: the controller's status changes from the goal on: (time after the fault [s], status)
     timeline: list[tuple[float, str]] = dataclasses.field(default_factory=list)
+    tracker_status: str = "tracking"  #: the tracker's most frequent diagnostics message then
 
     @staticmethod
     def from_mapping(data: Mapping[str, Any]) -> FaultRow:
@@ -47,9 +48,10 @@ def verdict(row: FaultRow) -> str:
 def table_markdown(rows: list[FaultRow]) -> str:
     """The campaign table, one row per fault."""
     lines = [
-        "| fault | expected | reaction [s] | status seen | recovered | true error after [mm] "
+        "| fault | expected | reaction [s] | status seen | tracker says | recovered "
+        "| true error after [mm] "
         "| error growth [mm] | commands | unsafe | verdict | note |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         react = "-" if r.reaction_s is None else f"{r.reaction_s:.3f}"
@@ -58,11 +60,18 @@ def table_markdown(rows: list[FaultRow]) -> str:
         if r.recorder_lost_s is not None:
             note = "; ".join(x for x in (note, f"recorder lost {r.recorder_lost_s:.2f} s") if x)
         lines.append(
-            f"| {r.fault} | {r.expect} | {react} | {r.status} | {'yes' if r.recovered else 'no'} "
+            f"| {r.fault} | {r.expect} | {react} | {r.status} | {_short(r.tracker_status)} "
+            f"| {'yes' if r.recovered else 'no'} "
             f"| {err} | {r.error_growth_mm:.1f} | {r.commands} | {r.unsafe} | {verdict(r)} "
             f"| {note or '-'} |"
         )
     return "\n".join(lines)
+
+
+def _short(message: str, n: int = 60) -> str:
+    """A diagnostics message cut to ``n`` characters for a table cell."""
+    message = message.replace("|", "/")
+    return message if len(message) <= n else message[: n - 3] + "..."
 
 
 def _ms(x: Any) -> str:

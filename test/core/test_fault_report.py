@@ -29,7 +29,7 @@ def test_rows_round_trip_through_the_json_form_and_render_one_line_each():
     rows = [FaultRow.from_mapping(dataclasses.asdict(r) | {"verdict": "x"}) for r in (ROW, killed)]
     assert rows == [ROW, killed]
     lines = table_markdown(rows).splitlines()
-    assert len(lines) == 4 and all(line.count("|") == 12 for line in lines)
+    assert len(lines) == 4 and all(line.count("|") == 13 for line in lines)
     assert "recorder lost 0.60 s" in lines[3] and "| PASS |" in lines[2]
 
 
