@@ -83,7 +83,10 @@ def run_soak(cfg: SoakConfig, out: Path) -> dict:
         t_stop = t0 + cfg.minutes * 60.0
         goals: list[dict] = []
         n_status = len(p.status_log)
+        rss_minutes: list[dict] = []  # every process's resident memory once a minute [MB]
         while p.now() < t_stop:
+            if len(rss_minutes) <= (p.now() - t0) // 60.0:
+                rss_minutes.append({n: rss_mb(pid) for n, pid in pids.items()})
             T_goal = goal_in_view(
                 c.rng, T_start, 0.0, cfg.goal_radius_m, c.camera, campaign_cfg.goal_image_margin_px
             )
@@ -147,6 +150,7 @@ def run_soak(cfg: SoakConfig, out: Path) -> dict:
             latency_per_minute=per_minute,
             latency_ms={"p50": percentile_ms(list(lat), 50), "p99": percentile_ms(list(lat), 99)},
             rss_mb={n: {"start": rss_start[n], "end": rss_end[n]} for n in pids},
+            rss_per_minute_mb=rss_minutes,
             stale_stops=dict(stale),
             bag_counts=counts,
             probe_counts=seen,
