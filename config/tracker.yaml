@@ -134,6 +134,17 @@ rcm_tracker:
       reinit_confidence: 0.8             # [-] below this the estimate is weak (a re-initialisation is tried)
       reinit_after: 2.0                  # [s] ... after this long weak, and at most this often
       reinit_margin: 0.5                 # [-] log-likelihood gain a re-initialisation must bring
+    prior:  # rcm_control/tracking/prior.py: lumped transforms the reading and hand-eye errors can make
+      enabled: true                      # [-] false: no bound (initialisation, particles, fits, output)
+      # out-of-view reading errors |e_j| <= bound: the paper's e_max (config/benchmark.yaml
+      # protocol.e_max: 0, 53 deg, 0.1835 m, 90 deg); 0 = the joint is taken as exact
+      joint_error_bound: [0.0, 0.925025, 0.1835, 1.5707963]  # [rad, rad, m, rad]
+      hand_eye_translation_bound: 0.015  # [m] |t| of T_b_bminus (config/camera.yaml error: 10 mm)
+      hand_eye_rotation_bound: 0.0873    # [rad] its rotation angle (5 deg; camera.yaml error: 3 deg)
+      iterations: 6                      # [-] Gauss-Newton steps of the bound's solver (from e = 0)
+      warm_start: true                   # [-] a cloud: one linear step from its central state's solution
+      refine_iterations: 2               # [-] steps from a warm start (the last solution, that step)
+      damping: 1.0e-6                    # [-] Levenberg damping (scaled residuals, ~1e-6 of a bound)
 
 # Synthetic evaluation of rcm-bench-tracker (rcm_control.bench.tracker). The trajectory is on the
 # TRUE joints (q_true = centre + amplitude sin(2 pi t / period + phase)); the readings are

@@ -37,6 +37,7 @@ from rcm_control.tracking.markers import check_image
 from rcm_control.tracking.motion import MotionModel, state_walk_stds
 from rcm_control.tracking.output_filter import OutputFilter
 from rcm_control.tracking.particle_filter import ParticleSet, effective_sample_size
+from rcm_control.tracking.prior import LumpedPrior
 from rcm_control.tracking.projection import ToolProjection
 from rcm_control.validation import as_transform
 
@@ -129,6 +130,9 @@ class LumpedErrorTracker:
         )
         self.output_filter = OutputFilter(c.output_filter, c.fit, self.fitter)
         self.drift = DriftModel(kin, c.drift) if c.drift.enabled else None
+        #: the bound on the lumped transform (None when ``prior.enabled`` is false)
+        self.prior = LumpedPrior(kin, c.prior) if c.prior.enabled else None
+        self.initialiser.prior = self.prior
         self._particles = ParticleSet(c.particle_filter, self.n_corr)
         self._q_prev: FloatArray | None = None
         self._t_prev: float | None = None
@@ -282,6 +286,7 @@ class LumpedErrorTracker:
             n_eff = effective_sample_size(w)
             if n_eff < cfg.particle_filter.resample_threshold * N:
                 pf.resample(w, self.rng)
+                pf.E = self._bounded(pf.E, q)
                 resampled = True
         w = pf.weights()
         E_mean, c_mean = pf.mean(w, A)
@@ -298,6 +303,7 @@ class LumpedErrorTracker:
                 A,
                 enough and not initialised,
             )
+        E_mean = self._bounded_output(E_mean, q)
         rec = cfg.recovery
         lost = (not enough) or confidence < rec.min_confidence
         weak = (not enough) or confidence < rec.reinit_confidence
@@ -313,6 +319,7 @@ class LumpedErrorTracker:
             if self._try_initialisation(obs, q, jaw):
                 initialised = True
                 E_mean, c_mean = pf.mean(pf.weights(), A)
+                E_mean = self._bounded(E_mean[None], q)[0]
                 self._pf_mean = (E_mean, c_mean)
                 self.output_filter.clear()  # it restarts from the new particles
                 confidence = self.likelihood.confidence(E_mean, c_mean, obs, q, jaw)
@@ -357,6 +364,7 @@ class LumpedErrorTracker:
         if self.likelihood.confidence(E_k, c_k, obs, q, jaw) < rec.min_confidence:
             return False
         pf.spread_around(E_k, c_k, A, self.rng)
+        pf.E = self._bounded(pf.E, q)
         return True
 
     def _predict(self, q: FloatArray, t: float) -> None:
@@ -401,7 +409,27 @@ class LumpedErrorTracker:
         )
         fit = self.fitter.fit(E_m, c_m, obs, q, jaw, options)
         exploring = self._t_start is not None and t - self._t_start < pfc.explore_window
-        return self._particles.redraw(fit.E, fit.c, k, self.kin.nb_pose(q), self.rng, exploring)
+        E_fit = self._bounded(fit.E[None], q)[0]
+        E_new, c_new = self._particles.redraw(
+            E_fit, fit.c, k, self.kin.nb_pose(q), self.rng, exploring
+        )
+        return self._bounded(E_new, q), c_new
+
+    def _bounded(self, E: FloatArray, q: FloatArray) -> FloatArray:
+        """States ``E`` (N, 4, 4) projected onto the prior's bound (unchanged without one)."""
+        if self.prior is None:
+            return E
+        return self.prior.project(E, q)[0]
+
+    def _bounded_output(self, E: FloatArray, q: FloatArray) -> FloatArray:
+        """The estimate (4, 4) on the bound; the output filter's state follows it when moved."""
+        if self.prior is None:
+            return E
+        E_b, moved = self.prior.project(E[None], q)
+        state = self.output_filter.state
+        if moved[0] and state is not None:
+            self.output_filter.set_state(E_b[0], state[1], state[2])
+        return E_b[0]
 
     @staticmethod
     def _check_scalar(value: Any, name: str) -> float:
