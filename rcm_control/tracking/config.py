@@ -304,6 +304,17 @@ class PriorConfig:
 
 
 @dataclass(frozen=True)
+class AmbiguityConfig:
+    """The half-turn check: a second hypothesis about the shaft that explains the frame as well."""
+
+    enabled: bool = param("[-] false: no second hypothesis (the tracker before it)")
+    period: float = param("[s] time between two checks (the flag holds in between)", 0.0, 1e3)
+    iterations: int = param("[-] Gauss-Newton steps refining the second hypothesis", 1, 100)
+    margin: float = param("[-] log-likelihood gap within which the two are ambiguous", 0.0, 1e3)
+    min_rotation: float = param("[rad] the two are distinct beyond this rotation", 0.0, 3.2)
+
+
+@dataclass(frozen=True)
 class TrackerConfig:
     """Every threshold, noise level, gate and count of the tracker, by group."""
 
@@ -322,6 +333,9 @@ class TrackerConfig:
     )
     recovery: RecoveryConfig = field(metadata=group(RecoveryConfig, "lost and re-initialisation"))
     prior: PriorConfig = field(metadata=group(PriorConfig, "the bound on the lumped transform"))
+    ambiguity: AmbiguityConfig = field(
+        metadata=group(AmbiguityConfig, "the half-turn hypothesis and the ambiguity flag")
+    )
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike[str] = "tracker") -> TrackerConfig:
