@@ -134,20 +134,23 @@ class LumpedPrior:
         box after each step, from ``e = 0`` (``prior.iterations`` steps). A cloud (N > 1) is
         solved around one of its states (the one nearest its mean position): the others take
         one step from that state's ``e`` with its Jacobian (``prior.warm_start``), those still
-        outside then ``refine_iterations`` steps of their own. That state starts from the last
-        such state's solution (``refine_iterations``), or from zero when that ends outside.
+        outside then ``refine_iterations`` steps of their own. That state (and a single state)
+        starts from the last such solution (``refine_iterations``), or from zero when that ends
+        outside.
         """
         E = np.asarray(E, dtype=np.float64).reshape(-1, 4, 4)
         N, n = E.shape[0], self.kin.n_out
         q_out = np.asarray(q, dtype=np.float64)[:n]
         T_inv = inverse_batch(E @ self.kin.nb_pose(q))  # (T_bminus_nb)^-1 of each state
         cfg = self.cfg
-        if N == 1 or not cfg.warm_start:
+        if N == 1 and cfg.warm_start:
+            return self._reference(T_inv, q_out)
+        if not cfg.warm_start:
             return self._solve(T_inv, q_out, np.zeros((N, n)), cfg.iterations)
         # the state nearest the cloud's mean position (T_inv's translation is -R^T p)
         p = np.einsum("nji,nj->ni", T_inv[:, :3, :3], -T_inv[:, :3, 3])
         ref = int(np.argmin(np.linalg.norm(p - p.mean(axis=0), axis=1)))
-        e_ref = self._reference(T_inv[ref : ref + 1], q_out)
+        e_ref = self._reference(T_inv[ref : ref + 1], q_out).e
         poses = self.link_poses(q_out[None] + e_ref)  # (1, n, 4, 4)
         G = poses[:, -1] @ T_inv
         r = self._residual(G)
@@ -174,21 +177,21 @@ class LumpedPrior:
                 mine[idx] = theirs[better]
         return sol
 
-    def _reference(self, T_inv: FloatArray, q_out: FloatArray) -> FloatArray:
-        """Errors (1, n_b) of one state.
+    def _reference(self, T_inv: FloatArray, q_out: FloatArray) -> PriorSolution:
+        """The solution of one state.
 
-        ``refine_iterations`` from the last reference's solution when that ends inside the
-        bound, else ``iterations`` from zero.
+        ``refine_iterations`` from the last such solution when that ends inside the bound, else
+        ``iterations`` from zero.
         """
         cfg = self.cfg
         if self._hint is not None:
             sol = self._solve(T_inv, q_out, self._hint, cfg.refine_iterations)
             if sol.inside[0]:
                 self._hint = sol.e
-                return sol.e
+                return sol
         sol = self._solve(T_inv, q_out, np.zeros((1, self.kin.n_out)), cfg.iterations)
         self._hint = sol.e
-        return sol.e
+        return sol
 
     def _residual(self, G: FloatArray) -> FloatArray:
         """(N, 6) ``[t_G / t_bound; log3(R_G) / r_bound]`` of residuals ``G`` (N, 4, 4)."""
