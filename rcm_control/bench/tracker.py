@@ -190,6 +190,7 @@ def run(
     quiet: bool = False,
     repeat: int = 1,
     mismatch: ToolMismatch | None = None,
+    tool: str | None = None,
 ) -> dict[str, object]:
     """Run the sequence ``repeat`` times (the tracker is seeded: the same estimates); the figures.
 
@@ -198,11 +199,11 @@ def run(
     processes share the cores: the rate falls with the load).
     """
     load_before = os.getloadavg()[0]
-    a, t_render, t_track, c_track = simulate(bench, tcfg, overlay, mismatch)
+    a, t_render, t_track, c_track = simulate(bench, tcfg, overlay, mismatch, tool=tool)
     n = len(a) - 1
     rates = [n / c_track if c_track > 0 else math.nan]
     for _ in range(repeat - 1):
-        _, _, _, c_k = simulate(bench, tcfg, None, mismatch)
+        _, _, _, c_k = simulate(bench, tcfg, None, mismatch, tool=tool)
         rates.append(n / c_k if c_k > 0 else math.nan)
     c_median = n / float(np.median(rates)) if all(math.isfinite(r) for r in rates) else c_track
     figures = summarise(bench, tcfg, a, t_render, t_track, c_median, True)
@@ -219,12 +220,14 @@ def simulate(
     overlay: Path | None = None,
     mismatch: ToolMismatch | None = None,
     roll_offset: float = 0.0,
+    tool: str | None = None,
 ) -> tuple[FloatArray, float, float, float]:
     """Run the sequence.
 
     ``mismatch``: the renderer draws a tool that differs from the tracker's model this way.
     ``roll_offset`` [rad]: after the first frame the particles are turned by this about the
-    shaft of the estimate's link n_b (a start that took that hypothesis).
+    shaft of the estimate's link n_b (a start that took that hypothesis). ``tool``: the
+    tracker's tool file (e.g. a calibrated one; None: the configured one, the renderer's).
 
     Returns:
         The per-frame table (frames, len(COLUMNS)), the render and tracker wall-clock seconds and
@@ -237,7 +240,10 @@ def simulate(
     rcfg = dataclasses.replace(RenderConfig.from_yaml(), marker_jitter_px=bench.detection_noise_px)
     renderer = StereoRenderer(kin, cam, rcfg, mismatch)
     rng_render = np.random.default_rng(bench.seed)
-    tracker = LumpedErrorTracker(kin, cam, tcfg, T_c_bminus, np.random.default_rng(bench.seed + 1))
+    kin_t = kin if tool is None else PsmKinematics.from_config(tool=tool)
+    tracker = LumpedErrorTracker(
+        kin_t, cam, tcfg, T_c_bminus, np.random.default_rng(bench.seed + 1)
+    )
     e = reading_errors(bench, kin)
     n_frames = round(bench.duration * bench.rate)
     t_overlay = min(bench.overlay_time, (n_frames - 1) / bench.rate)  # a short run: its last frame
@@ -317,7 +323,10 @@ def turn_particles(tracker: LumpedErrorTracker, q_read: FloatArray, angle: float
 
 
 def roll_sweep(
-    bench: BenchConfig, tcfg: TrackerConfig, mismatch: ToolMismatch | None = None
+    bench: BenchConfig,
+    tcfg: TrackerConfig,
+    mismatch: ToolMismatch | None = None,
+    tool: str | None = None,
 ) -> dict[str, object]:
     """Cold starts at ``startup_starts``, each with the particles turned by every roll offset.
 
@@ -335,7 +344,7 @@ def roll_sweep(
             seed=bench.seed + i,
         )
         for offset in bench.roll_offsets:
-            a, *_ = simulate(run_cfg, tcfg, None, mismatch, offset)
+            a, *_ = simulate(run_cfg, tcfg, None, mismatch, offset, tool)
             t, dr = a[:, 0], a[:, 2]
             after = t >= bench.startup_target
             _, ok = converged_flags(bench, a)
@@ -663,6 +672,19 @@ def main(argv: list[str] | None = None) -> int:
         help="also the cold starts of startup_starts with the particles turned by roll_offsets",
     )
     ap.add_argument(
+        "--tool",
+        default=None,
+        help="the tracker's tool file (name under config/tool or a path; the renderer keeps "
+        "the configured one): e.g. one fitted by rcm_control.tracking.tool_calibration",
+    )
+    ap.add_argument(
+        "--bench-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a rcm_tracker_bench value (YAML), e.g. startup_starts=[0.0,8.0]",
+    )
+    ap.add_argument(
         "--set",
         action="append",
         default=[],
@@ -710,6 +732,12 @@ def _run_cli(args: argparse.Namespace) -> int:
         bench = dataclasses.replace(bench, duration=args.duration)
     if args.seed is not None:
         bench = dataclasses.replace(bench, seed=args.seed)
+    for text in args.bench_set:
+        key, sep, value = text.partition("=")
+        if not sep:
+            raise ConfigError("--bench-set", text, "must be KEY=VALUE")
+        values = {**dataclasses.asdict(bench), key.strip(): yaml.safe_load(value)}
+        bench = from_mapping(BenchConfig, values, BENCH_NODE)
     tcfg = TrackerConfig.from_yaml()
     if args.particles is not None:
         tcfg = tcfg.replace(particle_filter__num_particles=args.particles)
@@ -726,8 +754,10 @@ def _run_cli(args: argparse.Namespace) -> int:
         print(seed_table(args.seeds_json))
         return 0
     mismatch = ToolMismatch.from_yaml() if args.mismatch else None
-    figures = run(bench, tcfg, args.png, repeat=args.repeat, mismatch=mismatch)
+    figures = run(bench, tcfg, args.png, repeat=args.repeat, mismatch=mismatch, tool=args.tool)
+    figures["tracker_tool"] = args.tool
     figures["settings"] = settings
+    figures["bench_settings"] = list(args.bench_set)
     figures["mismatch"] = None if mismatch is None else dataclasses.asdict(mismatch)
     if args.static_check:
         amp = np.array(bench.q_amplitude)
@@ -744,7 +774,7 @@ def _run_cli(args: argparse.Namespace) -> int:
             f"{sweep['not_converged']} not within {bench.startup_duration:g} s"
         )
     if args.roll_sweep:
-        rolls = roll_sweep(bench, tcfg, mismatch)
+        rolls = roll_sweep(bench, tcfg, mismatch, args.tool)
         figures["roll_sweep"] = rolls
         print(
             f"roll sweep: {rolls['wrong_hypotheses']} of {len(rolls['runs'])} runs on a wrong "  # type: ignore[arg-type]
