@@ -631,6 +631,55 @@ def options_table(json_paths: list[Path]) -> str:
     return "\n".join([head, rule, *rows])
 
 
+#: The model-mismatch runs beside ``mismatch_after.json``: file stem and row label.
+MISMATCH_RUNS = (
+    ("mismatch_before", "prior and ambiguity off (the tracker before)"),
+    ("mismatch_after", "prior and ambiguity on (defaults)"),
+    ("mismatch_calibrated", "defaults, tool fitted by tool_calibration"),
+)
+
+
+def mismatch_table(after_path: str | Path) -> str:
+    """Markdown table of the ``--mismatch --roll-sweep`` JSON files beside ``after_path``."""
+    head = (
+        "| tracker | position median [mm] | p95 [mm] | orientation median [deg] | p95 [deg] "
+        "| lost [%] | sweep: wrong hypothesis after 1 s | of which half-turn starts "
+        "| worst orientation after 1 s [deg] | CPU rate [Hz] |"
+    )
+    rows = [head, "|" + "---|" * 10]
+    for stem, label in MISMATCH_RUNS:
+        path = Path(after_path).parent / f"{stem}.json"
+        if not path.is_file():
+            continue
+        f = json.loads(path.read_text())
+        pos, ori, sweep = (
+            f["tip_position_error_mm"],
+            f["tip_orientation_error_deg"],
+            f.get("roll_sweep"),
+        )
+        if sweep:
+            half = [r for r in sweep["runs"] if abs(r["roll_offset_deg"] - 180.0) < 1.0]
+            wrong = f"{sweep['wrong_hypotheses']} / {len(sweep['runs'])}"
+            half_s = f"{sum(r['wrong_hypothesis'] for r in half)} / {len(half)}"
+            worst = f"{sweep['worst_rotation_error_after_target_deg']:.1f}"
+        else:
+            wrong = half_s = worst = "-"
+        cells = [
+            label,
+            f"{pos['median']:.2f}",
+            f"{pos['p95']:.2f}",
+            f"{ori['median']:.2f}",
+            f"{ori['p95']:.2f}",
+            f"{100.0 * f['lost_outside_occlusion']:.1f}",
+            wrong,
+            half_s,
+            worst,
+            f"{f['tracker_cpu_rate_hz']:.1f}",
+        ]
+        rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path, default=Path("tracker_bench.json"), help="output JSON")
