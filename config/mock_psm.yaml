@@ -20,6 +20,7 @@ mock_psm:
     reading_error: [0.0, 0.0873, 0.008, 0.2618, 0.0524, -0.0349]   # 0, 5 deg, 8 mm, 15 deg, 3 deg, -2 deg
     jaw_reading_error: 0.0349         # [rad] 2 deg
     command_timeout_s: 0.05           # [s] servo_jv older than this stops the arm
+    max_step_s: 0.02                  # [s] a longer physics step (process stopped) moves the arm by this only
     # topics (dVRK >= 2.3 CRTK names under the arm namespace)
     measured_js_topic: /PSM1/measured_js
     setpoint_js_topic: /PSM1/setpoint_js

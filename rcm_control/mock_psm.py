@@ -45,6 +45,9 @@ class MockPsmConfig:
     )
     jaw_reading_error: float = param("hidden jaw_true - jaw_read [rad]", -1.0, 1.0)
     command_timeout_s: float = param("a servo_jv older than this stops the arm [s]", 1e-3, 5.0)
+    max_step_s: float = param(
+        "a longer step (the process was stopped) advances the arm by this only [s]", 1e-4, 1.0
+    )
 
 
 class MockPsm:
@@ -118,7 +121,13 @@ class MockPsm:
 
     # time -------------------------------------------------------------------
     def step(self, t: float, dt: float) -> None:
-        """Advance the arm from ``t - dt`` to ``t``."""
+        """Advance the arm from ``t - dt`` to ``t``.
+
+        A step longer than ``max_step_s`` (the simulation was paused, e.g. its process stopped)
+        moves the arm as one of ``max_step_s``: the simulated world stood still meanwhile, and a
+        command received after the pause does not act over all of it.
+        """
+        dt = min(dt, self.cfg.max_step_s)
         if self.mode == "servo_jv":
             fresh = t - self._qdot_stamp <= self.cfg.command_timeout_s
             v = self._qdot if fresh else np.zeros(self.kin.n)

@@ -19,6 +19,7 @@ def make_arm():
         reading_error=(0.0,) * 6,
         jaw_reading_error=0.0,
         command_timeout_s=0.05,
+        max_step_s=0.02,
     )
     return MockPsm(KIN, cfg, np.eye(4))
 

@@ -18,6 +18,7 @@ def make(**kw):
         reading_error=E,
         jaw_reading_error=0.02,
         command_timeout_s=0.05,
+        max_step_s=0.02,
     )
     base.update(kw)
     return MockPsm(KIN, MockPsmConfig(**base), np.eye(4))
@@ -38,6 +39,15 @@ def test_servo_jv_integrates_then_stops_when_stale():
     for k in range(1, 6):
         arm.step(k * 0.01, 0.01)  # the last two steps are past the 0.05 s timeout
     np.testing.assert_allclose(arm.q_read[:3], [0.1 * 0.05, 0.0, 0.12 + 0.01 * 0.05], atol=1e-12)
+
+
+def test_a_paused_simulation_does_not_integrate_a_command_over_the_pause():
+    arm = make()
+    qdot = np.array([0.1, 0.0, 0.01, 0.0, 0.0, 0.0])
+    arm.step(0.0, 0.01)
+    arm.servo_jv(qdot, 1.0)  # received right after a 1 s stop of the process
+    arm.step(1.0, 1.0)
+    np.testing.assert_allclose(arm.q_read[:3], [0.1 * 0.02, 0.0, 0.12 + 0.01 * 0.02], atol=1e-12)
 
 
 def test_servo_jp_respects_velocity_and_joint_limits():
