@@ -56,6 +56,8 @@ SOURCES: dict[str, str] = {
     "nodes": "docs/bench/nodes.json",
     "bags": "docs/bench/bags.json",
     "sample_replay": "docs/bench/sample_replay.json",
+    "faults": "docs/faults/campaign.json",
+    "soak": "docs/faults/soak.json",
     **{f"sweep_{n}": f"docs/benchmark/{n}.json" for n in SWEEP_NAMES},
 }
 #: Sources whose absence leaves their tables as they are (with a warning) instead of failing.
@@ -499,6 +501,62 @@ def table_demo(s: dict[str, Source]) -> str:
     )
 
 
+def table_faults(s: dict[str, Source]) -> str:
+    """docs/faults and README: the fault campaign's table (``rcm-fault-campaign``)."""
+    from rcm_control.faults.report import FaultRow, table_markdown
+
+    src = s["faults"]
+    rows = src.get("rows")
+    if not isinstance(rows, list) or not rows:
+        raise TableSourceError(src.path, "rows", "must be a non-empty list")
+    unsafe = src.number("unsafe_commands")
+    wall = src.number("wall_time_s")
+    passed = sum(1 for r in rows if r.get("verdict") == "PASS")
+    return (
+        table_markdown([FaultRow.from_mapping(r) for r in rows])
+        + f"\n\n{passed}/{len(rows)} PASS; unsafe commands over the campaign: {unsafe:.0f}; "
+        f"wall time {wall:.0f} s.\n"
+    )
+
+
+def table_faults_summary(s: dict[str, Source]) -> str:
+    """README: the campaign and the soak in a few lines (the whole tables are in docs/faults)."""
+    from rcm_control.faults.report import FaultRow, verdict
+
+    src, soak = s["faults"], s["soak"]
+    rows = [FaultRow.from_mapping(r) for r in src.get("rows")]
+    stops = [r for r in rows if r.expect == "stop"]
+    reactions = [r.reaction_s for r in stops if r.reaction_s is not None]
+    lost = [r.recorder_lost_s for r in rows if r.recorder_lost_s is not None]
+    growth = [v["end"] - v["start"] for v in soak.get("rss_mb").values()]
+    lat = soak.get("latency_ms")
+    err = soak.get("true_error_mm")
+    cells = [
+        ("faults PASS (stopped in time if it must, recovered, nothing unsafe)",
+         f"{sum(verdict(r) == 'PASS' for r in rows)}/{len(rows)}"),
+        ("stop faults stopped within the deadline; slowest reaction [s]",
+         f"{sum(r.stopped_in_time for r in stops)}/{len(stops)}; {max(reactions):.3f}"),
+        ("goal reached again within 2 mm after the fault", f"{sum(r.recovered for r in rows)}/{len(rows)}"),
+        ("non-finite or out-of-limit commands, whole campaign", f"{src.number('unsafe_commands'):.0f}"),
+        ("data lost by a SIGKILLed recorder [s]", ", ".join(f"{x:.2f}" for x in lost) or "-"),
+        (f"soak, {soak.number('minutes'):g} min: goals reached within 1 mm",
+         f"{soak.number('successes'):.0f}/{soak.number('goals'):.0f}"),
+        ("soak: true error p50 / p95 [mm]", f"{err['p50']:.2f} / {err['p95']:.2f}"),
+        ("soak: command latency p50 / p99 [ms]", f"{lat['p50']:.1f} / {lat['p99']:.1f}"),
+        ("soak: memory growth, worst process [MB]", f"{max(growth):.1f}"),
+    ]  # fmt: skip
+    return _table(["", ""], [list(c) for c in cells])
+
+
+def table_soak(s: dict[str, Source]) -> str:
+    """docs/faults and README: the soak's figures (``rcm-soak``)."""
+    from rcm_control.faults.report import soak_markdown
+
+    src = s["soak"]
+    src.number("minutes")
+    return soak_markdown(src.data) + "\n"
+
+
 def table_demo_sample(s: dict[str, Source]) -> str:
     """README: the first per-goal rows of the last controller, as ``report.md`` lists them."""
     src = s["demo"]
@@ -696,6 +754,9 @@ TABLES: dict[str, Table] = {
     "nodes": Table(("nodes",), bench_table("nodes")),
     "bags": Table(("bags",), bench_table("bags")),
     "sample-replay": Table(("sample_replay",), bench_table("sample_replay")),
+    "faults": Table(("faults",), table_faults),
+    "soak": Table(("soak",), table_soak),
+    "faults-summary": Table(("faults", "soak"), table_faults_summary),
     **{f"sweep-{n}": Table((f"sweep_{n}",), table_sweep(n)) for n in SWEEP_NAMES},
 }
 
