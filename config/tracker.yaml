@@ -145,13 +145,11 @@ rcm_tracker:
       warm_start: true                   # [-] a cloud: one linear step from its central state's solution
       refine_iterations: 1               # [-] steps from a warm start (the last solution, that step)
       damping: 1.0e-6                    # [-] Levenberg damping (scaled residuals, ~1e-6 of a bound)
-    ambiguity:  # rcm_control/tracking/tracker.py: the estimate turned about the shaft, refined
+    ambiguity:  # rcm_control/tracking/tracker.py: the estimate turned half a turn about the shaft, refined
       enabled: true                      # [-] false: no second hypothesis, never ambiguous
       period: 0.2                        # [s] between two checks (the flag and the hypothesis hold)
       iterations: 3                      # [-] Gauss-Newton steps refining the second hypothesis
-      roll_offsets: [1.5707963, 3.1415927, 4.712389]  # [rad] turns about the shaft tried (90, 180, 270 deg)
       margin: 1.0                        # [-] ambiguous: its log-likelihood within this of the estimate's
-      switch_margin: 3.0                 # [-] better by more than this: the particles move to it
       min_rotation: 0.35                 # [rad] ... and it is turned more than this from it (20 deg)
 
 # Synthetic evaluation of rcm-bench-tracker (rcm_control.bench.tracker). The trajectory is on the

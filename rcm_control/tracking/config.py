@@ -310,11 +310,7 @@ class AmbiguityConfig:
     enabled: bool = param("[-] false: no second hypothesis (the tracker before it)")
     period: float = param("[s] time between two checks (the flag holds in between)", 0.0, 1e3)
     iterations: int = param("[-] Gauss-Newton steps refining the second hypothesis", 1, 100)
-    roll_offsets: tuple[float, ...] = param(
-        "[rad] turns about the shaft tried as the second hypothesis", -7.0, 7.0
-    )
     margin: float = param("[-] log-likelihood gap within which the two are ambiguous", 0.0, 1e3)
-    switch_margin: float = param("[-] log-likelihood gain that moves the particles", 0.0, 1e3)
     min_rotation: float = param("[rad] the two are distinct beyond this rotation", 0.0, 3.2)
 
 

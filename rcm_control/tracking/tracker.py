@@ -82,6 +82,10 @@ class TrackerOutput:
     alternative: FloatArray | None = None
 
 
+#: Half a turn about z (the shaft axis of link n_b).
+_HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
 def _rotation_apart(E_a: FloatArray, E_b: FloatArray, A: FloatArray) -> float:
     """Rotation angle [rad] between the link-n_b poses ``E_a A`` and ``E_b A``."""
     R = (E_a @ A)[:3, :3].T @ (E_b @ A)[:3, :3]
@@ -446,17 +450,15 @@ class LumpedErrorTracker:
         t: float,
         usable: bool,
     ) -> tuple[FloatArray, FloatArray]:
-        """Check the estimate ``(E, c)`` against hypotheses turned about the shaft.
+        """Check the estimate ``(E, c)`` against a hypothesis turned about the shaft.
 
-        Every ``ambiguity.period``: the last second hypothesis and the estimate turned by each
-        of ``ambiguity.roll_offsets`` about the shaft of link n_b are refined on this frame and
-        put on the prior's bound; the best of those more than ``min_rotation`` from the
-        estimate that explains at least ``reinit_confidence`` of what it expects is the second
-        hypothesis. It makes the estimate ambiguous when the estimate too explains that share
-        and the log-likelihoods are within ``margin``; better by more than ``switch_margin``
-        (or by ``reinit_margin`` while the estimate explains less than that share), the
-        particles move to it and the estimate becomes the second hypothesis. Returns the
-        estimate of this frame.
+        Every ``ambiguity.period``: the second hypothesis (the last one, or the estimate turned
+        half a turn about the shaft of link n_b) is refined on this frame and put on the
+        prior's bound. Turned more than ``min_rotation`` from the estimate and explaining at
+        least ``reinit_confidence`` of what it expects, it makes the estimate ambiguous when
+        its log-likelihood is within ``margin`` of the estimate's; beyond that (and beyond
+        ``reinit_margin``) better, the particles move to it and the estimate becomes the second
+        hypothesis. Returns the estimate of this frame.
         """
         cfg, rec = self.cfg.ambiguity, self.cfg.recovery
         if not cfg.enabled or not usable:
@@ -466,43 +468,34 @@ class LumpedErrorTracker:
             return E, c
         self._alt_t = t
         A = self.kin.nb_pose(q)
-        starts = [] if self._alt is None else [self._alt]
-        for angle in cfg.roll_offsets:
-            ca, sa = math.cos(angle), math.sin(angle)
-            Rz = np.eye(4)
-            Rz[:2, :2] = [[ca, -sa], [sa, ca]]
-            starts.append((E @ A @ Rz @ inverse(A), c))
-        options = self.fitter.refinement(cfg.iterations, c)
-        fits = [self.fitter.fit(E_s, c_s, obs, q, jaw, options) for E_s, c_s in starts]
-        E_alt = self._bounded(np.array([f.E for f in fits]), q)
-        c_alt = np.array([f.c for f in fits])
-        far = np.array([_rotation_apart(E_k, E, A) >= cfg.min_rotation for E_k in E_alt])
-        self._alt, self._ambiguous = None, False
-        if not far.any():  # they fell back onto the estimate: nothing else explains the frame
+        if self._alt is None or _rotation_apart(self._alt[0], E, A) < cfg.min_rotation:
+            self._alt = (E @ A @ _HALF_TURN_Z @ inverse(A), c)
+        fit = self.fitter.fit(*self._alt, obs, q, jaw, self.fitter.refinement(cfg.iterations, c))
+        E_alt, c_alt = self._bounded(fit.E[None], q)[0], fit.c
+        self._ambiguous = False
+        if _rotation_apart(E_alt, E, A) < cfg.min_rotation:
+            self._alt = None  # it fell back onto the estimate: nothing else explains the frame
             return E, c
-        E_alt, c_alt = E_alt[far], c_alt[far]
         log_l, matched, expected = self.likelihood(
-            np.concatenate((E[None], E_alt)), np.concatenate((c[None], c_alt)), obs, q, jaw
+            np.stack((E, E_alt)), np.stack((c, c_alt)), obs, q, jaw
         )
         share = matched / np.maximum(expected, 1)
-        ok = share[1:] >= rec.reinit_confidence
-        if not ok.any():
+        if share[1] < rec.min_confidence:
+            self._alt = None
             return E, c
-        k = int(np.argmax(np.where(ok, log_l[1:], -np.inf)))
-        self._alt = (E_alt[k], c_alt[k])
-        gap = float(log_l[1 + k] - log_l[0])
-        # the evidence favours the other: clearly more likely, or it explains what it expects
-        # while the estimate does not (the sum likelihood barely charges unseen features)
-        weak = share[0] < rec.reinit_confidence
-        if gap > cfg.switch_margin or (weak and gap > rec.reinit_margin):
+        self._alt = (E_alt, c_alt)
+        if share[1] < rec.reinit_confidence:
+            return E, c
+        gap = float(log_l[1] - log_l[0])
+        if gap > max(cfg.margin, rec.reinit_margin):  # the evidence favours the other one
             pf = self._particles
-            pf.spread_around(E_alt[k], c_alt[k], A, self.rng)
+            pf.spread_around(E_alt, c_alt, A, self.rng)
             pf.E = self._bounded(pf.E, q)
-            self._pf_mean = (E_alt[k], c_alt[k])
+            self._pf_mean = (E_alt, c_alt)
             self.output_filter.clear()
             self._alt = (E, c)
-            return E_alt[k], c_alt[k]
-        self._ambiguous = not weak and abs(gap) <= cfg.margin
+            return E_alt, c_alt
+        self._ambiguous = abs(gap) <= cfg.margin
         return E, c
 
     def _bounded(self, E: FloatArray, q: FloatArray) -> FloatArray:
