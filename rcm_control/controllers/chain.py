@@ -12,7 +12,7 @@ against it to 1e-12. Joint ``i`` (1-based) turns about, or slides along, the z a
 
 from __future__ import annotations
 
-import math
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -28,73 +28,26 @@ _I4 = np.eye(4)
 PITCH, INSERTION, ROLL = 1, 2, 3
 
 
-def _pose_from_columns(C: FloatArray) -> FloatArray:
-    """(B, 4, 4) poses from their columns (4, 3, B) (x, y, z axes and origin)."""
-    T = np.empty((C.shape[2], 4, 4))
-    T[:, :3, :] = C.transpose(2, 1, 0)
-    T[:, 3, :3] = 0.0
-    T[:, 3, 3] = 1.0
-    return T
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross products over the last axis (np.cross is slow on small stacked arrays)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
 
 
+@dataclass(frozen=True)
 class ChainFrames:
-    """FK of a batch of configurations, kept as the columns of the link poses.
+    """FK of a batch of configurations.
 
-    Args:
-        columns: (m + 1, 4, 3, B) x, y, z axes and origin of link0..link m in the base frame.
-        tooltip: (4, 4) tool-tip offset after link m.
-
-    Attributes (computed on first use):
-        links: (B, m + 1, 4, 4) poses of link0..link m in the base frame.
+    Attributes:
+        links: (B, n + 1, 4, 4) poses of link0..link n in the base frame.
         tip: (B, 4, 4) pose of the tool tip in the base frame.
     """
 
-    def __init__(self, columns: FloatArray, tooltip: FloatArray) -> None:
-        self.columns = columns
-        self.tooltip = tooltip
-        self._links: FloatArray | None = None
-        self._tip: FloatArray | None = None
-        self._link: dict[int, FloatArray] = {}
-
-    @property
-    def links(self) -> FloatArray:
-        """(B, m + 1, 4, 4) link poses."""
-        if self._links is None:
-            C = self.columns
-            L = np.empty((C.shape[3], C.shape[0], 4, 4))
-            L[:, :, :3, :] = C.transpose(3, 0, 2, 1)
-            L[:, :, 3, :3] = 0.0
-            L[:, :, 3, 3] = 1.0
-            self._links = L
-        return self._links
-
-    def link(self, k: int) -> FloatArray:
-        """(B, 4, 4) pose of link k (without building every link pose)."""
-        if self._links is not None:
-            return self._links[:, k]
-        if k not in self._link:
-            self._link[k] = _pose_from_columns(self.columns[k])
-        return self._link[k]
-
-    @property
-    def tip(self) -> FloatArray:
-        """(B, 4, 4) tool-tip pose: the last link times the tool-tip offset."""
-        if self._tip is None:
-            Wm, X = self.columns[-1], self.tooltip
-            C = np.zeros((4, 3, Wm.shape[2]))
-            C[3] = Wm[3]
-            tmp = np.empty_like(Wm[0])
-            for j in range(4):
-                for k in range(3):
-                    if X[k, j] != 0.0:
-                        np.multiply(Wm[k], X[k, j], out=tmp)
-                        C[j] += tmp
-            self._tip = _pose_from_columns(C)
-        return self._tip
-
-    def select(self, keep: npt.NDArray[np.intp] | npt.NDArray[np.bool_]) -> ChainFrames:
-        """The frames of the configurations ``keep`` (indices or a mask over B)."""
-        return ChainFrames(self.columns[..., keep], self.tooltip)
+    links: FloatArray
+    tip: FloatArray
 
 
 class BatchChain:
@@ -121,19 +74,6 @@ class BatchChain:
         self.placements = np.array([j.placement() for j in kin.joints])  # (n, 4, 4)
         self.prismatic = np.array(kin.is_prismatic)
         self._prismatic = tuple(bool(x) for x in kin.is_prismatic)
-        # the modified-DH rows: RotX(alpha) TransX(a) RotZ(theta0 [+ q]) TransZ(d0 [+ q])
-        rev = [j.type == "revolute" for j in kin.joints]
-        self._revolute_col = np.array(rev)[:, None]  # (n, 1)
-        self._theta0 = np.array(
-            [j.theta + (j.offset if r else 0.0) for j, r in zip(kin.joints, rev, strict=True)]
-        )
-        self._d0 = tuple(
-            j.d + (0.0 if r else j.offset) for j, r in zip(kin.joints, rev, strict=True)
-        )
-        self._ca = tuple(math.cos(j.alpha) for j in kin.joints)
-        self._sa = tuple(math.sin(j.alpha) for j in kin.joints)
-        self._has_alpha = tuple(j.alpha != 0.0 for j in kin.joints)
-        self._a = tuple(j.a for j in kin.joints)
         self.tooltip = np.array(kin.tooltip_offset)
         self.shaft_offset = kin.shaft_offset
 
@@ -151,115 +91,94 @@ class BatchChain:
     def forward(self, q: FloatArray, upto: int | None = None) -> ChainFrames:
         """FK of joints 1..``upto`` (default all) for a batch ``q`` (B, n).
 
-        Closed form of the modified-DH rows on the columns of the link poses: each row
-        ``RotX(alpha) TransX(a) RotZ(theta) TransZ(d)`` updates the columns (3, B) of the previous
-        pose with elementwise products only, so every episode's bits are independent of the
-        batch it is in (no matrix kernels whose blocking depends on B).
-
         Returns:
             Link poses (B, upto + 1, 4, 4); ``tip`` is only meaningful when ``upto == n``.
         """
         m = self.n if upto is None else upto
         B = q.shape[0]
-        # W[i, j]: column j (x, y, z axis, origin) of link i, one (3, B) array per column.
-        W = np.empty((m + 1, 4, 3, B))
-        W[0] = _I4[:3].T[:, :, None]
-        qt = q[:, :m].T  # (m, B)
-        angle = np.where(
-            self._revolute_col[:m], qt + self._theta0[:m, None], self._theta0[:m, None]
-        )
-        c_all, s_all = np.cos(angle), np.sin(angle)
-        u1 = np.empty((3, B))
-        tmp = np.empty((3, B))
+        if B == 1:
+            return self._forward_one(q, m)
+        links = np.empty((B, m + 1, 4, 4))
+        links[:, 0] = np.eye(4)
         for i in range(m):
-            c0, c1, c2, t = W[i]
-            n0, n1, n2, nt = W[i + 1]
-            ca, sa, a = self._ca[i], self._sa[i], self._a[i]
-            if self._has_alpha[i]:  # RotX(alpha): u1 = ca c1 + sa c2, n2 = ca c2 - sa c1
-                np.multiply(c1, ca, out=u1)
-                np.multiply(c2, sa, out=tmp)
-                u1 += tmp
-                np.multiply(c2, ca, out=n2)
-                np.multiply(c1, sa, out=tmp)
-                n2 -= tmp
+            P = links[:, i] @ self.placements[i]  # constant part, then the joint motion
+            out = links[:, i + 1]
+            if self.prismatic[i]:
+                out[:] = P
+                out[:, :, 3] += q[:, i, None] * P[:, :, 2]
             else:
-                u1[:] = c1
-                n2[:] = c2
-            if a != 0.0:  # TransX(a)
-                np.multiply(c0, a, out=nt)
-                nt += t
+                c, s = np.cos(q[:, i])[:, None], np.sin(q[:, i])[:, None]
+                out[:, :, 0] = c * P[:, :, 0] + s * P[:, :, 1]
+                out[:, :, 1] = c * P[:, :, 1] - s * P[:, :, 0]
+                out[:, :, 2:] = P[:, :, 2:]
+        tip = links[:, m] @ self.tooltip
+        return ChainFrames(links, tip)
+
+    def _forward_one(self, q: FloatArray, m: int) -> ChainFrames:
+        """:meth:`forward` for B = 1 (the controller node's case).
+
+        The same operations on 2-D views, so the same bits as a row of a batch (tested), at about
+        two thirds of the cost (fewer 4-D index operations).
+        """
+        links = np.empty((1, m + 1, 4, 4))
+        L = links[0]
+        L[0] = _I4
+        for i in range(m):
+            P = L[i] @ self.placements[i]
+            out = L[i + 1]
+            if self._prismatic[i]:
+                out[:] = P
+                out[:, 3] += q[0, i] * P[:, 2]
             else:
-                nt[:] = t
-            ct, st = c_all[i], s_all[i]  # RotZ(theta): n0 = ct c0 + st u1, n1 = ct u1 - st c0
-            np.multiply(c0, ct, out=n0)
-            np.multiply(u1, st, out=tmp)
-            n0 += tmp
-            np.multiply(u1, ct, out=n1)
-            np.multiply(c0, st, out=tmp)
-            n1 -= tmp
-            if self._prismatic[i]:  # TransZ(d0 + q)
-                np.multiply(n2, q[:, i] + self._d0[i], out=tmp)
-                nt += tmp
-            elif self._d0[i] != 0.0:
-                np.multiply(n2, self._d0[i], out=tmp)
-                nt += tmp
-        return ChainFrames(W, self.tooltip)
+                c, s = np.cos(q[:, i]), np.sin(q[:, i])  # (1,) as in the batch code
+                out[:, 0] = c * P[:, 0] + s * P[:, 1]
+                out[:, 1] = c * P[:, 1] - s * P[:, 0]
+                out[:, 2:] = P[:, 2:]
+        return ChainFrames(links, links[:, m] @ self.tooltip)
 
-    def _axes(self, links: FloatArray | ChainFrames, joints: int) -> tuple[FloatArray, FloatArray]:
-        """Joint axes z_i and origins o_i (joints, 3, B) of links 1..``joints``."""
-        if isinstance(links, ChainFrames):
-            C = links.columns[1 : joints + 1]
-            return C[:, 2], C[:, 3]
-        L = links[:, 1 : joints + 1, :3]
-        return L[..., 2].transpose(1, 2, 0), L[..., 3].transpose(1, 2, 0)
-
-    def _linear_columns(
-        self, links: FloatArray | ChainFrames, T_base_frame: FloatArray, joints: int
-    ) -> tuple[FloatArray, FloatArray]:
-        """Per joint the frame-origin velocity v and angular velocity w (joints, 3, B), base frame."""
-        z, o = self._axes(links, joints)
-        r = T_base_frame[:, :3, 3].T - o  # (joints, 3, B): joint origin to frame origin
-        v = np.empty_like(z)
-        v[:, 0] = z[:, 1] * r[:, 2] - z[:, 2] * r[:, 1]
-        v[:, 1] = z[:, 2] * r[:, 0] - z[:, 0] * r[:, 2]
-        v[:, 2] = z[:, 0] * r[:, 1] - z[:, 1] * r[:, 0]
-        w = np.array(z)
-        pri = self.prismatic[:joints]
-        v[pri] = z[pri]
-        w[pri] = 0.0
-        return v, w
-
-    def jacobian(
-        self, links: FloatArray | ChainFrames, T_base_frame: FloatArray, joints: int
-    ) -> FloatArray:
+    def jacobian(self, links: FloatArray, T_base_frame: FloatArray, joints: int) -> FloatArray:
         """Body Jacobian (B, 6, joints) of a frame w.r.t. joints 1..``joints``.
 
         Args:
-            links: :meth:`forward`'s frames, or their link poses (B, >= joints + 1, 4, 4).
+            links: (B, >= joints + 1, 4, 4) link poses from :meth:`forward`.
             T_base_frame: (B, 4, 4) pose of the frame (on the chain after those joints).
             joints: how many leading joints.
         """
-        v, w = self._linear_columns(links, T_base_frame, joints)
-        R = T_base_frame[:, :3, :3]
-        J = np.empty((T_base_frame.shape[0], 6, joints))
-        for i in range(3):  # row i of R^T x = column i of R dotted with x
-            r0, r1, r2 = R[:, 0, i], R[:, 1, i], R[:, 2, i]
-            J[:, i] = (r0 * v[:, 0] + r1 * v[:, 1] + r2 * v[:, 2]).T
-            J[:, 3 + i] = (r0 * w[:, 0] + r1 * w[:, 1] + r2 * w[:, 2]).T
+        if links.shape[0] == 1:  # the same operations on 2-D views (same bits, less indexing)
+            L, T = links[0], T_base_frame[0]
+            z1, o1 = L[1 : joints + 1, :3, 2], L[1 : joints + 1, :3, 3]
+            prismatic = self.prismatic[:joints, None]
+            v1 = np.where(prismatic, z1, _cross(z1, T[None, :3, 3] - o1))
+            w1 = np.where(prismatic, 0.0, z1)
+            Rt1 = T[:3, :3].T
+            J1 = np.empty((1, 6, joints))
+            J1[0, :3] = Rt1 @ v1.T
+            J1[0, 3:] = Rt1 @ w1.T
+            return J1
+        z = links[:, 1 : joints + 1, :3, 2]  # (B, k, 3) joint axes in the base frame
+        o = links[:, 1 : joints + 1, :3, 3]
+        p = T_base_frame[:, None, :3, 3]
+        v = np.where(self.prismatic[None, :joints, None], z, _cross(z, p - o))
+        w = np.where(self.prismatic[None, :joints, None], 0.0, z)
+        Rt = np.swapaxes(T_base_frame[:, :3, :3], -1, -2)
+        J = np.empty((links.shape[0], 6, joints))
+        J[:, :3] = Rt @ np.swapaxes(v, -1, -2)
+        J[:, 3:] = Rt @ np.swapaxes(w, -1, -2)
         return J
 
     def world_jacobian(
-        self, links: FloatArray | ChainFrames, T_base_frame: FloatArray, joints: int
+        self, links: FloatArray, T_base_frame: FloatArray, joints: int
     ) -> FloatArray:
         """Base-aligned Jacobian (B, 6, joints) (Pinocchio ``LOCAL_WORLD_ALIGNED``).
 
         Rows: velocity of the frame origin and angular velocity, both in the base frame.
         """
-        v, w = self._linear_columns(links, T_base_frame, joints)
-        J = np.empty((T_base_frame.shape[0], 6, joints))
-        J[:, :3] = v.transpose(2, 1, 0)
-        J[:, 3:] = w.transpose(2, 1, 0)
-        return J
+        z = links[:, 1 : joints + 1, :3, 2]
+        o = links[:, 1 : joints + 1, :3, 3]
+        p = T_base_frame[:, None, :3, 3]
+        v = np.where(self.prismatic[None, :joints, None], z, _cross(z, p - o))
+        w = np.where(self.prismatic[None, :joints, None], 0.0, z)
+        return np.concatenate((np.swapaxes(v, -1, -2), np.swapaxes(w, -1, -2)), axis=1)
 
     def paper_coordinates(self, q: FloatArray) -> FloatArray:
         """Batched :meth:`PsmKinematics.paper_coordinates`: (B, 4) with q3 = RCM-to-link-4 [m]."""
