@@ -134,23 +134,6 @@ rcm_tracker:
       reinit_confidence: 0.8             # [-] below this the estimate is weak (a re-initialisation is tried)
       reinit_after: 2.0                  # [s] ... after this long weak, and at most this often
       reinit_margin: 0.5                 # [-] log-likelihood gain a re-initialisation must bring
-    prior:  # rcm_control/tracking/prior.py: lumped transforms the reading and hand-eye errors can make
-      enabled: true                      # [-] false: no bound (initialisation, particles, fits, output)
-      # out-of-view reading errors |e_j| <= bound: the paper's e_max (config/benchmark.yaml
-      # protocol.e_max: 0, 53 deg, 0.1835 m, 90 deg); 0 = the joint is taken as exact
-      joint_error_bound: [0.0, 0.925025, 0.1835, 1.5707963]  # [rad, rad, m, rad]
-      hand_eye_translation_bound: 0.015  # [m] |t| of T_b_bminus (config/camera.yaml error: 10 mm)
-      hand_eye_rotation_bound: 0.0873    # [rad] its rotation angle (5 deg; camera.yaml error: 3 deg)
-      iterations: 6                      # [-] Gauss-Newton steps of the bound's solver (from e = 0)
-      warm_start: true                   # [-] a cloud: one linear step from its central state's solution
-      refine_iterations: 1               # [-] steps from a warm start (the last solution, that step)
-      damping: 1.0e-6                    # [-] Levenberg damping (scaled residuals, ~1e-6 of a bound)
-    ambiguity:  # rcm_control/tracking/tracker.py: the estimate turned half a turn about the shaft, refined
-      enabled: true                      # [-] false: no second hypothesis, never ambiguous
-      period: 0.2                        # [s] between two checks (the flag and the hypothesis hold)
-      iterations: 3                      # [-] Gauss-Newton steps refining the second hypothesis
-      margin: 1.0                        # [-] ambiguous: its log-likelihood within this of the estimate's
-      min_rotation: 0.35                 # [rad] ... and it is turned more than this from it (20 deg)
 
 # Synthetic evaluation of rcm-bench-tracker (rcm_control.bench.tracker). The trajectory is on the
 # TRUE joints (q_true = centre + amplitude sin(2 pi t / period + phase)); the readings are
@@ -194,43 +177,3 @@ rcm_tracker_bench:
     # The tracked reference also keeps the lumped transform's error: a linearised Kalman filter
     # about the truth with the tracker's random walk (sigma_*_rate, motion gains; no drift model)
     information_lumped_sigma: [0.01, 0.05]  # [m, rad] its prior stds of the lumped transform
-    # --roll-sweep: each start of startup_starts again with the particles turned about the shaft
-    # after the first frame by each of these (0, 90 deg, a half turn), each run this long
-    roll_offsets: [0.0, 1.5707963, 3.1415927]  # [rad]
-    roll_sweep_duration: 2.0           # [s]
-    wrong_hypothesis_rotation: 0.349   # [rad] still this far off after startup_target: a wrong hypothesis (20 deg)
-
-# The tool rcm-bench-tracker --mismatch draws (rcm_control.tracking.render.ToolMismatch): how a
-# real Large Needle Driver differs from config/tool/lnd_400006.yaml (issue 21).
-rcm_tracker_mismatch:
-  ros__parameters:
-    seed: 21                           # [-] seed of the marker shifts and radii
-    shaft_radius_scale: 1.05           # [-] drawn shaft radius / model's (4.2 against 4.0 mm)
-    wrist_radius_scale: 1.15           # [-] the wrist fork bulkier than the model's cylinder
-    jaw_radius_scale: 0.5              # [-] thin jaw blades (0.375 against 0.75 mm)
-    marker_shift: 0.0005               # [m] every marker moved up to this along its surface
-    marker_radius_range: [0.0006, 0.0010]  # [m] drawn marker radii (model: 0.8 mm)
-    jaw_marker_aspect: 0.4             # [-] jaw markers painted as thin strips (width / length)
-    specular_gain: 0.6                 # [-] peak of the specular streaks (share of 255)
-    specular_exponent: 40.0            # [-] headlight cosine exponent (narrow streaks)
-    shading_strips: 24                 # [-] strips per shaded part (resolves the streaks)
-
-# Tool calibration (rcm_control.tracking.tool_calibration): bundle adjustment of the marker
-# positions and the shaft radius over a recording.
-rcm_tool_calibration:
-  ros__parameters:
-    gate: 6.0                          # [px] marker association gate at the tracker's estimates
-    huber: 2.0                         # [-] Huber threshold of the whitened residuals
-    marker_px: 0.5                     # [px] std of a marker coordinate
-    line_rho_px: 0.8                   # [px] std of a shaft line's offset
-    line_theta_rad: 0.005              # [rad] std of a shaft line's angle
-    line_gate_px: 15.0                 # [px] shaft-line association gate (offset)
-    marker_sigma: 0.001                # [m] prior std of a marker position about the tool file
-    radius_sigma: 0.0005               # [m] prior std of the shaft radius about the tool file
-    correction_sigma: 0.05             # [rad] prior std of the corrections about the tracker's
-    max_nfev: 60                       # [-] most function evaluations of the solver
-    frames: 30                         # [-] CLI: frames recorded ...
-    frame_step: 6                      # [-] ... one every this many bench frames (0.2 s) ...
-    warmup: 1.5                        # [s] ... after this much of the recording ...
-    start_time: 20.0                   # [s] ... which starts here on the bench trajectory (after
-                                       #     the evaluated 20 s: the fit never sees those frames)

@@ -477,19 +477,13 @@ class TrackerNode(Node):
             DiagnosticStatus.ERROR
             if problems
             else DiagnosticStatus.WARN
-            if lost or (conf is not None and conf.ambiguous)
+            if lost
             else DiagnosticStatus.OK
         )
         st = DiagnosticStatus(
             level=level,
             name=NODE_NAME,
-            message="; ".join(problems)
-            if problems
-            else "lost"
-            if lost
-            else "ambiguous"
-            if conf is not None and conf.ambiguous
-            else "tracking",
+            message="; ".join(problems) if problems else "lost" if lost else "tracking",
             hardware_id=self.kin.name,
         )
         nan = float("nan")
@@ -503,9 +497,6 @@ class TrackerNode(Node):
             KeyValue(key="confidence", value=f"{0.0 if out is None else out.confidence:.3f}"),
             KeyValue(key="lost", value=str(lost)),
             KeyValue(key="converged", value=str(conf is not None and conf.converged)),
-            # lost / ambiguous (a second hypothesis about the shaft explains the frame as well:
-            # its covariance makes the controller's confidence gate withhold) / converged
-            KeyValue(key="status", value="lost" if conf is None else conf.status),
             KeyValue(
                 key="position_std_m", value=f"{nan if conf is None else conf.position_std_m:.6f}"
             ),

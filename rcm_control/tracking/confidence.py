@@ -8,14 +8,8 @@ transforms ``E_i`` about the estimate ``T_est`` in the estimate's tangent space:
 
 It is computed from the tracker's public inspection API only (``particles``, ``last``). The
 position std is the square root of the largest eigenvalue of the 3x3 position block, the
-rotation std likewise for the rotation block; the tracker is *converged* when it is not lost,
-not ambiguous and both stds are below their thresholds (``config/tracker_node.yaml``).
-
-While the tracker is *ambiguous* (a second hypothesis turned about the shaft explains the
-features as well, :attr:`~rcm_control.tracking.tracker.TrackerOutput.alternative`), the
-covariance is that of the two-hypothesis mixture, half the particles' spread plus half the
-outer product of the offset ``d = log6(T_est^-1 E_alt)``: its rotation std is that of the
-offset, so a confidence gate on the covariance (the controller's) withholds the estimate.
+rotation std likewise for the rotation block; the tracker is *converged* when it is not lost
+and both stds are below their thresholds (``config/tracker_node.yaml``).
 """
 
 from __future__ import annotations
@@ -55,17 +49,13 @@ class TrackerConfidence:
         covariance: (6, 6) row-major, (x, y, z, rx, ry, rz) [m^2, rad^2].
         position_std_m: sqrt of the largest eigenvalue of the position block [m].
         rotation_std_rad: sqrt of the largest eigenvalue of the rotation block [rad].
-        converged: not lost, not ambiguous and both stds below their thresholds.
-        ambiguous: a second hypothesis explains the features as well.
-        status: ``lost``, ``ambiguous``, ``converged`` or ``converging`` (for diagnostics).
+        converged: not lost and both stds below their thresholds.
     """
 
     covariance: FloatArray
     position_std_m: float
     rotation_std_rad: float
     converged: bool
-    ambiguous: bool = False
-    status: str = "converging"
 
 
 def particle_covariance(T_est: Any, E: Any, w: Any) -> FloatArray:
@@ -101,40 +91,17 @@ def block_std(cov: FloatArray, block: slice) -> float:
 
 
 def confidence_from(
-    T_est: Any,
-    E: Any,
-    w: Any,
-    lost: bool,
-    thresholds: ConvergenceThresholds,
-    alternative: Any = None,
+    T_est: Any, E: Any, w: Any, lost: bool, thresholds: ConvergenceThresholds
 ) -> TrackerConfidence:
-    """The confidence of an estimate ``T_est`` given the particles ``(E, w)``.
-
-    ``alternative``: (4, 4) the second hypothesis of an ambiguous estimate (the mixture's
-    covariance, module doc), None when not ambiguous.
-    """
+    """The confidence of an estimate ``T_est`` given the particles ``(E, w)``."""
     cov = particle_covariance(T_est, E, w)
-    ambiguous = alternative is not None
-    if ambiguous:
-        d = log6(inverse(as_transform(T_est, "T_est")) @ as_transform(alternative, "alternative"))
-        cov = 0.5 * cov + 0.5 * np.outer(d, d)
     pos, rot = block_std(cov, slice(0, 3)), block_std(cov, slice(3, 6))
     converged = (
         not lost
-        and not ambiguous
         and pos < thresholds.converged_position_std_m
         and rot < thresholds.converged_rotation_std_rad
     )
-    status = (
-        "lost"
-        if lost
-        else "ambiguous"
-        if ambiguous
-        else "converged"
-        if converged
-        else "converging"
-    )
-    return TrackerConfidence(cov, pos, rot, bool(converged), ambiguous, status)
+    return TrackerConfidence(cov, pos, rot, bool(converged))
 
 
 def tracker_confidence(
@@ -148,7 +115,4 @@ def tracker_confidence(
     if last is None:
         return None
     E, _, w = tracker.particles
-    alternative = getattr(last, "alternative", None)
-    return confidence_from(
-        last.estimate.T_bminus_bplus, E, w, bool(last.lost), thresholds, alternative
-    )
+    return confidence_from(last.estimate.T_bminus_bplus, E, w, bool(last.lost), thresholds)

@@ -288,33 +288,6 @@ class RecoveryConfig:
 
 
 @dataclass(frozen=True)
-class PriorConfig:
-    """The physically possible lumped transforms (:mod:`~rcm_control.tracking.prior`)."""
-
-    enabled: bool = param("[-] false: no bound on the lumped transform (the tracker before it)")
-    joint_error_bound: tuple[float, ...] = param(
-        "[rad or m] out-of-view reading error bounds (yaw, pitch, insertion, roll)", 0.0, 10.0
-    )
-    hand_eye_translation_bound: float = param("[m] hand-eye translation bound", 1e-6, 1.0)
-    hand_eye_rotation_bound: float = param("[rad] hand-eye rotation bound", 1e-6, 3.2)
-    iterations: int = param("[-] Gauss-Newton steps of the bound's solver", 1, 100)
-    warm_start: bool = param("[-] a cloud: one linear step from its central state's solution")
-    refine_iterations: int = param("[-] steps from a warm start", 1, 100)
-    damping: float = param("[-] Levenberg damping of the solver's normal equations", 0.0, 1e6)
-
-
-@dataclass(frozen=True)
-class AmbiguityConfig:
-    """The half-turn check: a second hypothesis about the shaft that explains the frame as well."""
-
-    enabled: bool = param("[-] false: no second hypothesis (the tracker before it)")
-    period: float = param("[s] time between two checks (the flag holds in between)", 0.0, 1e3)
-    iterations: int = param("[-] Gauss-Newton steps refining the second hypothesis", 1, 100)
-    margin: float = param("[-] log-likelihood gap within which the two are ambiguous", 0.0, 1e3)
-    min_rotation: float = param("[rad] the two are distinct beyond this rotation", 0.0, 3.2)
-
-
-@dataclass(frozen=True)
 class TrackerConfig:
     """Every threshold, noise level, gate and count of the tracker, by group."""
 
@@ -332,10 +305,6 @@ class TrackerConfig:
         metadata=group(InitialisationConfig, "the initialisation")
     )
     recovery: RecoveryConfig = field(metadata=group(RecoveryConfig, "lost and re-initialisation"))
-    prior: PriorConfig = field(metadata=group(PriorConfig, "the bound on the lumped transform"))
-    ambiguity: AmbiguityConfig = field(
-        metadata=group(AmbiguityConfig, "the half-turn hypothesis and the ambiguity flag")
-    )
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike[str] = "tracker") -> TrackerConfig:

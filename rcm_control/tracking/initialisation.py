@@ -24,7 +24,6 @@ from rcm_control.tracking.config import InitialisationConfig, RecoveryConfig
 from rcm_control.tracking.features import Observation
 from rcm_control.tracking.fit import Fitter
 from rcm_control.tracking.likelihood import Likelihood
-from rcm_control.tracking.prior import LumpedPrior
 from rcm_control.tracking.projection import ToolProjection
 
 FloatArray = npt.NDArray[np.float64]
@@ -82,8 +81,6 @@ class Initialiser:
     ) -> None:
         self.projection, self.likelihood, self.fitter = projection, likelihood, fitter
         self.cfg, self.recovery = cfg, recovery
-        #: the bound on the lumped transform (set by the tracker; None = no bound)
-        self.prior: LumpedPrior | None = None
         M = projection.model.n_markers
         self._model_triples = np.array(list(itertools.permutations(range(M), 3)), dtype=np.intp)
 
@@ -223,28 +220,21 @@ class Initialiser:
         )
         if len(hyps) == 0:
             return None
-        hyps = self._bounded(hyps, q)
         cfg, fitter, lik = self.cfg, self.fitter, self.likelihood
         zeros = np.zeros(fitter.n_corr)
         log_l, _, _ = lik(hyps, np.zeros((len(hyps), fitter.n_corr)), obs, q, jaw)
         chosen = self.distinct(hyps, np.argsort(-log_l), q, cfg.coarse_candidates)
         short = fitter.refinement(cfg.coarse_iterations)
         coarse = [fitter.fit(hyps[i], zeros, obs, q, jaw, short) for i in chosen]
-        E_c = self._bounded(np.array([f.E for f in coarse]), q)
+        E_c = np.array([f.E for f in coarse])
         c_c = np.array([f.c for f in coarse])
         scores, _, _ = lik(E_c, c_c, obs, q, jaw)
         full = fitter.refinement(fitter.cfg.iterations)
         best = np.argsort(-scores)[: cfg.final_candidates]
         cands = [fitter.fit(E_c[i], c_c[i], obs, q, jaw, full) for i in best]
-        E_c = self._bounded(np.array([f.E for f in cands]), q)
+        E_c = np.array([f.E for f in cands])
         c_c = np.array([f.c for f in cands])
         scores, matched, expected = lik(E_c, c_c, obs, q, jaw)
         explains = matched / np.maximum(expected, 1) >= self.recovery.reinit_confidence
         k = int(np.argmax(np.where(explains, scores, -np.inf) if explains.any() else scores))
         return E_c[k], c_c[k], float(scores[k])
-
-    def _bounded(self, E: FloatArray, q: FloatArray) -> FloatArray:
-        """Hypotheses ``E`` (K, 4, 4) projected onto the prior's bound (unchanged without one)."""
-        if self.prior is None or len(E) == 0:
-            return E
-        return self.prior.project(E, q)[0]

@@ -26,7 +26,6 @@ import numpy.typing as npt
 from rcm_control.camera import MarkerGeometry, StereoCamera
 from rcm_control.exceptions import InputError, NonFiniteError, OutOfOrderError
 from rcm_control.kinematics import PsmKinematics
-from rcm_control.linalg import inverse
 from rcm_control.lumped_error import LumpedEstimate, imaginary_poses
 from rcm_control.tracking.config import TrackerConfig
 from rcm_control.tracking.drift import DriftModel
@@ -38,7 +37,6 @@ from rcm_control.tracking.markers import check_image
 from rcm_control.tracking.motion import MotionModel, state_walk_stds
 from rcm_control.tracking.output_filter import OutputFilter
 from rcm_control.tracking.particle_filter import ParticleSet, effective_sample_size
-from rcm_control.tracking.prior import LumpedPrior
 from rcm_control.tracking.projection import ToolProjection
 from rcm_control.validation import as_transform
 
@@ -63,9 +61,6 @@ class TrackerOutput:
         n_eff: effective sample size after the weight update, before any resampling.
         resampled: whether this step resampled.
         initialised: whether this step (re-)initialised the particles from the markers.
-        ambiguous: a second hypothesis turned about the shaft (``alternative``) explains the
-            features about as well as the estimate (within ``ambiguity.margin``).
-        alternative: (4, 4) that hypothesis' lumped transform while ambiguous, else None.
     """
 
     estimate: LumpedEstimate
@@ -78,18 +73,6 @@ class TrackerOutput:
     n_eff: float
     resampled: bool
     initialised: bool
-    ambiguous: bool = False
-    alternative: FloatArray | None = None
-
-
-#: Half a turn about z (the shaft axis of link n_b).
-_HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0, 1.0])
-
-
-def _rotation_apart(E_a: FloatArray, E_b: FloatArray, A: FloatArray) -> float:
-    """Rotation angle [rad] between the link-n_b poses ``E_a A`` and ``E_b A``."""
-    R = (E_a @ A)[:3, :3].T @ (E_b @ A)[:3, :3]
-    return math.acos(max(-1.0, min(1.0, 0.5 * (float(np.trace(R)) - 1.0))))
 
 
 def _log_mean_exp(x: FloatArray) -> float:
@@ -146,9 +129,6 @@ class LumpedErrorTracker:
         )
         self.output_filter = OutputFilter(c.output_filter, c.fit, self.fitter)
         self.drift = DriftModel(kin, c.drift) if c.drift.enabled else None
-        #: the bound on the lumped transform (None when ``prior.enabled`` is false)
-        self.prior = LumpedPrior(kin, c.prior) if c.prior.enabled else None
-        self.initialiser.prior = self.prior
         self._particles = ParticleSet(c.particle_filter, self.n_corr)
         self._q_prev: FloatArray | None = None
         self._t_prev: float | None = None
@@ -161,10 +141,6 @@ class LumpedErrorTracker:
         # the output filter never steers the particles it is checked against
         self._pf_mean: tuple[FloatArray, FloatArray] | None = None
         self._last: TrackerOutput | None = None
-        # the second hypothesis (E, c), the time of its last check and the ambiguity flag
-        self._alt: tuple[FloatArray, FloatArray] | None = None
-        self._alt_t: float | None = None
-        self._ambiguous = False
 
     # ------------------------------------------------------------------ inspection
     @property
@@ -306,7 +282,6 @@ class LumpedErrorTracker:
             n_eff = effective_sample_size(w)
             if n_eff < cfg.particle_filter.resample_threshold * N:
                 pf.resample(w, self.rng)
-                pf.E = self._bounded(pf.E, q)
                 resampled = True
         w = pf.weights()
         E_mean, c_mean = pf.mean(w, A)
@@ -323,7 +298,6 @@ class LumpedErrorTracker:
                 A,
                 enough and not initialised,
             )
-        E_mean = self._bounded_output(E_mean, q)
         rec = cfg.recovery
         lost = (not enough) or confidence < rec.min_confidence
         weak = (not enough) or confidence < rec.reinit_confidence
@@ -339,14 +313,10 @@ class LumpedErrorTracker:
             if self._try_initialisation(obs, q, jaw):
                 initialised = True
                 E_mean, c_mean = pf.mean(pf.weights(), A)
-                E_mean = self._bounded(E_mean[None], q)[0]
                 self._pf_mean = (E_mean, c_mean)
                 self.output_filter.clear()  # it restarts from the new particles
                 confidence = self.likelihood.confidence(E_mean, c_mean, obs, q, jaw)
                 lost = confidence < rec.min_confidence
-        E_mean, c_mean = self._second_hypothesis(
-            obs, q, jaw, E_mean, c_mean, t, enough and not initialised
-        )
         self._was_blind = not enough
         self._q_prev, self._t_prev, self._jaw_prev = q.copy(), t, jaw
         if initialised or self._t_start is None:
@@ -366,8 +336,6 @@ class LumpedErrorTracker:
             n_eff=n_eff,
             resampled=resampled,
             initialised=initialised,
-            ambiguous=self._ambiguous,
-            alternative=None if not self._ambiguous or self._alt is None else self._alt[0].copy(),
         )
         return self._last
 
@@ -389,7 +357,6 @@ class LumpedErrorTracker:
         if self.likelihood.confidence(E_k, c_k, obs, q, jaw) < rec.min_confidence:
             return False
         pf.spread_around(E_k, c_k, A, self.rng)
-        pf.E = self._bounded(pf.E, q)
         return True
 
     def _predict(self, q: FloatArray, t: float) -> None:
@@ -434,85 +401,7 @@ class LumpedErrorTracker:
         )
         fit = self.fitter.fit(E_m, c_m, obs, q, jaw, options)
         exploring = self._t_start is not None and t - self._t_start < pfc.explore_window
-        E_fit = self._bounded(fit.E[None], q)[0]
-        E_new, c_new = self._particles.redraw(
-            E_fit, fit.c, k, self.kin.nb_pose(q), self.rng, exploring
-        )
-        return self._bounded(E_new, q), c_new
-
-    def _second_hypothesis(
-        self,
-        obs: Observation,
-        q: FloatArray,
-        jaw: float,
-        E: FloatArray,
-        c: FloatArray,
-        t: float,
-        usable: bool,
-    ) -> tuple[FloatArray, FloatArray]:
-        """Check the estimate ``(E, c)`` against a hypothesis turned about the shaft.
-
-        Every ``ambiguity.period``: the second hypothesis (the last one, or the estimate turned
-        half a turn about the shaft of link n_b) is refined on this frame and put on the
-        prior's bound. Turned more than ``min_rotation`` from the estimate and explaining at
-        least ``reinit_confidence`` of what it expects, it makes the estimate ambiguous when
-        its log-likelihood is within ``margin`` of the estimate's; beyond that (and beyond
-        ``reinit_margin``) better, the particles move to it and the estimate becomes the second
-        hypothesis. Returns the estimate of this frame.
-        """
-        cfg, rec = self.cfg.ambiguity, self.cfg.recovery
-        if not cfg.enabled or not usable:
-            self._alt, self._alt_t, self._ambiguous = None, None, False
-            return E, c
-        if self._alt_t is not None and t - self._alt_t < cfg.period:
-            return E, c
-        self._alt_t = t
-        A = self.kin.nb_pose(q)
-        if self._alt is None or _rotation_apart(self._alt[0], E, A) < cfg.min_rotation:
-            self._alt = (E @ A @ _HALF_TURN_Z @ inverse(A), c)
-        fit = self.fitter.fit(*self._alt, obs, q, jaw, self.fitter.refinement(cfg.iterations, c))
-        E_alt, c_alt = self._bounded(fit.E[None], q)[0], fit.c
-        self._ambiguous = False
-        if _rotation_apart(E_alt, E, A) < cfg.min_rotation:
-            self._alt = None  # it fell back onto the estimate: nothing else explains the frame
-            return E, c
-        log_l, matched, expected = self.likelihood(
-            np.stack((E, E_alt)), np.stack((c, c_alt)), obs, q, jaw
-        )
-        share = matched / np.maximum(expected, 1)
-        if share[1] < rec.min_confidence:
-            self._alt = None
-            return E, c
-        self._alt = (E_alt, c_alt)
-        if share[1] < rec.reinit_confidence:
-            return E, c
-        gap = float(log_l[1] - log_l[0])
-        if gap > max(cfg.margin, rec.reinit_margin):  # the evidence favours the other one
-            pf = self._particles
-            pf.spread_around(E_alt, c_alt, A, self.rng)
-            pf.E = self._bounded(pf.E, q)
-            self._pf_mean = (E_alt, c_alt)
-            self.output_filter.clear()
-            self._alt = (E, c)
-            return E_alt, c_alt
-        self._ambiguous = abs(gap) <= cfg.margin
-        return E, c
-
-    def _bounded(self, E: FloatArray, q: FloatArray) -> FloatArray:
-        """States ``E`` (N, 4, 4) projected onto the prior's bound (unchanged without one)."""
-        if self.prior is None:
-            return E
-        return self.prior.project(E, q)[0]
-
-    def _bounded_output(self, E: FloatArray, q: FloatArray) -> FloatArray:
-        """The estimate (4, 4) on the bound; the output filter's state follows it when moved."""
-        if self.prior is None:
-            return E
-        E_b, moved = self.prior.project(E[None], q)
-        state = self.output_filter.state
-        if moved[0] and state is not None:
-            self.output_filter.set_state(E_b[0], state[1], state[2])
-        return E_b[0]
+        return self._particles.redraw(fit.E, fit.c, k, self.kin.nb_pose(q), self.rng, exploring)
 
     @staticmethod
     def _check_scalar(value: Any, name: str) -> float:
