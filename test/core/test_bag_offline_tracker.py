@@ -30,7 +30,10 @@ SPEC = SessionSpec(
 def recording(tmp_path_factory):
     kin = PsmKinematics.from_config()
     p = load_yaml("mock_psm", node="mock_psm")
-    keys = ("initial_q", "initial_jaw", "reading_error", "jaw_reading_error", "command_timeout_s")
+    keys = (
+        "initial_q", "initial_jaw", "reading_error", "jaw_reading_error", "command_timeout_s",
+        "max_step_s",
+    )  # fmt: skip
     T_c_b, T_c_bminus = load_hand_eye(p["camera_config"])
     arm = MockPsm(kin, from_mapping(MockPsmConfig, {k: p[k] for k in keys}, "mock_psm"), T_c_b)
     cam = StereoCamera.from_config(p["camera_config"])
@@ -91,7 +94,10 @@ def test_open_loop_controller_on_recorded_goal(tmp_path):
 
     kin = PsmKinematics.from_config()
     p = load_yaml("mock_psm", node="mock_psm")
-    keys = ("initial_q", "initial_jaw", "reading_error", "jaw_reading_error", "command_timeout_s")
+    keys = (
+        "initial_q", "initial_jaw", "reading_error", "jaw_reading_error", "command_timeout_s",
+        "max_step_s",
+    )  # fmt: skip
     T_c_b, T_c_bminus = load_hand_eye(p["camera_config"])
     arm = MockPsm(kin, from_mapping(MockPsmConfig, {k: p[k] for k in keys}, "mock_psm"), T_c_b)
     cam = StereoCamera.from_config(p["camera_config"])

@@ -21,7 +21,10 @@ SPEC = SessionSpec(1_700_000_000 * 10**9, 100, 10_000_000, 5, (0.05, 0.0, 0.0, 0
 def test_rcm_replay_offline_tracks_and_reports(tmp_path, capsys):
     kin = PsmKinematics.from_config()
     p = load_yaml("mock_psm", node="mock_psm")
-    keys = ("initial_q", "initial_jaw", "reading_error", "jaw_reading_error", "command_timeout_s")
+    keys = (
+        "initial_q", "initial_jaw", "reading_error", "jaw_reading_error", "command_timeout_s",
+        "max_step_s",
+    )  # fmt: skip
     T_c_b, T_c_bminus = load_hand_eye(p["camera_config"])
     arm = MockPsm(kin, from_mapping(MockPsmConfig, {k: p[k] for k in keys}, "mock_psm"), T_c_b)
     cam = StereoCamera.from_config(p["camera_config"])
