@@ -6,6 +6,7 @@ campaign:
   goal_distance_m: [0.010, 0.030]   # [m] each goal this far from the tool tip's pose at the first fault
                                     #   (random direction; a fixed centre, so goals do not random-walk)
   goal_image_margin_px: 80.0        # [px] ... and projecting into both images this far from the border
+  goal_draws: 1000                  # [-] a goal out of view is drawn again, up to this often
   inject_after_s: 0.2               # [s] the fault starts at least this long after the goal ...
   moving_timeout_s: 5.0             # [s] ... at the first fresh non-zero command after that (the arm
                                     #   moving), waited for up to this long
@@ -18,6 +19,8 @@ campaign:
   goal_resends: 3                   # [-] as a user: re-send the goal up to 3 times after the fault ...
   resend_wait_s: 1.0                # [s] ... each time the controller has not moved on it for 1 s
   zero_velocity: 1.0e-9             # [rad/s, m/s] a command with every |qdot_i| below is a stop
+  status_after_clear_s: 0.5         # [s] statuses and tracker messages this long after the fault clears
+                                    #   still count as the fault's
   silence_s: 0.05                   # [s] no servo_jv for this long counts as a withheld command
   stop_deadline_s: 0.7              # [s] a fault that must stop the arm must do so within this
   load_processes: 2                 # [-] CPU-bound processes of the load fault (one per core)

@@ -495,17 +495,18 @@ def table_demo(s: dict[str, Source]) -> str:
 
 def table_faults(s: dict[str, Source]) -> str:
     """docs/faults and README: the fault campaign's table (``rcm-fault-campaign``)."""
-    from rcm_control.faults.report import FaultRow, table_markdown
+    from rcm_control.faults.report import FaultRow, table_markdown, verdict
 
     src = s["faults"]
-    rows = src.get("rows")
-    if not isinstance(rows, list) or not rows:
+    raw = src.get("rows")
+    if not isinstance(raw, list) or not raw:
         raise TableSourceError(src.path, "rows", "must be a non-empty list")
+    rows = [FaultRow.from_mapping(r) for r in raw]
     unsafe = src.number("unsafe_commands")
     wall = src.number("wall_time_s")
-    passed = sum(1 for r in rows if r.get("verdict") == "PASS")
+    passed = sum(verdict(r) == "PASS" for r in rows)
     return (
-        table_markdown([FaultRow.from_mapping(r) for r in rows])
+        table_markdown(rows)
         + f"\n\n{passed}/{len(rows)} PASS; unsafe commands over the campaign: {unsafe:.0f}; "
         f"wall time {wall:.0f} s.\n"
     )

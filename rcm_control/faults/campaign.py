@@ -322,7 +322,15 @@ class Campaign:
             self.T_home = np.array(self.probe.tip())
         lo, hi = self.cfg.goal_distance_m
         rng = np.random.default_rng([self.cfg.seed, index])
-        return goal_in_view(rng, self.T_home, lo, hi, self.camera, self.cfg.goal_image_margin_px)
+        return goal_in_view(
+            rng,
+            self.T_home,
+            lo,
+            hi,
+            self.camera,
+            self.cfg.goal_image_margin_px,
+            self.cfg.goal_draws,
+        )
 
     def inject(self, f: Fault) -> None:
         if f.kind is FaultKind.SIGNAL:
@@ -432,8 +440,9 @@ class Campaign:
         else:
             unsafe = 0
         timeline = [(round(t - t_fault, 3), s) for t, s in p.status_log[n_goal:]]
-        said = [m for t, m in p.tracker_log if t_fault <= t <= t_clear + 0.5 and m != "tracking"]
-        statuses = [s.split(":")[0] for t, s in p.status_log[n_status:] if t <= t_clear + 0.5]
+        t_said = t_clear + self.cfg.status_after_clear_s
+        said = [m for t, m in p.tracker_log if t_fault <= t <= t_said and m != "tracking"]
+        statuses = [s.split(":")[0] for t, s in p.status_log[n_status:] if t <= t_said]
         seen = [s for s in statuses if s not in ("ok", "goal_reached")]
         tips = [(t, T) for t, T in p.tip_log if t_fault <= t <= t_clear]
         dist = [float(np.linalg.norm(T[:3, 3] - goal[:3, 3])) for _, T in tips]

@@ -47,6 +47,7 @@ class CampaignConfig:
     goal_image_margin_px: float = param(
         "goals project into both images this far from the border [px]", 0.0, 1000.0
     )
+    goal_draws: int = param("a goal out of view is drawn again up to this often [-]", 1, 10**6)
     inject_after_s: float = param("the fault starts at least this long after the goal [s]", 0, 10)
     recover_timeout_s: float = param(
         "time to reach the goal after the fault clears [s]", 1.0, 600.0
@@ -57,6 +58,9 @@ class CampaignConfig:
     goal_resends: int = param("the goal is re-sent up to this often after a fault [-]", 0, 100)
     resend_wait_s: float = param("... each time the status is not moving this long [s]", 0.0, 60.0)
     zero_velocity: float = param("|qdot_i| below this for all i is a stop [rad/s, m/s]", 0.0, 1.0)
+    status_after_clear_s: float = param(
+        "statuses this long after the fault clears count as the fault's [s]", 0.0, 10.0
+    )
     silence_s: float = param("no command for this long is a withheld command [s]", 1e-3, 10.0)
     stop_deadline_s: float = param("a stop fault must stop the arm within [s]", 0.0, 10.0)
     load_processes: int = param("busy-loop processes of a load fault [-]", 1, 64)

@@ -15,12 +15,12 @@ def goal_in_view(
     hi_m: float,
     camera: StereoCamera,
     margin_px: float,
-    draws: int = 1000,
+    draws: int,
 ) -> np.ndarray:
     """A goal ``lo_m``-``hi_m`` [m] from ``T_c_home`` (4, 4), in view of both cameras.
 
     The direction is random; a goal whose position does not project into both images
-    ``margin_px`` from the border is drawn again.
+    ``margin_px`` from the border is drawn again, up to ``draws`` times.
 
     Raises:
         ConfigError: no such goal in ``draws`` draws (home out of view, or a range too large).

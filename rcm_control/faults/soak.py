@@ -88,7 +88,13 @@ def run_soak(cfg: SoakConfig, out: Path) -> dict:
             if len(rss_minutes) <= (p.now() - t0) // 60.0:
                 rss_minutes.append({n: rss_mb(pid) for n, pid in pids.items()})
             T_goal = goal_in_view(
-                c.rng, T_start, 0.0, cfg.goal_radius_m, c.camera, campaign_cfg.goal_image_margin_px
+                c.rng,
+                T_start,
+                0.0,
+                cfg.goal_radius_m,
+                c.camera,
+                campaign_cfg.goal_image_margin_px,
+                campaign_cfg.goal_draws,
             )
             p.send_goal(T_goal)
             t_goal = p.now()

@@ -61,7 +61,7 @@ def test_goals_stay_near_home_and_in_view():
     T_home[:3, 3] = [0.0, 0.0, 0.12]
     rng = np.random.default_rng(0)
     for _ in range(50):
-        T = goal_in_view(rng, T_home, 0.01, 0.03, cam, 80.0)
+        T = goal_in_view(rng, T_home, 0.01, 0.03, cam, 80.0, draws=1000)
         assert 0.01 - 1e-12 <= np.linalg.norm(T[:3, 3] - T_home[:3, 3]) <= 0.03 + 1e-12
         uv_l, uv_r = cam.project(T[:3, 3][None])
         assert cam.in_image(uv_l, 80.0).all() and cam.in_image(uv_r, 80.0).all()
