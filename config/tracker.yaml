@@ -120,6 +120,7 @@ rcm_tracker:
       distance_tolerance: 0.003          # [m] triangle side lengths must agree within this
       min_side: 0.0025                   # [m] shortest side of a usable triangle
       max_hypotheses: 400                # [-] most marker-triangle hypotheses scored
+      score_chunk: 300                   # [-] hypotheses per likelihood call (2000 at once take 3x as long)
       roll_steps: 72                     # [-] shaft hypotheses: roll samples about the axis (5 deg)
       shift_step: 0.001                  # [m] shaft hypotheses: axial step ...
       shift_count: 12                    # [-] ... this many each side of the markers' centroid
@@ -134,6 +135,11 @@ rcm_tracker:
       reinit_confidence: 0.8             # [-] below this the estimate is weak (a re-initialisation is tried)
       reinit_after: 2.0                  # [s] ... after this long weak, and at most this often
       reinit_margin: 0.5                 # [-] log-likelihood gain a re-initialisation must bring
+      # lost or blind, the search runs at once (there is no estimate to keep publishing); weak only,
+      # it runs over the next frames so that it never stalls the estimates (a whole search is
+      # about 40 units of 4-60 ms: the hypotheses' generation, the likelihood of score_chunk
+      # hypotheses, or one refinement): this many units per frame
+      reinit_units_per_frame: 2          # [-]
 
 # Synthetic evaluation of rcm-bench-tracker (rcm_control.bench.tracker). The trajectory is on the
 # TRUE joints (q_true = centre + amplitude sin(2 pi t / period + phase)); the readings are

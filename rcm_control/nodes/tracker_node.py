@@ -507,6 +507,11 @@ class TrackerNode(Node):
             KeyValue(key="camera_model", value="none" if self.cam is None else describe(self.cam)),
             KeyValue(key="camera_frame", value=self.camera_frame()),
             KeyValue(key="stereo_skew_s", value=f"{self.sync.last_skew_s:.4f}"),
+            # re-initialisation searches started, and those whose candidate replaced the particles
+            KeyValue(
+                key="reinit_attempts", value=str(getattr(self.tracker, "reinit_attempts", 0))
+            ),
+            KeyValue(key="reinits", value=str(getattr(self.tracker, "reinits", 0))),
             KeyValue(key="hand_eye", value=self.registration_summary),
         ]
         drift = None if self.tracker is None else self.tracker.drift

@@ -260,6 +260,7 @@ class InitialisationConfig:
     distance_tolerance: float = param("[m] triangle side agreement", 0.0, 0.1)
     min_side: float = param("[m] shortest usable triangle side", 0.0, 0.1)
     max_hypotheses: int = param("[-] pose hypotheses scored", 1, 100000)
+    score_chunk: int = param("[-] hypotheses per likelihood call", 1, 10**7)
     roll_steps: int = param("[-] roll samples of the shaft hypotheses", 1, 3600)
     shift_step: float = param("[m] axial step of the shaft hypotheses", 1e-5, 0.1)
     shift_count: int = param("[-] axial steps each side of the markers", 0, 1000)
@@ -285,6 +286,9 @@ class RecoveryConfig:
     reinit_confidence: float = param("[-] confidence below this is weak", 0.0, 1.0)
     reinit_after: float = param("[s] re-initialise after this long weak", 0.0, 1e3)
     reinit_margin: float = param("[-] log-likelihood gain a re-initialisation needs", 0.0, 1e3)
+    reinit_units_per_frame: int = param(
+        "[-] a weak estimate's re-initialisation runs this many units of work per frame", 1, 10**6
+    )
 
 
 @dataclass(frozen=True)

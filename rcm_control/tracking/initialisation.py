@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Generator
 
 import numpy as np
 import numpy.typing as npt
@@ -215,23 +216,52 @@ class Initialiser:
         self, obs: Observation, q: FloatArray, jaw: float
     ) -> tuple[FloatArray, FloatArray, float] | None:
         """The chosen candidate ``(E, c, log-likelihood)``, None without hypotheses."""
+        search = self.search(obs, q, jaw)
+        while True:
+            try:
+                next(search)
+            except StopIteration as done:
+                return done.value
+
+    def search(
+        self, obs: Observation, q: FloatArray, jaw: float
+    ) -> Generator[None, None, tuple[FloatArray, FloatArray, float] | None]:
+        """:meth:`best` as resumable work: it yields after each unit and returns the candidate.
+
+        A unit is the hypotheses' generation, the likelihood of ``score_chunk`` hypotheses, one
+        short refinement, or one full refinement. The states are scored one by one, so the
+        result does not depend on ``score_chunk``.
+        """
         hyps = np.concatenate(
             (self.marker_hypotheses(obs, q, jaw), self.shaft_hypotheses(obs, q)), axis=0
         )
         if len(hyps) == 0:
             return None
+        yield
         cfg, fitter, lik = self.cfg, self.fitter, self.likelihood
         zeros = np.zeros(fitter.n_corr)
-        log_l, _, _ = lik(hyps, np.zeros((len(hyps), fitter.n_corr)), obs, q, jaw)
+        step = cfg.score_chunk
+        parts = []
+        for i in range(0, len(hyps), step):
+            h = hyps[i : i + step]
+            parts.append(lik(h, np.zeros((len(h), fitter.n_corr)), obs, q, jaw)[0])
+            yield
+        log_l = np.concatenate(parts)
         chosen = self.distinct(hyps, np.argsort(-log_l), q, cfg.coarse_candidates)
         short = fitter.refinement(cfg.coarse_iterations)
-        coarse = [fitter.fit(hyps[i], zeros, obs, q, jaw, short) for i in chosen]
+        coarse = []
+        for i in chosen:
+            coarse.append(fitter.fit(hyps[i], zeros, obs, q, jaw, short))
+            yield
         E_c = np.array([f.E for f in coarse])
         c_c = np.array([f.c for f in coarse])
         scores, _, _ = lik(E_c, c_c, obs, q, jaw)
         full = fitter.refinement(fitter.cfg.iterations)
         best = np.argsort(-scores)[: cfg.final_candidates]
-        cands = [fitter.fit(E_c[i], c_c[i], obs, q, jaw, full) for i in best]
+        cands = []
+        for i in best:
+            cands.append(fitter.fit(E_c[i], c_c[i], obs, q, jaw, full))
+            yield
         E_c = np.array([f.E for f in cands])
         c_c = np.array([f.c for f in cands])
         scores, matched, expected = lik(E_c, c_c, obs, q, jaw)

@@ -17,6 +17,7 @@ confidence reaches ``min_confidence``.
 from __future__ import annotations
 
 import math
+from collections.abc import Generator
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,6 +27,7 @@ import numpy.typing as npt
 from rcm_control.camera import MarkerGeometry, StereoCamera
 from rcm_control.exceptions import InputError, NonFiniteError, OutOfOrderError
 from rcm_control.kinematics import PsmKinematics
+from rcm_control.linalg import inverse
 from rcm_control.lumped_error import LumpedEstimate, imaginary_poses
 from rcm_control.tracking.config import TrackerConfig
 from rcm_control.tracking.drift import DriftModel
@@ -135,6 +137,12 @@ class LumpedErrorTracker:
         self._jaw_prev = 0.0
         self._weak_since: float | None = None  # start of the current low-confidence spell
         self._last_reinit: float | None = None  # time of the last marker re-initialisation try
+        # a re-initialisation search spread over frames (while the estimate is only weak)
+        self._search: Generator[None, None, tuple[FloatArray, FloatArray, float] | None] | None
+        self._search = None
+        self._search_start: tuple[FloatArray, FloatArray] | None = None
+        self.reinit_attempts = 0  #: re-initialisation searches started
+        self.reinits = 0  #: ... whose candidate replaced the particles (the first one not counted)
         self._t_start: float | None = None  # time of the first frame or the last initialisation
         self._was_blind = False  # the previous frame had too few features
         # the particles' own mean (E, c) of the last frame: their reset fit starts there, so
@@ -302,21 +310,42 @@ class LumpedErrorTracker:
         lost = (not enough) or confidence < rec.min_confidence
         weak = (not enough) or confidence < rec.reinit_confidence
         self._weak_since = (t if self._weak_since is None else self._weak_since) if weak else None
-        if (
+        if initialised or not enough:
+            self._search = None  # a new start, or no features to score a candidate on
+        due = (
             not initialised
             and enough
             and self._weak_since is not None
             and (self._was_blind or t - self._weak_since >= rec.reinit_after)
             and (self._last_reinit is None or t - self._last_reinit >= rec.reinit_after)
-        ):
+        )
+        best: tuple[FloatArray, FloatArray, float] | None = None
+        searched = False
+        if due and (lost or self._was_blind):  # nothing to keep: search this frame's features now
+            self._search = None
             self._last_reinit = t
-            if self._try_initialisation(obs, q, jaw):
-                initialised = True
-                E_mean, c_mean = pf.mean(pf.weights(), A)
-                self._pf_mean = (E_mean, c_mean)
-                self.output_filter.clear()  # it restarts from the new particles
-                confidence = self.likelihood.confidence(E_mean, c_mean, obs, q, jaw)
-                lost = confidence < rec.min_confidence
+            self.reinit_attempts += 1
+            best, searched = self.initialiser.best(obs, q, jaw), True
+        elif due and self._search is None:  # weak only: the search runs over the next frames
+            self._last_reinit = t
+            self.reinit_attempts += 1
+            self._search = self.initialiser.search(obs, q, jaw)
+            # the particles' link n_b and A at its frame: its candidate is carried forward from them
+            self._search_start = (self._pf_mean[0] @ A, A)
+        if self._search is not None:
+            best, searched = self._advance_search(rec.reinit_units_per_frame)
+            if searched:
+                self._last_reinit = t
+                if best is not None:
+                    best = self._carried_forward(best, obs, q, jaw, A)
+        if searched and self._adopt(best, obs, q, jaw):
+            initialised = True
+            self.reinits += 1
+            E_mean, c_mean = pf.mean(pf.weights(), A)
+            self._pf_mean = (E_mean, c_mean)
+            self.output_filter.clear()  # it restarts from the new particles
+            confidence = self.likelihood.confidence(E_mean, c_mean, obs, q, jaw)
+            lost = confidence < rec.min_confidence
         self._was_blind = not enough
         self._q_prev, self._t_prev, self._jaw_prev = q.copy(), t, jaw
         if initialised or self._t_start is None:
@@ -342,19 +371,73 @@ class LumpedErrorTracker:
     # ------------------------------------------------------------------ parts of a step
     def _try_initialisation(self, obs: Observation, q: FloatArray, jaw: float) -> bool:
         """Replace the particles by the initialiser's candidate if it scores clearly better."""
-        best = self.initialiser.best(obs, q, jaw)
+        return self._adopt(self.initialiser.best(obs, q, jaw), obs, q, jaw)
+
+    def _advance_search(
+        self, units: int
+    ) -> tuple[tuple[FloatArray, FloatArray, float] | None, bool]:
+        """Run up to ``units`` units of the running search: ``(candidate, finished)``."""
+        assert self._search is not None
+        for _ in range(units):
+            try:
+                next(self._search)
+            except StopIteration as done:
+                self._search = None
+                return done.value, True
+        return None, False
+
+    def _carried_forward(
+        self,
+        best: tuple[FloatArray, FloatArray, float],
+        obs: Observation,
+        q: FloatArray,
+        jaw: float,
+        A: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, float]:
+        """A search's candidate from an earlier frame, moved to this one and refined on it.
+
+        The lumped transform moves with the arm, and the candidate's offset from the particles
+        (e.g. half a turn about the shaft) holds in link n_b: it is applied to the particles'
+        mean of this frame, then refined (a full refinement) on this frame's features.
+        """
+        assert self._pf_mean is not None and self._search_start is not None
+        E_k, c_k, score = best
+        P_s, A_s = self._search_start
+        offset = inverse(P_s) @ E_k @ A_s
+        E_now = self._pf_mean[0] @ A @ offset @ inverse(A)
+        full = self.fitter.refinement(self.cfg.fit.iterations)
+        fit = self.fitter.fit(E_now, c_k, obs, q, jaw, full)
+        return fit.E, fit.c, score
+
+    def _adopt(
+        self,
+        best: tuple[FloatArray, FloatArray, float] | None,
+        obs: Observation,
+        q: FloatArray,
+        jaw: float,
+    ) -> bool:
+        """Spread the particles around candidate ``best`` if it explains this frame clearly better.
+
+        The candidate may come from a search over earlier frames: it is scored on this one.
+        """
         if best is None:
             return False
-        E_k, c_k, score = best
+        E_k, c_k, _ = best
         pf = self._particles
         A = self.kin.nb_pose(q)
         E_now, c_now = pf.mean(pf.weights(), A)
-        now, _, _ = self.likelihood(E_now[None], c_now[None], obs, q, jaw)
+        scores, matched, expected = self.likelihood(
+            np.stack((E_now, E_k)), np.stack((c_now, c_k)), obs, q, jaw
+        )
+        share = matched / np.maximum(expected, 1)
         rec = self.cfg.recovery
-        # keep the current particles unless the markers explain clearly more, and enough
-        if score <= now[0] + rec.reinit_margin:
+        if share[1] < rec.min_confidence:
             return False
-        if self.likelihood.confidence(E_k, c_k, obs, q, jaw) < rec.min_confidence:
+        # the markers explained clearly better, or (as the initialiser's choice) the candidate
+        # explains what it expects and the current state does not: the sum likelihood barely
+        # charges expected features that are not seen, and a half turn can outscore the truth
+        explains = share[1] >= rec.reinit_confidence > share[0]
+        if not (scores[1] > scores[0] + rec.reinit_margin or explains):
             return False
         pf.spread_around(E_k, c_k, A, self.rng)
         return True

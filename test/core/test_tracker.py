@@ -663,3 +663,53 @@ def test_fits_expect_the_markers_fit_marker_min_cos_admits(world):
         assert H is not None
         assert np.linalg.norm(d[3:]) < np.radians(0.5) and np.linalg.norm(d[:3]) < 5e-4, d
         assert np.abs(c_f - c).max() < np.radians(1.0), np.degrees(c_f - c)
+
+
+def test_search_in_chunks_finds_the_candidate_of_one_batch(world):
+    """Scoring the hypotheses 300 at a time is the same search as all at once."""
+    _kin, _cam, T_c_b, _T, ren, _bench, _e = world
+    q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, 4.0)
+    left, right = ren.render(q_true, jaw_true, T_c_b, np.random.default_rng(6))
+    results = []
+    for chunk in (300, 10**6):
+        trk = make_tracker(world, initialisation__score_chunk=chunk)
+        results.append(trk.initialiser.best(trk.observe(left, right), q_read, jaw_read))
+    (E_a, c_a, s_a), (E_b, c_b, s_b) = results
+    np.testing.assert_allclose(E_a, E_b, atol=1e-9)
+    np.testing.assert_allclose(c_a, c_b, atol=1e-9)
+    assert s_a == pytest.approx(s_b, abs=1e-9)
+
+
+@pytest.mark.slow
+def test_a_weak_estimate_is_reinitialised_over_frames_not_in_one(world):
+    """Particles turned half a turn about the shaft (the markers' near symmetry) are weak, not
+    lost: the re-initialisation search runs two units per frame over many frames, the tracker
+    publishes an estimate every frame meanwhile, and the search's candidate replaces the turn."""
+    kin, _cam, T_c_b, _T, ren, _bench, _e = world
+    trk = make_tracker(world, seed=4, recovery__reinit_after=0.0, recovery__min_confidence=0.0)
+    rng = np.random.default_rng(4)
+    t0 = 2.0
+    for k in range(10):  # converge first
+        t = t0 + k / 30
+        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+        trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+    E, c, _w = trk.particles
+    turn = np.eye(4)
+    turn[:3, :3] = exp3(np.array([0.0, 0.0, np.pi]))
+    A = kin.nb_pose(q_read)  # the last frame's link n_b: turn it about its own z (the shaft)
+    trk.set_particles(E @ A @ turn @ inverse(A), c)
+    trk.output_filter.clear()
+    searching, errors = [], []
+    for k in range(10, 70):
+        t = t0 + k / 30
+        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+        assert np.all(np.isfinite(out.T_c_tip))
+        searching.append(trk._search is not None)
+        errors.append(position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))[1])
+        if trk.reinits:
+            break
+    assert np.degrees(errors[0]) > 90.0  # the turn held at first
+    assert trk.reinits == 1 and trk.reinit_attempts == 1
+    assert sum(searching) >= 10  # spread over frames
+    assert np.degrees(errors[-1]) < 10.0
