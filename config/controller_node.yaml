@@ -54,6 +54,9 @@ rcm_controller:
     divergence_margin_m: 0.01         # [m] error 10 mm above its best since the goal ...
     divergence_cycles: 200            # [-] ... for 200 cycles (1 s at 200 Hz) stops motion
     workspace_margin_m: 0.005         # [m] reach tolerance of the goal workspace check
+    goal_estimate_motion_m: 0.0005    # [m] goal_reached withheld while the tool tip moved more than this
+                                      #     since the image of the newest estimate (the lumped error moves
+                                      #     with the arm: the estimate holds at the pose it was seen at)
     # tracker confidence gate (rcm_control.supervisor.ConfidenceGate): stds = sqrt of the largest eigenvalue
     # of the covariance's position / rotation block
     confidence_reached_pos_std_m: 0.002     # [m] goal_reached withheld while the position std is above this

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -101,6 +102,12 @@ class SupervisorConfig:
     )
     workspace_margin_m: float = param(
         "extra reach allowed around the joint-limit workspace [m]", 0.0, 0.1
+    )
+    goal_estimate_motion_m: float = param(
+        "goal_reached withheld while the tool tip moved more than this since the estimate's "
+        "image [m]",
+        0.0,
+        1.0,
     )
 
     @staticmethod
@@ -465,6 +472,9 @@ class ControlSupervisor:
         self.tracker = InputClock("tracker estimate", cfg.tracker_timeout_s)
         self.divergence = DivergenceMonitor(cfg.divergence_margin_m, cfg.divergence_cycles)
         self.q_read: FloatArray | None = None
+        # recent readings (stamp [s], q): the reading at an estimate's image time
+        self._readings: deque[tuple[float, FloatArray]] = deque()
+        self.q_at_estimate: FloatArray | None = None  #: the reading at the estimate's stamp
         self.estimate: LumpedEstimate | None = None
         self.T_c_goal: FloatArray | None = None
         self._needs_reset = True
@@ -482,6 +492,17 @@ class ControlSupervisor:
             self.plausibility.check_reading(q, stamp_s, self.kin.joint_names)
         self.joints.accept(stamp_s)
         self.q_read = q
+        self._readings.append((stamp_s, q))
+        # an estimate older than the tracker timeout is stale anyway
+        while self._readings[0][0] < stamp_s - self.cfg.tracker_timeout_s:
+            self._readings.popleft()
+
+    def reading_at(self, stamp_s: float) -> FloatArray | None:
+        """The kept reading (n,) nearest ``stamp_s`` [s]; None if none within the joint timeout."""
+        if not self._readings:
+            return None
+        t, q = min(self._readings, key=lambda r: abs(r[0] - stamp_s))
+        return q if abs(t - stamp_s) <= self.cfg.joint_state_timeout_s else None
 
     def on_estimate(self, estimate: LumpedEstimate, stamp_s: float) -> None:
         """Accept a tracker estimate.
@@ -496,6 +517,19 @@ class ControlSupervisor:
             self.plausibility.check_estimate(est.T_bminus_bplus, stamp_s)
         self.tracker.accept(stamp_s)
         self.estimate = est
+        self.q_at_estimate = self.reading_at(stamp_s)
+
+    def moved_since_estimate(self) -> float:
+        """How far [m] the tool tip moved from the estimate's image time to the last reading.
+
+        The lumped error moves with the arm (the reading errors turn the true and read chains
+        about different axes), so an estimate is only exact at the pose it was seen at; inf when
+        the reading at its stamp is unknown.
+        """
+        if self.q_at_estimate is None or self.q_read is None:
+            return math.inf
+        p_then = self.kin.tip_pose(self.q_at_estimate)[:3, 3]
+        return float(np.linalg.norm(self.kin.tip_pose(self.q_read)[:3, 3] - p_then))
 
     def set_goal(self, T_c_goal: FloatArray) -> None:
         """Set a new goal pose (4, 4) in the camera frame.
@@ -611,6 +645,12 @@ class ControlSupervisor:
             reason = f"goal within tolerance, not reported: {conf_why}" + (
                 f"; {reason}" if reason else ""
             )
+        if reached and (moved := self.moved_since_estimate()) > self.cfg.goal_estimate_motion_m:
+            reached = False
+            reason = (
+                f"goal within tolerance, not reported: the tool moved {moved * 1e3:.2f} mm since "
+                f"the estimate's image (> {self.cfg.goal_estimate_motion_m * 1e3:g} mm)"
+            ) + (f"; {reason}" if reason else "")
         status = Status.GOAL_REACHED if reached else Status.OK
         if self.plausibility is not None:
             self.plausibility.on_command(safe.qdot, now_s)

@@ -416,8 +416,9 @@ class Campaign:
             t_resend = p.now() if t_resend is None else t_resend
             p.send_goal(goal)
 
-        def reached() -> bool:  # goal_reached reported after the fault cleared
-            return p.reached_since is not None and p.reached_since > t_clear
+        def reached() -> bool:  # goal_reached reported after the fault cleared (a continue
+            # fault may reach the goal during the fault and keep reporting it through the clear)
+            return p.reached_since is not None
 
         reached_again = back and self.spin(self.cfg.recover_timeout_s, reached)
         if reached_again:

@@ -157,3 +157,24 @@ def test_diverging_loop_is_stopped():
         t += DT
     assert Status.DIVERGED in statuses
     assert not out.qdot.any()
+
+
+def test_goal_reached_waits_for_an_estimate_seen_at_the_current_pose():
+    """The arm moved 2 mm since the estimate's image: the goal is within tolerance by the
+    estimate but not reported until an estimate of an image at the current pose comes."""
+    sup = supervisor()
+    q_then = Q.copy()
+    sup.on_joints(q_then, 0.0)
+    sup.on_estimate(LumpedEstimate.identity(KIN), 0.0)
+    q_now = Q + np.array([0.0, 0.0, 0.002, 0.0, 0.0, 0.0])  # 2 mm of insertion
+    sup.on_joints(q_now, 0.01)
+    sup.set_goal(goal_from(q_now))
+    assert sup.moved_since_estimate() == pytest.approx(0.002, rel=1e-6)
+    out = sup.step(0.01, DT)
+    assert out.status is Status.OK
+    assert "moved 2.00 mm since the estimate's image" in out.reason
+    sup.on_estimate(LumpedEstimate.identity(KIN), 0.01)
+    assert sup.step(0.01, DT).status is Status.GOAL_REACHED
+    # an estimate whose image time no kept reading covers counts as seen elsewhere
+    sup.on_estimate(LumpedEstimate.identity(KIN), 0.01 + 2 * CFG.joint_state_timeout_s)
+    assert sup.moved_since_estimate() == math.inf
