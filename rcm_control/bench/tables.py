@@ -521,7 +521,11 @@ def table_faults_summary(s: dict[str, Source]) -> str:
     stops = [r for r in rows if r.expect == "stop"]
     reactions = [r.reaction_s for r in stops if r.reaction_s is not None]
     lost = [r.recorder_lost_s for r in rows if r.recorder_lost_s is not None]
-    growth = [v["end"] - v["start"] for v in soak.get("rss_mb").values()]
+    growth = [
+        v["end"] - v["start"]
+        for v in soak.get("rss_mb").values()
+        if v["end"] is not None and v["start"] is not None
+    ]
     lat = soak.get("latency_ms")
     err = soak.get("true_error_mm")
     cells = [

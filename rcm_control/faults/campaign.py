@@ -286,7 +286,9 @@ class Campaign:
         self.camera = StereoCamera.from_config(mock["camera_config"])
         self.T_home: np.ndarray | None = None  #: goals are drawn around it (fixed: no random walk)
         (out / "logs").mkdir(parents=True, exist_ok=True)
-        self.system = System(cfg, self.domain_id, out / "logs", out / "bags")
+        # a bag directory per run: the recorder never overwrites the bags of an earlier one
+        bags = out / "bags" / time.strftime("%Y%m%d-%H%M%S")
+        self.system = System(cfg, self.domain_id, out / "logs", bags)
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=self.domain_id)
         self.probe = Probe(self.ctx, cfg)
@@ -309,7 +311,7 @@ class Campaign:
             armed = p.console.enable_and_home()
             # a status published since: a restarted controller is up (its first one is no_goal)
             talking = p.now() - p.status_t < self.cfg.estimate_fresh_s
-            return armed and fresh and p.tip() is not None and talking
+            return armed and fresh and p.tip() is not None and talking and not self.system.dead()
 
         return self.spin(timeout_s, ok)
 

@@ -104,7 +104,11 @@ def soak_markdown(f: Mapping[str, Any]) -> str:
             "resident memory growth, worst process [MB]",
             _ms(
                 max(
-                    (v["end"] - v["start"] for v in f.get("rss_mb", {}).values()),
+                    (
+                        v["end"] - v["start"]
+                        for v in f.get("rss_mb", {}).values()
+                        if v["end"] is not None and v["start"] is not None
+                    ),
                     default=None,
                 )
             ),
