@@ -474,7 +474,8 @@ class ControlSupervisor:
         self.q_read: FloatArray | None = None
         # recent readings (stamp [s], q): the reading at an estimate's image time
         self._readings: deque[tuple[float, FloatArray]] = deque()
-        self.q_at_estimate: FloatArray | None = None  #: the reading at the estimate's stamp
+        #: the tool tip position [m] of the reading at the estimate's stamp (None: unknown)
+        self.tip_at_estimate: FloatArray | None = None
         self.estimate: LumpedEstimate | None = None
         self.T_c_goal: FloatArray | None = None
         self._needs_reset = True
@@ -517,7 +518,8 @@ class ControlSupervisor:
             self.plausibility.check_estimate(est.T_bminus_bplus, stamp_s)
         self.tracker.accept(stamp_s)
         self.estimate = est
-        self.q_at_estimate = self.reading_at(stamp_s)
+        q_then = self.reading_at(stamp_s)
+        self.tip_at_estimate = None if q_then is None else self.kin.tip_pose(q_then)[:3, 3]
 
     def moved_since_estimate(self) -> float:
         """How far [m] the tool tip moved from the estimate's image time to the last reading.
@@ -526,10 +528,9 @@ class ControlSupervisor:
         about different axes), so an estimate is only exact at the pose it was seen at; inf when
         the reading at its stamp is unknown.
         """
-        if self.q_at_estimate is None or self.q_read is None:
+        if self.tip_at_estimate is None or self.q_read is None:
             return math.inf
-        p_then = self.kin.tip_pose(self.q_at_estimate)[:3, 3]
-        return float(np.linalg.norm(self.kin.tip_pose(self.q_read)[:3, 3] - p_then))
+        return float(np.linalg.norm(self.kin.tip_pose(self.q_read)[:3, 3] - self.tip_at_estimate))
 
     def set_goal(self, T_c_goal: FloatArray) -> None:
         """Set a new goal pose (4, 4) in the camera frame.

@@ -514,18 +514,13 @@ def table_faults(s: dict[str, Source]) -> str:
 
 def table_faults_summary(s: dict[str, Source]) -> str:
     """README: the campaign and the soak in a few lines (the whole tables are in docs/faults)."""
-    from rcm_control.faults.report import FaultRow, verdict
+    from rcm_control.faults.report import FaultRow, verdict, worst_growth_mb
 
     src, soak = s["faults"], s["soak"]
     rows = [FaultRow.from_mapping(r) for r in src.get("rows")]
     stops = [r for r in rows if r.expect == "stop"]
     reactions = [r.reaction_s for r in stops if r.reaction_s is not None]
     lost = [r.recorder_lost_s for r in rows if r.recorder_lost_s is not None]
-    growth = [
-        v["end"] - v["start"]
-        for v in soak.get("rss_mb").values()
-        if v["end"] is not None and v["start"] is not None
-    ]
     lat = soak.get("latency_ms")
     err = soak.get("true_error_mm")
     cells = [
@@ -540,7 +535,7 @@ def table_faults_summary(s: dict[str, Source]) -> str:
          f"{soak.number('successes'):.0f}/{soak.number('goals'):.0f}"),
         ("soak: true error p50 / p95 [mm]", f"{err['p50']:.2f} / {err['p95']:.2f}"),
         ("soak: command latency p50 / p99 [ms]", f"{lat['p50']:.1f} / {lat['p99']:.1f}"),
-        ("soak: memory growth, worst process [MB]", f"{max(growth):.1f}"),
+        ("soak: memory growth, worst process [MB]", f"{worst_growth_mb(soak.data):.1f}"),
     ]  # fmt: skip
     return _table(["", ""], [list(c) for c in cells])
 

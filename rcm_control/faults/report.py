@@ -82,6 +82,27 @@ def _mm(x: Any) -> str:
     return "-" if x is None else f"{float(x):.2f}"
 
 
+def memory_growth_mb(f: Mapping[str, Any]) -> dict[str, float | None]:
+    """Each process's resident memory growth [MB] over the soak (``soak.json``'s ``rss_mb``).
+
+    None where its start or end is unknown (the process was gone).
+    """
+    return {
+        name: None if v["start"] is None or v["end"] is None else v["end"] - v["start"]
+        for name, v in f.get("rss_mb", {}).items()
+    }
+
+
+def memory_growth_ok(f: Mapping[str, Any], limit_mb: float) -> bool:
+    """Every process's :func:`memory_growth_mb` known and within ``limit_mb`` [MB]."""
+    return all(g is not None and g <= limit_mb for g in memory_growth_mb(f).values())
+
+
+def worst_growth_mb(f: Mapping[str, Any]) -> float | None:
+    """The largest known :func:`memory_growth_mb` [MB], None if none is known."""
+    return max((g for g in memory_growth_mb(f).values() if g is not None), default=None)
+
+
 def soak_markdown(f: Mapping[str, Any]) -> str:
     """The soak's figures (``soak.json``) as a two-column table."""
     err = f.get("true_error_mm", {})
@@ -100,19 +121,7 @@ def soak_markdown(f: Mapping[str, Any]) -> str:
             "command latency p99 per minute, min - max [ms]",
             f"{_ms(min(p99s))} - {_ms(max(p99s))}" if p99s else "-",
         ),
-        (
-            "resident memory growth, worst process [MB]",
-            _ms(
-                max(
-                    (
-                        v["end"] - v["start"]
-                        for v in f.get("rss_mb", {}).values()
-                        if v["end"] is not None and v["start"] is not None
-                    ),
-                    default=None,
-                )
-            ),
-        ),
+        ("resident memory growth, worst process [MB]", _ms(worst_growth_mb(f))),
         (
             "stale stops (controller status)",
             ", ".join(f"{k} {v}" for k, v in sorted(f.get("stale_stops", {}).items())) or "0",

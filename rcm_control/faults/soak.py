@@ -27,7 +27,7 @@ from rcm_control.config import from_mapping, load_yaml, param
 from rcm_control.faults.campaign import NODES, Campaign
 from rcm_control.faults.catalog import load_campaign
 from rcm_control.faults.goals import goal_in_view
-from rcm_control.faults.report import soak_markdown
+from rcm_control.faults.report import memory_growth_ok, soak_markdown
 
 _KIB = 1024
 
@@ -182,14 +182,6 @@ def bag_counts(bag: Path, topics: tuple[str, ...], t_a: float, t_b: float) -> di
         for m in reader.raw_messages(topics, start_ns=int(t_a * 1e9), stop_ns=int(t_b * 1e9)):
             counts[m.topic] += 1
     return dict(counts)
-
-
-def memory_growth_ok(figures: dict, limit_mb: float) -> bool:
-    rss = figures.get("rss_mb", {})
-    return all(
-        v["start"] is not None and v["end"] is not None and v["end"] - v["start"] <= limit_mb
-        for v in rss.values()
-    )
 
 
 def main(argv: list[str] | None = None) -> int:

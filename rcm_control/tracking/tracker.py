@@ -255,7 +255,7 @@ class LumpedErrorTracker:
         initialised = False
         if self._t_prev is None:
             pf.spread_around(np.eye(4), np.zeros(self.n_corr), A, self.rng)
-            initialised = self._try_initialisation(obs, q, jaw)
+            initialised = self._adopt(self.initialiser.best(obs, q, jaw), obs, q, jaw, A)
         else:
             self._predict(q, t)
         enough = obs.n_markers >= cfg.recovery.min_features
@@ -338,7 +338,7 @@ class LumpedErrorTracker:
                 self._last_reinit = t
                 if best is not None:
                     best = self._carried_forward(best, obs, q, jaw, A)
-        if searched and self._adopt(best, obs, q, jaw):
+        if searched and self._adopt(best, obs, q, jaw, A):
             initialised = True
             self.reinits += 1
             E_mean, c_mean = pf.mean(pf.weights(), A)
@@ -369,10 +369,6 @@ class LumpedErrorTracker:
         return self._last
 
     # ------------------------------------------------------------------ parts of a step
-    def _try_initialisation(self, obs: Observation, q: FloatArray, jaw: float) -> bool:
-        """Replace the particles by the initialiser's candidate if it scores clearly better."""
-        return self._adopt(self.initialiser.best(obs, q, jaw), obs, q, jaw)
-
     def _advance_search(
         self, units: int
     ) -> tuple[tuple[FloatArray, FloatArray, float] | None, bool]:
@@ -415,16 +411,17 @@ class LumpedErrorTracker:
         obs: Observation,
         q: FloatArray,
         jaw: float,
+        A: FloatArray,
     ) -> bool:
         """Spread the particles around candidate ``best`` if it explains this frame clearly better.
 
-        The candidate may come from a search over earlier frames: it is scored on this one.
+        ``A`` (4, 4) is the link-n_b pose of ``q``. The candidate may come from a search over
+        earlier frames: it is scored on this one.
         """
         if best is None:
             return False
         E_k, c_k, _ = best
         pf = self._particles
-        A = self.kin.nb_pose(q)
         E_now, c_now = pf.mean(pf.weights(), A)
         scores, matched, expected = self.likelihood(
             np.stack((E_now, E_k)), np.stack((c_now, c_k)), obs, q, jaw

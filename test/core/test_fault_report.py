@@ -8,7 +8,14 @@ import pytest
 from rcm_control.camera import StereoCamera
 from rcm_control.exceptions import ConfigError
 from rcm_control.faults.goals import goal_in_view
-from rcm_control.faults.report import FaultRow, soak_markdown, table_markdown, verdict
+from rcm_control.faults.report import (
+    FaultRow,
+    memory_growth_mb,
+    memory_growth_ok,
+    soak_markdown,
+    table_markdown,
+    verdict,
+)
 
 ROW = FaultRow("tracker frozen", "stop", 0.05, True, "stale_tracker", True, 0.4, 0.0, 300, 0)
 
@@ -53,6 +60,13 @@ def test_soak_table_names_the_worst_memory_growth_and_the_bag_counts():
     assert "| 7/8 |" in md and "0.20 / 0.90 / 0.00" in md  # a 0.0 mm error is a figure
     assert "| 3.5 |" in md and "11.0 - 13.0" in md and "stale_tracker 2" in md
     assert "9990 / 10000" in md
+    # a process that was gone at the end (a recorder that refused to start): its growth is
+    # unknown, the table shows the others' worst, and the soak does not pass on memory
+    f["rss_mb"]["rcm_recorder"] = {"start": None, "end": None}
+    assert memory_growth_mb(f) == {"mock_psm": 3.5, "rcm_tracker": 0, "rcm_recorder": None}
+    assert "| 3.5 |" in soak_markdown(f)
+    assert memory_growth_ok({"rss_mb": {"mock_psm": f["rss_mb"]["mock_psm"]}}, 5.0)
+    assert not memory_growth_ok(f, 5.0)
 
 
 def test_goals_stay_near_home_and_in_view():
