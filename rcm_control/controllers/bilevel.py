@@ -17,9 +17,19 @@ Its minimum-norm solution is :math:`\hat v_{n_b} = (N A)^{\dagger} N v_n = (N A)
 :math:`\dot q_{n_b+1:n} = -\frac{\alpha}{dt} J^{\dagger} \hat v^{n_b}_n`. Their predicted tip
 twists add up to :math:`-\frac{\alpha}{dt}` times the part of :math:`v_n` the whole chain can
 produce, so under-actuated in-view chains (a 5-DoF tool) work unchanged.
+
+When :math:`M = [A\; J]` has full column rank the law is the least-squares solution of
+:math:`M [x; y] = v_n`: for fixed x the best y is :math:`J^{\dagger}(v_n - A x)`, leaving the
+residual :math:`N (v_n - A x)`, so :math:`x = \hat v_{n_b}` and :math:`y = J^{\dagger} \hat
+v^{n_b}_n`. With the 6-DoF LND (4 + 2 joints) M is square and :func:`bilevel_solve` takes one LU
+solve per episode instead of two SVDs, wherever a determinant bound proves every singular value
+of M above ``rcond`` times the largest (then the pseudo-inverses cut nothing); other rows and
+chains take :func:`bilevel_split`.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import numpy.typing as npt
@@ -36,6 +46,8 @@ from rcm_control.linalg import adjoint_batch, inverse_batch, pinv_batch
 
 FloatArray = npt.NDArray[np.float64]
 _I6 = np.eye(6)
+#: Dimension of a twist: [A J] with this many columns is square.
+_TWIST = 6
 
 
 def bilevel_split(
@@ -60,6 +72,38 @@ def bilevel_split(
     return v_hat, v_in, J_pinv
 
 
+def bilevel_solve(
+    A: FloatArray, J_in: FloatArray, v_n: FloatArray, rcond: float
+) -> tuple[FloatArray, FloatArray]:
+    """``(v_hat_nb (B, 4), J_in^+ v_hat_in (B, m))`` of eqs. 15 and 17 (see the module docstring).
+
+    Shapes as :func:`bilevel_split`. Rows whose ``M = [A J]`` is square with every singular value
+    provably above ``rcond * sigma_max`` are solved by LU: ``|det M| / (|M|_F^2 / (k - 1))^((k -
+    1) / 2)`` bounds sigma_min from below and ``|M|_F`` bounds sigma_max from above (k = 6
+    columns). The others take the pseudo-inverses of :func:`bilevel_split`.
+    """
+    B, _, k_out = A.shape
+    m = J_in.shape[2]
+    x = np.empty((B, k_out + m))
+    todo = np.ones(B, dtype=bool)
+    if k_out + m == _TWIST:
+        M = np.concatenate((A, J_in), axis=2)
+        fro2 = np.einsum("bij,bij->b", M, M)
+        sign, logdet = np.linalg.slogdet(M)
+        # log sigma_min >= logdet - (k-1)/2 log(|M|_F^2 / (k-1));  log sigma_max <= log |M|_F / 2
+        k1 = _TWIST - 1
+        bound = logdet - 0.5 * k1 * np.log(fro2 / k1) - 0.5 * np.log(fro2)
+        ok = (sign != 0.0) & (bound > math.log(rcond))
+        if ok.any():
+            x[ok] = np.linalg.solve(M[ok], v_n[ok, :, None])[..., 0]
+            todo = ~ok
+    if todo.any():
+        v_hat, v_in, J_pinv = bilevel_split(A[todo], J_in[todo], v_n[todo], rcond)
+        x[todo, :k_out] = v_hat
+        x[todo, k_out:] = np.einsum("bij,bj->bi", J_pinv, v_in)
+    return x[:, :k_out], x[:, k_out:]
+
+
 def bilevel_rates(
     ctrl: Controller, chain: ImaginaryChain, q_paper: FloatArray, v_n: FloatArray, gain: float
 ) -> FloatArray:
@@ -69,10 +113,10 @@ def bilevel_rates(
     T_tip_nb = inverse_batch(T_bplus_tip) @ T_bplus_nb
     A = adjoint_batch(T_tip_nb) @ d_matrix(q_paper, ctrl.config.min_lever_m)
     J_in = ctrl.chain.jacobian(links, T_bplus_tip, kin.n)[:, :, kin.n_out :]
-    v_hat, v_in, J_pinv = bilevel_split(A, J_in, v_n, ctrl.config.pinv_rcond)
+    v_hat, y = bilevel_solve(A, J_in, v_n, ctrl.config.pinv_rcond)
     qdot = np.empty((v_n.shape[0], kin.n))
     qdot[:, : kin.n_out] = out_of_view_rates(q_paper, v_hat, gain, ctrl.config.min_lever_m)
-    qdot[:, kin.n_out :] = -gain * np.einsum("bij,bj->bi", J_pinv, v_in)
+    qdot[:, kin.n_out :] = -gain * y
     return qdot
 
 

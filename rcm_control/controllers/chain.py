@@ -12,6 +12,7 @@ against it to 1e-12. Joint ``i`` (1-based) turns about, or slides along, the z a
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,6 +75,19 @@ class BatchChain:
         self.placements = np.array([j.placement() for j in kin.joints])  # (n, 4, 4)
         self.prismatic = np.array(kin.is_prismatic)
         self._prismatic = tuple(bool(x) for x in kin.is_prismatic)
+        # the modified-DH rows: RotX(alpha) TransX(a) RotZ(theta0 [+ q]) TransZ(d0 [+ q])
+        rev = [j.type == "revolute" for j in kin.joints]
+        self._revolute_col = np.array(rev)[:, None]  # (n, 1)
+        self._theta0 = np.array(
+            [j.theta + (j.offset if r else 0.0) for j, r in zip(kin.joints, rev, strict=True)]
+        )
+        self._d0 = tuple(
+            j.d + (0.0 if r else j.offset) for j, r in zip(kin.joints, rev, strict=True)
+        )
+        self._ca = tuple(math.cos(j.alpha) for j in kin.joints)
+        self._sa = tuple(math.sin(j.alpha) for j in kin.joints)
+        self._has_alpha = tuple(j.alpha != 0.0 for j in kin.joints)
+        self._a = tuple(j.a for j in kin.joints)
         self.tooltip = np.array(kin.tooltip_offset)
         self.shaft_offset = kin.shaft_offset
 
@@ -91,50 +105,75 @@ class BatchChain:
     def forward(self, q: FloatArray, upto: int | None = None) -> ChainFrames:
         """FK of joints 1..``upto`` (default all) for a batch ``q`` (B, n).
 
+        Closed form of the modified-DH rows on the columns of the link poses: each row
+        ``RotX(alpha) TransX(a) RotZ(theta) TransZ(d)`` updates the columns (3, B) of the previous
+        pose with elementwise products only, so every episode's bits are independent of the
+        batch it is in (no matrix kernels whose blocking depends on B).
+
         Returns:
             Link poses (B, upto + 1, 4, 4); ``tip`` is only meaningful when ``upto == n``.
         """
         m = self.n if upto is None else upto
         B = q.shape[0]
-        if B == 1:
-            return self._forward_one(q, m)
+        # W[i, j]: column j (x, y, z axis, origin) of link i, one (3, B) array per column.
+        W = np.empty((m + 1, 4, 3, B))
+        W[0] = _I4[:3].T[:, :, None]
+        qt = q[:, :m].T  # (m, B)
+        angle = np.where(
+            self._revolute_col[:m], qt + self._theta0[:m, None], self._theta0[:m, None]
+        )
+        c_all, s_all = np.cos(angle), np.sin(angle)
+        u1 = np.empty((3, B))
+        tmp = np.empty((3, B))
+        for i in range(m):
+            c0, c1, c2, t = W[i]
+            n0, n1, n2, nt = W[i + 1]
+            ca, sa, a = self._ca[i], self._sa[i], self._a[i]
+            if self._has_alpha[i]:  # RotX(alpha): u1 = ca c1 + sa c2, n2 = ca c2 - sa c1
+                np.multiply(c1, ca, out=u1)
+                np.multiply(c2, sa, out=tmp)
+                u1 += tmp
+                np.multiply(c2, ca, out=n2)
+                np.multiply(c1, sa, out=tmp)
+                n2 -= tmp
+            else:
+                u1[:] = c1
+                n2[:] = c2
+            if a != 0.0:  # TransX(a)
+                np.multiply(c0, a, out=nt)
+                nt += t
+            else:
+                nt[:] = t
+            ct, st = c_all[i], s_all[i]  # RotZ(theta): n0 = ct c0 + st u1, n1 = ct u1 - st c0
+            np.multiply(c0, ct, out=n0)
+            np.multiply(u1, st, out=tmp)
+            n0 += tmp
+            np.multiply(u1, ct, out=n1)
+            np.multiply(c0, st, out=tmp)
+            n1 -= tmp
+            if self._prismatic[i]:  # TransZ(d0 + q)
+                np.multiply(n2, q[:, i] + self._d0[i], out=tmp)
+                nt += tmp
+            elif self._d0[i] != 0.0:
+                np.multiply(n2, self._d0[i], out=tmp)
+                nt += tmp
         links = np.empty((B, m + 1, 4, 4))
-        links[:, 0] = np.eye(4)
-        for i in range(m):
-            P = links[:, i] @ self.placements[i]  # constant part, then the joint motion
-            out = links[:, i + 1]
-            if self.prismatic[i]:
-                out[:] = P
-                out[:, :, 3] += q[:, i, None] * P[:, :, 2]
-            else:
-                c, s = np.cos(q[:, i])[:, None], np.sin(q[:, i])[:, None]
-                out[:, :, 0] = c * P[:, :, 0] + s * P[:, :, 1]
-                out[:, :, 1] = c * P[:, :, 1] - s * P[:, :, 0]
-                out[:, :, 2:] = P[:, :, 2:]
-        tip = links[:, m] @ self.tooltip
+        links[:, :, :3, :] = W.transpose(3, 0, 2, 1)
+        links[:, :, 3, :3] = 0.0
+        links[:, :, 3, 3] = 1.0
+        tip = np.empty((B, 4, 4))
+        X = self.tooltip
+        Wm = W[m]
+        for j in range(4):
+            col = tip[:, :3, j].T  # (3, B) view
+            col[:] = 0.0 if j < 3 else Wm[3]
+            for k in range(3):
+                if X[k, j] != 0.0:
+                    np.multiply(Wm[k], X[k, j], out=tmp)
+                    col += tmp
+        tip[:, 3, :3] = 0.0
+        tip[:, 3, 3] = 1.0
         return ChainFrames(links, tip)
-
-    def _forward_one(self, q: FloatArray, m: int) -> ChainFrames:
-        """:meth:`forward` for B = 1 (the controller node's case).
-
-        The same operations on 2-D views, so the same bits as a row of a batch (tested), at about
-        two thirds of the cost (fewer 4-D index operations).
-        """
-        links = np.empty((1, m + 1, 4, 4))
-        L = links[0]
-        L[0] = _I4
-        for i in range(m):
-            P = L[i] @ self.placements[i]
-            out = L[i + 1]
-            if self._prismatic[i]:
-                out[:] = P
-                out[:, 3] += q[0, i] * P[:, 2]
-            else:
-                c, s = np.cos(q[:, i]), np.sin(q[:, i])  # (1,) as in the batch code
-                out[:, 0] = c * P[:, 0] + s * P[:, 1]
-                out[:, 1] = c * P[:, 1] - s * P[:, 0]
-                out[:, 2:] = P[:, 2:]
-        return ChainFrames(links, links[:, m] @ self.tooltip)
 
     def jacobian(self, links: FloatArray, T_base_frame: FloatArray, joints: int) -> FloatArray:
         """Body Jacobian (B, 6, joints) of a frame w.r.t. joints 1..``joints``.
