@@ -324,7 +324,7 @@ class Controller(ABC):
 
     def controlled_pose(self, chain: ImaginaryChain) -> FloatArray:
         """``T_bplus_frame`` (B, 4, 4) of the controlled frame (link n_b or the tool tip)."""
-        return chain.frames.links[:, self.kin.n_out] if self.out_of_view else chain.frames.tip
+        return chain.frames.link(self.kin.n_out) if self.out_of_view else chain.frames.tip
 
 
 def check_dt(dt: Any) -> float:

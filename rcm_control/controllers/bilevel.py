@@ -108,11 +108,11 @@ def bilevel_rates(
     ctrl: Controller, chain: ImaginaryChain, q_paper: FloatArray, v_n: FloatArray, gain: float
 ) -> FloatArray:
     """Joint rates (B, n) of the bilevel law for tip errors ``v_n`` (B, 6); gain = alpha/dt."""
-    kin, links = ctrl.kin, chain.frames.links
-    T_bplus_nb, T_bplus_tip = links[:, kin.n_out], chain.frames.tip
+    kin, frames = ctrl.kin, chain.frames
+    T_bplus_nb, T_bplus_tip = frames.link(kin.n_out), frames.tip
     T_tip_nb = inverse_batch(T_bplus_tip) @ T_bplus_nb
     A = adjoint_batch(T_tip_nb) @ d_matrix(q_paper, ctrl.config.min_lever_m)
-    J_in = ctrl.chain.jacobian(links, T_bplus_tip, kin.n)[:, :, kin.n_out :]
+    J_in = ctrl.chain.jacobian(frames, T_bplus_tip, kin.n)[:, :, kin.n_out :]
     v_hat, y = bilevel_solve(A, J_in, v_n, ctrl.config.pinv_rcond)
     qdot = np.empty((v_n.shape[0], kin.n))
     qdot[:, : kin.n_out] = out_of_view_rates(q_paper, v_hat, gain, ctrl.config.min_lever_m)

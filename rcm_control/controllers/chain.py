@@ -13,7 +13,6 @@ against it to 1e-12. Joint ``i`` (1-based) turns about, or slides along, the z a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -29,26 +28,73 @@ _I4 = np.eye(4)
 PITCH, INSERTION, ROLL = 1, 2, 3
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Cross products over the last axis (np.cross is slow on small stacked arrays)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
+def _pose_from_columns(C: FloatArray) -> FloatArray:
+    """(B, 4, 4) poses from their columns (4, 3, B) (x, y, z axes and origin)."""
+    T = np.empty((C.shape[2], 4, 4))
+    T[:, :3, :] = C.transpose(2, 1, 0)
+    T[:, 3, :3] = 0.0
+    T[:, 3, 3] = 1.0
+    return T
 
 
-@dataclass(frozen=True)
 class ChainFrames:
-    """FK of a batch of configurations.
+    """FK of a batch of configurations, kept as the columns of the link poses.
 
-    Attributes:
-        links: (B, n + 1, 4, 4) poses of link0..link n in the base frame.
+    Args:
+        columns: (m + 1, 4, 3, B) x, y, z axes and origin of link0..link m in the base frame.
+        tooltip: (4, 4) tool-tip offset after link m.
+
+    Attributes (computed on first use):
+        links: (B, m + 1, 4, 4) poses of link0..link m in the base frame.
         tip: (B, 4, 4) pose of the tool tip in the base frame.
     """
 
-    links: FloatArray
-    tip: FloatArray
+    def __init__(self, columns: FloatArray, tooltip: FloatArray) -> None:
+        self.columns = columns
+        self.tooltip = tooltip
+        self._links: FloatArray | None = None
+        self._tip: FloatArray | None = None
+        self._link: dict[int, FloatArray] = {}
+
+    @property
+    def links(self) -> FloatArray:
+        """(B, m + 1, 4, 4) link poses."""
+        if self._links is None:
+            C = self.columns
+            L = np.empty((C.shape[3], C.shape[0], 4, 4))
+            L[:, :, :3, :] = C.transpose(3, 0, 2, 1)
+            L[:, :, 3, :3] = 0.0
+            L[:, :, 3, 3] = 1.0
+            self._links = L
+        return self._links
+
+    def link(self, k: int) -> FloatArray:
+        """(B, 4, 4) pose of link k (without building every link pose)."""
+        if self._links is not None:
+            return self._links[:, k]
+        if k not in self._link:
+            self._link[k] = _pose_from_columns(self.columns[k])
+        return self._link[k]
+
+    @property
+    def tip(self) -> FloatArray:
+        """(B, 4, 4) tool-tip pose: the last link times the tool-tip offset."""
+        if self._tip is None:
+            Wm, X = self.columns[-1], self.tooltip
+            C = np.zeros((4, 3, Wm.shape[2]))
+            C[3] = Wm[3]
+            tmp = np.empty_like(Wm[0])
+            for j in range(4):
+                for k in range(3):
+                    if X[k, j] != 0.0:
+                        np.multiply(Wm[k], X[k, j], out=tmp)
+                        C[j] += tmp
+            self._tip = _pose_from_columns(C)
+        return self._tip
+
+    def select(self, keep: npt.NDArray[np.intp] | npt.NDArray[np.bool_]) -> ChainFrames:
+        """The frames of the configurations ``keep`` (indices or a mask over B)."""
+        return ChainFrames(self.columns[..., keep], self.tooltip)
 
 
 class BatchChain:
@@ -157,67 +203,63 @@ class BatchChain:
             elif self._d0[i] != 0.0:
                 np.multiply(n2, self._d0[i], out=tmp)
                 nt += tmp
-        links = np.empty((B, m + 1, 4, 4))
-        links[:, :, :3, :] = W.transpose(3, 0, 2, 1)
-        links[:, :, 3, :3] = 0.0
-        links[:, :, 3, 3] = 1.0
-        tip = np.empty((B, 4, 4))
-        X = self.tooltip
-        Wm = W[m]
-        for j in range(4):
-            col = tip[:, :3, j].T  # (3, B) view
-            col[:] = 0.0 if j < 3 else Wm[3]
-            for k in range(3):
-                if X[k, j] != 0.0:
-                    np.multiply(Wm[k], X[k, j], out=tmp)
-                    col += tmp
-        tip[:, 3, :3] = 0.0
-        tip[:, 3, 3] = 1.0
-        return ChainFrames(links, tip)
+        return ChainFrames(W, self.tooltip)
 
-    def jacobian(self, links: FloatArray, T_base_frame: FloatArray, joints: int) -> FloatArray:
+    def _axes(self, links: FloatArray | ChainFrames, joints: int) -> tuple[FloatArray, FloatArray]:
+        """Joint axes z_i and origins o_i (joints, 3, B) of links 1..``joints``."""
+        if isinstance(links, ChainFrames):
+            C = links.columns[1 : joints + 1]
+            return C[:, 2], C[:, 3]
+        L = links[:, 1 : joints + 1, :3]
+        return L[..., 2].transpose(1, 2, 0), L[..., 3].transpose(1, 2, 0)
+
+    def _linear_columns(
+        self, links: FloatArray | ChainFrames, T_base_frame: FloatArray, joints: int
+    ) -> tuple[FloatArray, FloatArray]:
+        """Per joint the frame-origin velocity v and angular velocity w (joints, 3, B), base frame."""
+        z, o = self._axes(links, joints)
+        r = T_base_frame[:, :3, 3].T - o  # (joints, 3, B): joint origin to frame origin
+        v = np.empty_like(z)
+        v[:, 0] = z[:, 1] * r[:, 2] - z[:, 2] * r[:, 1]
+        v[:, 1] = z[:, 2] * r[:, 0] - z[:, 0] * r[:, 2]
+        v[:, 2] = z[:, 0] * r[:, 1] - z[:, 1] * r[:, 0]
+        w = np.array(z)
+        pri = self.prismatic[:joints]
+        v[pri] = z[pri]
+        w[pri] = 0.0
+        return v, w
+
+    def jacobian(
+        self, links: FloatArray | ChainFrames, T_base_frame: FloatArray, joints: int
+    ) -> FloatArray:
         """Body Jacobian (B, 6, joints) of a frame w.r.t. joints 1..``joints``.
 
         Args:
-            links: (B, >= joints + 1, 4, 4) link poses from :meth:`forward`.
+            links: :meth:`forward`'s frames, or their link poses (B, >= joints + 1, 4, 4).
             T_base_frame: (B, 4, 4) pose of the frame (on the chain after those joints).
             joints: how many leading joints.
         """
-        if links.shape[0] == 1:  # the same operations on 2-D views (same bits, less indexing)
-            L, T = links[0], T_base_frame[0]
-            z1, o1 = L[1 : joints + 1, :3, 2], L[1 : joints + 1, :3, 3]
-            prismatic = self.prismatic[:joints, None]
-            v1 = np.where(prismatic, z1, _cross(z1, T[None, :3, 3] - o1))
-            w1 = np.where(prismatic, 0.0, z1)
-            Rt1 = T[:3, :3].T
-            J1 = np.empty((1, 6, joints))
-            J1[0, :3] = Rt1 @ v1.T
-            J1[0, 3:] = Rt1 @ w1.T
-            return J1
-        z = links[:, 1 : joints + 1, :3, 2]  # (B, k, 3) joint axes in the base frame
-        o = links[:, 1 : joints + 1, :3, 3]
-        p = T_base_frame[:, None, :3, 3]
-        v = np.where(self.prismatic[None, :joints, None], z, _cross(z, p - o))
-        w = np.where(self.prismatic[None, :joints, None], 0.0, z)
-        Rt = np.swapaxes(T_base_frame[:, :3, :3], -1, -2)
-        J = np.empty((links.shape[0], 6, joints))
-        J[:, :3] = Rt @ np.swapaxes(v, -1, -2)
-        J[:, 3:] = Rt @ np.swapaxes(w, -1, -2)
+        v, w = self._linear_columns(links, T_base_frame, joints)
+        R = T_base_frame[:, :3, :3]
+        J = np.empty((T_base_frame.shape[0], 6, joints))
+        for i in range(3):  # row i of R^T x = column i of R dotted with x
+            r0, r1, r2 = R[:, 0, i], R[:, 1, i], R[:, 2, i]
+            J[:, i] = (r0 * v[:, 0] + r1 * v[:, 1] + r2 * v[:, 2]).T
+            J[:, 3 + i] = (r0 * w[:, 0] + r1 * w[:, 1] + r2 * w[:, 2]).T
         return J
 
     def world_jacobian(
-        self, links: FloatArray, T_base_frame: FloatArray, joints: int
+        self, links: FloatArray | ChainFrames, T_base_frame: FloatArray, joints: int
     ) -> FloatArray:
         """Base-aligned Jacobian (B, 6, joints) (Pinocchio ``LOCAL_WORLD_ALIGNED``).
 
         Rows: velocity of the frame origin and angular velocity, both in the base frame.
         """
-        z = links[:, 1 : joints + 1, :3, 2]
-        o = links[:, 1 : joints + 1, :3, 3]
-        p = T_base_frame[:, None, :3, 3]
-        v = np.where(self.prismatic[None, :joints, None], z, _cross(z, p - o))
-        w = np.where(self.prismatic[None, :joints, None], 0.0, z)
-        return np.concatenate((np.swapaxes(v, -1, -2), np.swapaxes(w, -1, -2)), axis=1)
+        v, w = self._linear_columns(links, T_base_frame, joints)
+        J = np.empty((T_base_frame.shape[0], 6, joints))
+        J[:, :3] = v.transpose(2, 1, 0)
+        J[:, 3:] = w.transpose(2, 1, 0)
+        return J
 
     def paper_coordinates(self, q: FloatArray) -> FloatArray:
         """Batched :meth:`PsmKinematics.paper_coordinates`: (B, 4) with q3 = RCM-to-link-4 [m]."""

@@ -89,7 +89,7 @@ def solve_ik_batch(
         q = q_fixed[active].copy()
         q[:, :m] = x[active]
         frames = chain.forward(q, upto)
-        T = frames.tip if tip else frames.links[:, m]
+        T = frames.tip if tip else frames.link(m)
         e = pose_error_batch(T, T_base_goal[active])
         r = e * weight
         cost = np.einsum("bi,bi->b", r, r)
@@ -100,7 +100,7 @@ def solve_ik_batch(
         better = (cost < best_cost[active]) | ok
         acc, rej = active[better], active[~better]
         best_x[acc], best_cost[acc], best_r[acc] = x[acc], cost[better], r[better]
-        J = chain.world_jacobian(frames.links[better], T[better], m)
+        J = chain.world_jacobian(frames.select(better), T[better], m)
         J[:, 3:] = left_jacobian_inverse_batch(e[better, 3:]) @ J[:, 3:]  # exact d log3 / dq
         best_J[acc] = J * weight[:, None]
         lam[acc] = np.maximum(lam[acc] / config.damping_factor, config.damping_min)

@@ -78,7 +78,7 @@ def out_of_view_step(
     ctrl: Controller, chain: ImaginaryChain, T_c_goal: FloatArray, dt: float
 ) -> BatchOutput:
     """Eq. 13 on link n_b of ``chain`` for goals T_c_goal (B, 4, 4); in-view rates are zero."""
-    T_c_nb = chain.T_c_bplus @ chain.frames.links[:, ctrl.kin.n_out]
+    T_c_nb = chain.T_c_bplus @ chain.frames.link(ctrl.kin.n_out)
     v, e_c = body_error(T_c_nb, T_c_goal)
     qdot = np.zeros((v.shape[0], ctrl.kin.n))
     qdot[:, : ctrl.kin.n_out] = out_of_view_rates(

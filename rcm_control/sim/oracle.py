@@ -64,8 +64,8 @@ def exact_lumped_batch(
 ) -> FloatArray:
     """Batched exact lumped transform (B, 4, 4) for readings and true joints (B, n)."""
     nb = chain.n_out
-    T_b_nb = chain.forward(q_true, nb).links[:, nb]
-    T_bplus_nb = chain.forward(q_read, nb).links[:, nb]
+    T_b_nb = chain.forward(q_true, nb).link(nb)
+    T_bplus_nb = chain.forward(q_read, nb).link(nb)
     return T_bminus_b @ T_b_nb @ inverse_batch(T_bplus_nb)
 
 

@@ -454,7 +454,7 @@ def rollout(
     upto = nb if study == "out_of_view" else kin.n
 
     def frame_pose(f: ChainFrames) -> FloatArray:
-        return proto.T_c_b @ (f.links[:, nb] if study == "out_of_view" else f.tip)
+        return proto.T_c_b @ (f.link(nb) if study == "out_of_view" else f.tip)
 
     ctrl = make_controller(method.controller, kin, method.config(ctrl_config, study), proto.T_c_b)
     T_start = frame_pose(chain.forward(episodes.q_start, upto))
@@ -478,10 +478,10 @@ def rollout(
         f_true: ChainFrames, q_true: FloatArray, q_read: FloatArray, k: int
     ) -> tuple[FloatArray, FloatArray]:
         """Exact lumped transform (eq. 3 with T_bminus_b = I) from the true FK, plus noise."""
-        T_b_nb = f_true.links[:, nb]
+        T_b_nb = f_true.link(nb)
         if noise is not None:  # the tracked link-n_b pose is off by a body-frame twist
             T_b_nb = T_b_nb @ exp6_batch(noise[idx, k])
-        T = T_b_nb @ inverse_batch(chain.forward(q_read, nb).links[:, nb])
+        T = T_b_nb @ inverse_batch(chain.forward(q_read, nb).link(nb))
         return T, q_true[:, nb:] - q_read[:, nb:]
 
     # Measurements by step, on the full episode axis (rows of finished episodes go stale).
@@ -543,7 +543,7 @@ def rollout(
             idx, q, bias = idx[keep], q[keep], bias[keep]
             drift, direction = drift[keep], direction[keep]
             T_start, T_end = T_start[keep], T_end[keep]
-            f_true = ChainFrames(f_true.links[keep], f_true.tip[keep])
+            f_true = f_true.select(keep)
             ctrl.select(keep)
     n_steps = np.maximum(steps, 1)
     return RolloutResult(
