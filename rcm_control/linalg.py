@@ -7,6 +7,8 @@ the paper. Pinocchio supplies log/exp and adjoints; nothing here re-derives them
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
@@ -160,19 +162,32 @@ def adjoint_batch(T_a_b: FloatArray) -> FloatArray:
 
 def log3_batch(R: FloatArray) -> FloatArray:
     """Stacked :func:`log3`: axis-angle vectors (..., 3) [rad] of rotations (..., 3, 3)."""
-    s = 0.5 * np.stack(
-        (R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]),
-        axis=-1,
-    )  # sin(theta) * axis
-    c = np.clip(0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0), -1.0, 1.0)
-    sin_t = np.linalg.norm(s, axis=-1)
+    s = np.empty((*R.shape[:-2], 3))
+    s[..., 0] = R[..., 2, 1] - R[..., 1, 2]
+    s[..., 1] = R[..., 0, 2] - R[..., 2, 0]
+    s[..., 2] = R[..., 1, 0] - R[..., 0, 1]
+    s *= 0.5  # sin(theta) * axis
+    tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
+    return _log3_from(s, tr, lambda near: R[near])
+
+
+def _log3_from(
+    s: FloatArray, tr: FloatArray, rotations: Callable[[npt.NDArray[np.bool_]], FloatArray]
+) -> FloatArray:
+    """log3 from ``s = sin(theta) axis`` (..., 3) and the trace (...) of R.
+
+    ``rotations(mask)`` returns the rotations (k, 3, 3) of the entries within ``_NEAR_PI`` of pi,
+    whose axis comes from the symmetric part of R.
+    """
+    c = np.clip(0.5 * (tr - 1.0), -1.0, 1.0)
+    sin_t = np.sqrt(np.add.reduce(s * s, axis=-1))
     theta = np.arctan2(sin_t, c)
     small = theta < _SMALL_ANGLE
     scale = np.where(small, 1.0 + theta**2 / 6.0, theta / np.where(small, 1.0, np.sin(theta)))
     w = scale[..., None] * s
     near_pi = theta > np.pi - _NEAR_PI
     if np.any(near_pi):
-        Rn, cn, sn, tn = R[near_pi], c[near_pi], s[near_pi], theta[near_pi]
+        Rn, cn, sn, tn = rotations(near_pi), c[near_pi], s[near_pi], theta[near_pi]
         B = 0.5 * (Rn + np.swapaxes(Rn, -1, -2)) - cn[:, None, None] * np.eye(3)  # (1-c) u u^T
         k = np.argmax(np.diagonal(B, axis1=-2, axis2=-1), axis=-1)
         col = B[np.arange(len(k)), :, k]
@@ -180,6 +195,14 @@ def log3_batch(R: FloatArray) -> FloatArray:
         sign = np.where(np.einsum("ni,ni->n", u, sn) < 0.0, -1.0, 1.0)
         w[near_pi] = (sign * tn)[:, None] * u
     return w
+
+
+def rotation_times_transpose_batch(Ra: FloatArray, Rb: FloatArray) -> FloatArray:
+    """``Ra @ Rb^T`` (..., 3, 3) as one broadcast product and one sum.
+
+    Faster than a stacked matmul of 3x3 matrices, and each entry's bits do not depend on the batch.
+    """
+    return np.add.reduce(Ra[..., :, None, :] * Rb[..., None, :, :], axis=-1)
 
 
 def exp3_batch(w: FloatArray) -> FloatArray:
@@ -195,9 +218,12 @@ def exp3_batch(w: FloatArray) -> FloatArray:
 
 def pose_error_batch(T_c_current: FloatArray, T_c_goal: FloatArray) -> FloatArray:
     """Stacked :func:`pose_error`: (..., 6) ``[p - p_goal; log3(R R_goal^T)]`` in frame c."""
-    dp = T_c_current[..., :3, 3] - T_c_goal[..., :3, 3]
-    dw = log3_batch(T_c_current[..., :3, :3] @ np.swapaxes(T_c_goal[..., :3, :3], -1, -2))
-    return np.concatenate((dp, dw), axis=-1)
+    e = np.empty((*np.broadcast_shapes(T_c_current.shape, T_c_goal.shape)[:-2], 6))
+    np.subtract(T_c_current[..., :3, 3], T_c_goal[..., :3, 3], out=e[..., :3])
+    e[..., 3:] = log3_batch(
+        rotation_times_transpose_batch(T_c_current[..., :3, :3], T_c_goal[..., :3, :3])
+    )
+    return e
 
 
 def position_orientation_error_batch(
@@ -205,7 +231,12 @@ def position_orientation_error_batch(
 ) -> tuple[FloatArray, FloatArray]:
     """Stacked :func:`position_orientation_error`: distances [m] and angles [rad], shape (...)."""
     e = pose_error_batch(T_a, T_b)
-    return np.linalg.norm(e[..., :3], axis=-1), np.linalg.norm(e[..., 3:], axis=-1)
+    return _row_norm(e[..., :3]), _row_norm(e[..., 3:])
+
+
+def _row_norm(x: FloatArray) -> FloatArray:
+    """Norms over the last axis (cheaper than np.linalg.norm on small stacked vectors)."""
+    return np.sqrt(np.add.reduce(x * x, axis=-1))
 
 
 def interpolate_batch(T_start: FloatArray, T_end: FloatArray, s: FloatArray | float) -> FloatArray:
@@ -264,5 +295,16 @@ def left_jacobian_inverse_batch(w: FloatArray) -> FloatArray:
     small = theta < _SMALL_ANGLE
     ts = np.where(small, 1.0, theta)
     c = np.where(small, 1.0 / 12.0, 1.0 / ts**2 - (1.0 + np.cos(ts)) / (2.0 * ts * np.sin(ts)))
-    K = skew_batch(w)
-    return np.eye(3) - 0.5 * K + c[..., None, None] * (K @ K)
+    # [w]x^2 = w w^T - theta^2 I
+    out = c[..., None, None] * (w[..., :, None] * w[..., None, :])
+    diag = 1.0 - c * theta**2
+    for i in range(3):
+        out[..., i, i] += diag
+    half = 0.5 * w
+    out[..., 0, 1] += half[..., 2]
+    out[..., 0, 2] -= half[..., 1]
+    out[..., 1, 0] -= half[..., 2]
+    out[..., 1, 2] += half[..., 0]
+    out[..., 2, 0] += half[..., 1]
+    out[..., 2, 1] -= half[..., 0]
+    return out

@@ -45,7 +45,7 @@ IntArray = npt.NDArray[np.intp]
 
 def _norm(x: FloatArray) -> FloatArray:
     """Row norms of a (B, k) array (cheaper than np.linalg.norm on small batches)."""
-    return np.sqrt(np.einsum("bi,bi->b", x, x))
+    return np.sqrt(np.add.reduce(x * x, axis=-1))
 
 
 def solve_ik_batch(
@@ -76,57 +76,76 @@ def solve_ik_batch(
     B, m = x0.shape
     upto = chain.n if tip else m
     weight = np.array([1.0, 1.0, 1.0, *([config.rotation_weight_m_per_rad] * 3)])
-    x = np.clip(x0, lower, upper)
+    out_x = np.clip(x0, lower, upper)
+    converged = np.zeros(B, dtype=bool)
+    evaluations = np.zeros(B, dtype=np.intp)
+    # State of the episodes still iterating, compacted as they stop (row i is episode ids[i]):
+    # the trial point x, the best point so far and its cost, residual, Jacobian and damping.
+    ids = np.arange(B)
+    x = out_x.copy()
+    q_rest = q_fixed if upto > m else None  # the fixed joints matter only beyond joint m
+    goal = T_base_goal
     best_x, best_cost = x.copy(), np.full(B, np.inf)
     best_r, best_J = np.zeros((B, 6)), np.zeros((B, 6, m))
     lam = np.full(B, config.damping_initial)
-    converged = np.zeros(B, dtype=bool)
-    evaluations = np.zeros(B, dtype=np.intp)
-    active = np.arange(B)
+    eye = np.eye(m)
     for _ in range(config.max_iterations):
-        if active.size == 0:
-            break
-        q = q_fixed[active].copy()
-        q[:, :m] = x[active]
+        if q_rest is None:
+            q = x
+        else:
+            q = q_rest.copy()
+            q[:, :m] = x
         frames = chain.forward(q, upto)
         T = frames.tip if tip else frames.link(m)
-        e = pose_error_batch(T, T_base_goal[active])
+        e = pose_error_batch(T, goal)
         r = e * weight
         cost = np.einsum("bi,bi->b", r, r)
         ok = (_norm(e[:, :3]) < config.position_tolerance_m) & (
             _norm(e[:, 3:]) < config.rotation_tolerance_rad
         )
-        evaluations[active] += 1
-        better = (cost < best_cost[active]) | ok
-        acc, rej = active[better], active[~better]
-        best_x[acc], best_cost[acc], best_r[acc] = x[acc], cost[better], r[better]
+        evaluations[ids] += 1
+        better = (cost < best_cost) | ok
+        best_x[better], best_cost[better], best_r[better] = x[better], cost[better], r[better]
         J = chain.world_jacobian(frames.select(better), T[better], m)
         J[:, 3:] = left_jacobian_inverse_batch(e[better, 3:]) @ J[:, 3:]  # exact d log3 / dq
-        best_J[acc] = J * weight[:, None]
-        lam[acc] = np.maximum(lam[acc] / config.damping_factor, config.damping_min)
-        lam[rej] = lam[rej] * config.damping_factor
-        converged[active[ok]] = True
-        go = active[~ok & (lam[active] <= config.damping_max)]
-        J, rb, xb = best_J[go], best_r[go], best_x[go]
-        g = np.einsum("bji,bj->bi", J, rb)  # gradient of |r|^2 / 2
+        best_J[better] = J * weight[:, None]
+        lam = np.where(
+            better, np.maximum(lam / config.damping_factor, config.damping_min),
+            lam * config.damping_factor,
+        )  # fmt: skip
+        converged[ids[ok]] = True
+        go = ~ok & (lam <= config.damping_max)
+        g = np.einsum("bji,bj->bi", best_J, best_r)  # gradient of |r|^2 / 2
         # projected gradient: drop components that would push a joint at its limit outwards
-        free = ~(((xb <= lower) & (g > 0.0)) | ((xb >= upper) & (g < 0.0)))
+        free = ~(((best_x <= lower) & (g > 0.0)) | ((best_x >= upper) & (g < 0.0)))
         g_p = np.where(free, g, 0.0)
-        scale = np.sqrt(np.einsum("bij,bij->b", J, J)) * _norm(rb)
-        stationary = _norm(g_p) <= config.stationarity_tolerance * scale
-        keep = ~stationary
-        go, J, xb, g_p, free = go[keep], J[keep], xb[keep], g_p[keep], free[keep]
-        if go.size == 0:
+        scale = np.sqrt(np.einsum("bij,bij->b", best_J, best_J)) * _norm(best_r)
+        go &= _norm(g_p) > config.stationarity_tolerance * scale
+        if go.any():
+            # LM step on the free joints only (active-set projection of the bound constraints)
+            sel = np.flatnonzero(go)
+            Jg = best_J[sel] * free[sel, None, :]
+            H = np.swapaxes(Jg, 1, 2) @ Jg + (lam[sel] ** 2)[:, None, None] * eye
+            dx = -np.linalg.solve(H, g_p[sel, :, None])[..., 0]
+            xb = best_x[sel]
+            x_new = np.clip(xb + dx, lower, upper)
+            x[sel] = x_new
+            go[sel] = _norm(x_new - xb) >= config.step_tolerance
+        stop = ~go
+        out_x[ids[stop]] = best_x[stop]
+        keep = np.flatnonzero(go)
+        if keep.size == 0:
             break
-        # LM step on the free joints only (active-set projection of the bound constraints)
-        J = J * free[:, None, :]
-        H = np.swapaxes(J, 1, 2) @ J + (lam[go] ** 2)[:, None, None] * np.eye(m)
-        dx = -np.linalg.solve(H, g_p[..., None])[..., 0]
-        x_new = np.clip(xb + dx, lower, upper)
-        moving = _norm(x_new - xb) >= config.step_tolerance
-        x[go] = x_new
-        active = go[moving]
-    return best_x, converged, evaluations
+        if keep.size < ids.size:
+            ids, x, goal = ids[keep], x[keep], goal[keep]
+            best_x, best_cost, best_r, best_J, lam = (
+                best_x[keep], best_cost[keep], best_r[keep], best_J[keep], lam[keep]
+            )  # fmt: skip
+            if q_rest is not None:
+                q_rest = q_rest[keep]
+    else:
+        out_x[ids] = best_x  # max_iterations evaluations: the best points found
+    return out_x, converged, evaluations
 
 
 class IkController(Controller):
