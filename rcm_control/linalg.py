@@ -308,3 +308,29 @@ def left_jacobian_inverse_batch(w: FloatArray) -> FloatArray:
     out[..., 2, 0] += half[..., 1]
     out[..., 2, 1] -= half[..., 0]
     return out
+
+
+def solve_spd_batch(H: FloatArray, b: FloatArray) -> FloatArray:
+    """Solve ``H x = b`` for symmetric positive-definite H (B, m, m) and b (B, m): x (B, m).
+
+    Cholesky ``H = L L^T`` and two triangular solves written with elementwise operations over
+    the batch: for the small m of the IK (4 to 6) far fewer operations than one LAPACK call per
+    matrix, and each row's bits do not depend on the batch. H must be positive definite (the
+    damped normal equations ``J^T J + lambda^2 I`` are); a non-positive pivot gives NaN.
+    """
+    m = b.shape[-1]
+    L = np.zeros_like(H)
+    for j in range(m):
+        Lj = L[:, j, :j]
+        ljj = np.sqrt(H[:, j, j] - np.add.reduce(Lj * Lj, axis=-1))
+        L[:, j, j] = ljj
+        if j + 1 < m:
+            below = H[:, j + 1 :, j] - np.add.reduce(L[:, j + 1 :, :j] * Lj[:, None, :], axis=-1)
+            L[:, j + 1 :, j] = below / ljj[:, None]
+    y = np.empty_like(b)
+    for i in range(m):  # L y = b
+        y[:, i] = (b[:, i] - np.add.reduce(L[:, i, :i] * y[:, :i], axis=-1)) / L[:, i, i]
+    x = np.empty_like(b)
+    for i in reversed(range(m)):  # L^T x = y
+        x[:, i] = (y[:, i] - np.add.reduce(L[:, i + 1 :, i] * x[:, i + 1 :], axis=-1)) / L[:, i, i]
+    return x

@@ -36,7 +36,12 @@ import numpy.typing as npt
 
 from rcm_control.controllers.base import BatchOutput, Controller, IkConfig
 from rcm_control.controllers.chain import BatchChain
-from rcm_control.linalg import inverse_batch, left_jacobian_inverse_batch, pose_error_batch
+from rcm_control.linalg import (
+    inverse_batch,
+    left_jacobian_inverse_batch,
+    pose_error_batch,
+    solve_spd_batch,
+)
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -107,7 +112,8 @@ def solve_ik_batch(
         better = (cost < best_cost) | ok
         best_x[better], best_cost[better], best_r[better] = x[better], cost[better], r[better]
         J = chain.world_jacobian(frames.select(better), T[better], m)
-        J[:, 3:] = left_jacobian_inverse_batch(e[better, 3:]) @ J[:, 3:]  # exact d log3 / dq
+        Jl = left_jacobian_inverse_batch(e[better, 3:])  # exact d log3 / dq = Jl^-1 J_w
+        J[:, 3:] = np.add.reduce(Jl[:, :, :, None] * J[:, None, 3:, :], axis=2)
         best_J[better] = J * weight[:, None]
         lam = np.where(
             better, np.maximum(lam / config.damping_factor, config.damping_min),
@@ -125,8 +131,9 @@ def solve_ik_batch(
             # LM step on the free joints only (active-set projection of the bound constraints)
             sel = np.flatnonzero(go)
             Jg = best_J[sel] * free[sel, None, :]
-            H = np.swapaxes(Jg, 1, 2) @ Jg + (lam[sel] ** 2)[:, None, None] * eye
-            dx = -np.linalg.solve(H, g_p[sel, :, None])[..., 0]
+            H = np.add.reduce(Jg[:, :, :, None] * Jg[:, :, None, :], axis=1)  # J^T J
+            H += (lam[sel] ** 2)[:, None, None] * eye
+            dx = -solve_spd_batch(H, g_p[sel])
             xb = best_x[sel]
             x_new = np.clip(xb + dx, lower, upper)
             x[sel] = x_new
