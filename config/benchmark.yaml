@@ -76,7 +76,9 @@ quick:                         # rcm-bench-study --quick
   levels_percent: [0.0, 33.3, 66.7, 83.3, 100.0]  # [%]
 
 report:
-  min_chunk_episodes: 600      # [1] smallest work item of a (study, method) split over --jobs
+  min_chunk_episodes: 2700     # [1] smallest work item of a (study, method) split over --jobs: the default
+                               # protocol (54 levels x 50) runs one batch per (study, method), about 16 % less
+                               # CPU than two halves (numpy call overheads), and its 8 items balance over 2 jobs
   differ_relative: 0.5         # [1] summary: a cell "differs" when |ours - paper| > this * paper ...
   differ_absolute_mm: 3.0      # [mm] ... and by more than this (positions) ...
   differ_absolute_deg: 3.0     # [deg] ... or this (orientations)
