@@ -8,6 +8,11 @@ rollouts and the controller steps per second; then the best of each side, the sp
 whether ``results.csv`` is byte-identical between the runs of one side (the protocol is
 deterministic) and between the two sides (it is not when the arithmetic changed).
 
+With ``--items`` it also runs every (study, method) work item of the protocol alone, before and
+after alternately, each in a fresh subprocess that reports the CPU time of its rollout: on a
+shared machine whose load changes by the minute, CPU seconds of interleaved items compare the
+two codes more fairly than wall times of whole runs minutes apart.
+
 Example: ``python -m rcm_control.bench.study_speed --before 38b390e --repeats 2``.
 """
 
@@ -86,6 +91,62 @@ def run_study(side: str, index: int, root: Path, study_args: list[str], out: Pat
     )
 
 
+_ITEM_CODE = """
+import sys, time
+from rcm_control.sim.batch import WorkItem, run_item
+from rcm_control.sim.protocol import ProtocolConfig
+proto = ProtocolConfig.from_yaml()
+eps = int(sys.argv[3]) if sys.argv[3] != "-" else proto.episodes
+item = WorkItem(sys.argv[1], sys.argv[2], proto.grid_levels_percent(), eps, proto.seed)
+t0 = time.process_time()
+_, steps = run_item(item)
+print(steps, time.process_time() - t0)
+"""
+
+
+def run_item_cpu(root: Path, study: str, method: str, episodes: str) -> tuple[int, float]:
+    """Controller steps and CPU seconds of one work item (all levels) run from ``root``.
+
+    Raises:
+        RuntimeError: the subprocess failed.
+    """
+    env = dict(os.environ, PYTHONPATH=str(root))
+    env.pop("RCM_CONTROL_CONFIG_DIR", None)
+    proc = subprocess.run(
+        [sys.executable, "-c", _ITEM_CODE, study, method, episodes],
+        cwd=root, env=env, capture_output=True, text=True,
+    )  # fmt: skip
+    if proc.returncode != 0:
+        raise RuntimeError(f"item {study}/{method} from {root} failed: {proc.stderr[-2000:]}")
+    steps, cpu = proc.stdout.split()[-2:]
+    return int(steps), float(cpu)
+
+
+def compare_items(before_root: Path, episodes: str) -> None:
+    """Print the CPU time of every (study, method) item, before and after alternately."""
+    print("| study | method | controller steps | CPU before [s] | CPU after [s] | speed-up |")
+    print("|---|---|---|---|---|---|")
+    tot = {"before": 0.0, "after": 0.0}
+    n_steps = 0
+    for study in ("out_of_view", "full"):
+        for method in ("baseline", "ik", "ik_hold", "rr"):
+            s_b, c_b = run_item_cpu(before_root, study, method, episodes)
+            s_a, c_a = run_item_cpu(REPO, study, method, episodes)
+            tot["before"] += c_b
+            tot["after"] += c_a
+            n_steps += s_a
+            print(
+                f"| {study} | {method} | {s_a:,}{'' if s_a == s_b else f' (before {s_b:,})'} | "
+                f"{c_b:.2f} | {c_a:.2f} | {c_b / c_a:.2f}x |",
+                flush=True,
+            )
+    print(
+        f"all items: CPU before {tot['before']:.1f} s ({n_steps / tot['before']:,.0f} steps per "
+        f"CPU second), after {tot['after']:.1f} s ({n_steps / tot['after']:,.0f}): "
+        f"{tot['before'] / tot['after']:.2f}x; load average now {os.getloadavg()[0]:.2f}"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
@@ -97,6 +158,14 @@ def main(argv: list[str] | None = None) -> int:
         help="arguments of rcm-bench-study for every run (default: the whole default protocol)",
     )
     ap.add_argument("--out", type=Path, default=None, help="keep the runs' outputs here")
+    ap.add_argument(
+        "--items",
+        default=None,
+        metavar="EPISODES",
+        help="also time each (study, method) item alone with this many episodes per level "
+        "('-': the protocol's), before and after alternately, in CPU seconds",
+    )
+    ap.add_argument("--items-only", action="store_true", help="skip the whole runs")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"--repeats must be at least 1, got {args.repeats}")
@@ -110,6 +179,14 @@ def main(argv: list[str] | None = None) -> int:
         except subprocess.CalledProcessError:
             print(f"{PROG}: cannot export revision {args.before!r}", file=sys.stderr)
             return 2
+        if args.items is not None:
+            try:
+                compare_items(before_root, args.items)
+            except RuntimeError as err:
+                print(f"{PROG}: {err}", file=sys.stderr)
+                return 1
+            if args.items_only:
+                return 0
         out_dir = args.out or tmp_dir / "runs"
         runs: list[Run] = []
         print(f"rcm-bench-study {' '.join(study_args)}; before = {args.before}, after = {REPO}")
