@@ -153,11 +153,11 @@ class StereoCamera:
         Points with depth <= 0 give NaN. No validation (the batched inner loop of the tracker).
         """
         Z = P_c[..., 2]
-        ok = Z > MIN_DEPTH
-        Zs = np.where(ok, Z, np.nan)
-        u = self.fx * (P_c[..., 0] - eye_offset) / Zs + self.cx
-        v = self.fy * P_c[..., 1] / Zs + self.cy
-        return np.stack((u, v), axis=-1)
+        inv_z = 1.0 / np.where(Z > MIN_DEPTH, Z, np.nan)
+        uv = np.empty((*P_c.shape[:-1], 2))
+        uv[..., 0] = self.fx * (P_c[..., 0] - eye_offset) * inv_z + self.cx
+        uv[..., 1] = self.fy * P_c[..., 1] * inv_z + self.cy
+        return uv
 
     def project(self, P_c: Any) -> tuple[FloatArray, FloatArray]:
         """Project points given in the LEFT camera frame into both rectified images.

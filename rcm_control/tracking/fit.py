@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from rcm_control.linalg import inverse, log6, skew_batch
+from rcm_control.linalg import exp6, inverse, log6, skew_batch
 from rcm_control.tracking.association import gated_assignment
 from rcm_control.tracking.config import FitConfig, LikelihoodConfig
 from rcm_control.tracking.features import Observation
@@ -39,7 +39,6 @@ from rcm_control.tracking.likelihood import line_gate, wrap_angle
 from rcm_control.tracking.projection import (
     ToolProjection,
     View,
-    perturb,
     pixel_jacobian,
     shaft_lines_jacobian,
 )
@@ -341,6 +340,7 @@ class Fitter:
         """Fit the state started at ``(E (4, 4), c)`` to ``obs`` at readings ``(q, jaw)``."""
         lik, proj = self.lik, self.projection
         A = proj.kin.nb_pose(q)
+        A_inv = inverse(A)
         n_corr = self.n_corr
         n_par = 6 + n_corr
         theta_w = lik.line_gamma_theta / lik.line_gamma_rho if lik.line_gamma_rho > 0 else 0.0
@@ -436,7 +436,7 @@ class Fitter:
             delta = -np.linalg.solve(H, J.T @ r)
             if not np.all(np.isfinite(delta)):
                 break
-            E = perturb(E[None], A, delta[None, :6])[0]
+            E = E @ A @ exp6(delta[:6]) @ A_inv  # perturb() of one state
             c = c + delta[6:]
             xi_moved = xi_moved + delta[:6]
         return FitResult(E, c, H)

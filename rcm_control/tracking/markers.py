@@ -32,6 +32,7 @@ edge across a marker does not pull the centroid into the lit part.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -410,6 +411,14 @@ def detect_markers(
     return detect_marker_blobs(img[y0:y1, x0:x1], cfg)[0] + np.array([x0, y0], dtype=np.float64)
 
 
+@functools.lru_cache(maxsize=8)
+def _pairs(M: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """The index pairs ``i < j`` of M markers (``np.triu_indices(M, 1)``, kept per M)."""
+    iu, ju = np.triu_indices(M, 1)
+    iu.flags.writeable = ju.flags.writeable = False
+    return iu, ju
+
+
 def merge_touching(
     uv: FloatArray,
     vis: npt.NDArray[np.bool_],
@@ -447,7 +456,7 @@ def merge_touching(
         return uv, vis
     Z = np.maximum(points[..., 2], 1e-9)
     r = radius * fx / Z  # (N, M) long semi-axis [px]
-    iu, ju = np.triu_indices(M, 1)
+    iu, ju = _pairs(M)
     du = uv[:, ju] - uv[:, iu]  # (N, P, 2): from i to j
     d = np.linalg.norm(du, axis=2)
     # cheap bound first (the long semi-axes): most pairs are far apart in every state

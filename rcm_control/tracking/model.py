@@ -49,20 +49,23 @@ _TINY_SQUARE = 1e-18
 OCCLUSION_MARGIN = 5e-4
 
 
-def _rot_z(angles: FloatArray) -> FloatArray:
-    """(N, 4, 4) rotations about z by ``angles`` (N,) [rad]."""
-    c, s = np.cos(angles), np.sin(angles)
-    T = np.zeros((angles.shape[0], 4, 4))
-    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
-    T[:, 2, 2] = T[:, 3, 3] = 1.0
-    return T
+def _turned_z(T: FloatArray, angles: FloatArray) -> FloatArray:
+    """``T @ Rz(angles)`` for poses T (N, 4, 4) or (4, 4): a mix of the first two columns."""
+    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    out = np.empty((angles.shape[0], 4, 4))
+    x, y = T[..., :, 0], T[..., :, 1]
+    out[:, :, 0] = c * x + s * y
+    out[:, :, 1] = c * y - s * x
+    out[:, :, 2:] = T[..., :, 2:]
+    return out
 
 
-def _trans_z(d: FloatArray) -> FloatArray:
-    """(N, 4, 4) translations along z by ``d`` (N,) [m]."""
-    T = np.tile(np.eye(4), (d.shape[0], 1, 1))
-    T[:, 2, 3] = d
-    return T
+def _slid_z(T: FloatArray, d: FloatArray) -> FloatArray:
+    """``T @ Tz(d)`` for poses T (N, 4, 4) or (4, 4): the origin moved along the z column."""
+    out = np.empty((d.shape[0], 4, 4))
+    out[:] = T
+    out[:, :, 3] += d[:, None] * out[:, :, 2]
+    return out
 
 
 class ToolModel:
@@ -107,6 +110,15 @@ class ToolModel:
             (int(link), np.flatnonzero(self.marker_links == link))
             for link in np.unique(self.marker_links)
         ]
+        # markers_in as one product: the (3, 4) poses of the G marker links side by side times
+        # this (4 G, 2 M) block matrix give positions [p; 1] and normals [n; 0] of every marker
+        M = self.n_markers
+        block = np.zeros((4 * len(self.groups), 2 * M))
+        for g, (_, idx) in enumerate(self.groups):
+            block[4 * g : 4 * g + 3, idx] = self.marker_positions[idx].T
+            block[4 * g + 3, idx] = 1.0
+            block[4 * g : 4 * g + 3, M + idx] = self.marker_normals[idx].T
+        self._marker_block_T = np.ascontiguousarray(block.T)  # (2 M, 4 G)
 
     def _body_axis(self, link: int) -> FloatArray:
         kin = self.kin
@@ -138,14 +150,14 @@ class ToolModel:
         """
         N = q_in.shape[0]
         n_out, n = self.kin.n_out, self.kin.n
-        T = np.tile(np.eye(4), (N, 1, 1))
+        T = np.broadcast_to(np.eye(4), (N, 4, 4))
         frames = {n_out: T}
         for k, (M, prismatic) in enumerate(zip(self._placements, self._prismatic, strict=True)):
-            motion = _trans_z(q_in[:, k]) if prismatic else _rot_z(q_in[:, k])
-            T = T @ M @ motion
+            placed = M if k == 0 else T @ M  # link n_b is the identity
+            T = _slid_z(placed, q_in[:, k]) if prismatic else _turned_z(placed, q_in[:, k])
             frames[n_out + 1 + k] = T
-        frames[n + 1] = T @ _rot_z(0.5 * jaw)
-        frames[n + 2] = T @ _rot_z(-0.5 * jaw)
+        frames[n + 1] = _turned_z(T, 0.5 * jaw)
+        frames[n + 2] = _turned_z(T, -0.5 * jaw)
         return frames
 
     def cylinders(
@@ -341,15 +353,13 @@ class ToolModel:
             T_x_nb: (N or 1, 4, 4) pose of frame n_b in x.
             frames: :meth:`in_view_frames` of the N joint vectors.
         """
-        N = frames[self.kin.n_out].shape[0]
-        pts = np.empty((N, self.n_markers, 3))
-        nrm = np.empty((N, self.n_markers, 3))
-        for link, idx in self.groups:
-            T = T_x_nb @ frames[link]
-            Rt = np.swapaxes(T[:, :3, :3], 1, 2)
-            pts[:, idx] = self.marker_positions[idx] @ Rt + T[:, None, :3, 3]
-            nrm[:, idx] = self.marker_normals[idx] @ Rt
-        return pts, nrm
+        # (N, 4 G, 3): the link poses transposed, [R^T; t^T] stacked
+        Tt = np.concatenate(
+            [np.swapaxes(T_x_nb @ frames[link], 1, 2)[..., :3] for link, _ in self.groups], axis=1
+        )
+        out = self._marker_block_T @ Tt  # (N, 2 M, 3): [p; 1] -> R p + t, [n; 0] -> R n
+        M = self.n_markers
+        return out[:, :M], out[:, M:]
 
 
 def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
