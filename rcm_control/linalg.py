@@ -159,7 +159,13 @@ def adjoint_batch(T_a_b: FloatArray) -> FloatArray:
 
 
 def log3_batch(R: FloatArray) -> FloatArray:
-    """Stacked :func:`log3`: axis-angle vectors (..., 3) [rad] of rotations (..., 3, 3)."""
+    """Stacked :func:`log3`: axis-angle vectors (..., 3) [rad] of rotations (..., 3, 3).
+
+    One rotation (1, 3, 3), the controller node's case, goes to :func:`log3` (Pinocchio, equal
+    to 1e-12, tested): one call instead of the two dozen small-array ones below.
+    """
+    if R.shape[:-2] == (1,):
+        return log3(R[0])[None]
     s = 0.5 * np.stack(
         (R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]),
         axis=-1,
@@ -221,8 +227,17 @@ def interpolate_batch(T_start: FloatArray, T_end: FloatArray, s: FloatArray | fl
 
 
 def pinv_batch(J: FloatArray, rcond: float = PINV_RCOND) -> FloatArray:
-    """Stacked undamped SVD pseudo-inverse (..., n, m) of ``J`` (..., m, n), cut-off ``rcond``."""
-    return np.linalg.pinv(J, rcond=rcond)
+    """Stacked undamped SVD pseudo-inverse (..., n, m) of ``J`` (..., m, n), cut-off ``rcond``.
+
+    ``np.linalg.pinv``'s arithmetic (the same bits, tested) in a third of its calls: on the
+    controller's 6 x 4 matrices its wrapper, not the SVD, is most of the cost.
+    """
+    if J.shape[-1] == 0 or J.shape[-2] == 0:
+        return np.linalg.pinv(J, rcond=rcond)
+    u, s, vt = np.linalg.svd(J, full_matrices=False)
+    large = s > rcond * s[..., :1]  # LAPACK sorts s in descending order: s[..., 0] is the max
+    inv_s = np.divide(1.0, s, where=large, out=np.zeros_like(s))
+    return np.swapaxes(vt, -1, -2) @ (inv_s[..., None] * np.swapaxes(u, -1, -2))
 
 
 def exp6_batch(xi: FloatArray) -> FloatArray:

@@ -68,7 +68,7 @@ def bilevel_rates(
     T_bplus_nb, T_bplus_tip = links[:, kin.n_out], chain.frames.tip
     T_tip_nb = inverse_batch(T_bplus_tip) @ T_bplus_nb
     A = adjoint_batch(T_tip_nb) @ d_matrix(q_paper, ctrl.config.min_lever_m)
-    J_in = ctrl.chain.jacobian(links, T_bplus_tip, kin.n)[:, :, kin.n_out :]
+    J_in = ctrl.chain.tip_jacobian(chain.frames)[:, :, kin.n_out :]
     v_hat, v_in, J_pinv = bilevel_split(A, J_in, v_n, ctrl.config.pinv_rcond)
     qdot = np.empty((v_n.shape[0], kin.n))
     qdot[:, : kin.n_out] = out_of_view_rates(q_paper, v_hat, gain, ctrl.config.min_lever_m)

@@ -3,7 +3,9 @@ r"""Vectorised forward kinematics and body Jacobians of a :class:`PsmKinematics`
 The controllers and the simulator step thousands of episodes at once, so they need FK and
 Jacobians over a leading batch axis, which Pinocchio does not offer. :class:`BatchChain` is built
 from the same modified-DH rows as the Pinocchio model (``JointSpec.placement``) and is tested
-against it to 1e-12. Joint ``i`` (1-based) turns about, or slides along, the z axis of frame
+against it to 1e-12; one configuration (B = 1, the controller node's case) goes to that Pinocchio
+model itself, whose FK and tip Jacobian cost a few microseconds where the batch code's small-array
+numpy calls cost hundreds. Joint ``i`` (1-based) turns about, or slides along, the z axis of frame
 ``link<i>``, whose origin lies on that axis, so the body Jacobian column of a frame F is
 
 .. math:: J_i = \begin{bmatrix} R_F^T (z_i \times (p_F - o_i)) \\ R_F^T z_i \end{bmatrix}
@@ -16,13 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import pinocchio as pin
 
 from rcm_control.exceptions import ConfigError, ShapeError
 from rcm_control.kinematics import PsmKinematics
 
 FloatArray = npt.NDArray[np.float64]
-
-_I4 = np.eye(4)
 
 #: Index of the insertion joint and of the roll joint in the out-of-view chain (paper order).
 PITCH, INSERTION, ROLL = 1, 2, 3
@@ -44,10 +45,13 @@ class ChainFrames:
     Attributes:
         links: (B, n + 1, 4, 4) poses of link0..link n in the base frame.
         tip: (B, 4, 4) pose of the tool tip in the base frame.
+        tip_jacobian: (B, 6, n) body Jacobian of the tool tip when the FK pass gave it (B = 1),
+            else None (:meth:`BatchChain.tip_jacobian` computes it).
     """
 
     links: FloatArray
     tip: FloatArray
+    tip_jacobian: FloatArray | None = None
 
 
 class BatchChain:
@@ -76,6 +80,10 @@ class BatchChain:
         self._prismatic = tuple(bool(x) for x in kin.is_prismatic)
         self.tooltip = np.array(kin.tooltip_offset)
         self.shaft_offset = kin.shaft_offset
+        # B = 1: the Pinocchio model, with data of its own (kin.data stays the model's)
+        self._model, self._data = kin.model, kin.model.createData()
+        self._link_fids = tuple(kin.frame_ids[f"link{i}"] for i in range(kin.n + 1))
+        self._tip_fid = kin.frame_ids["tool_tip"]
 
     def check_batch(self, q: FloatArray, name: str = "q") -> FloatArray:
         """Validate a (B, n) batch of joint vectors.
@@ -115,26 +123,30 @@ class BatchChain:
         return ChainFrames(links, tip)
 
     def _forward_one(self, q: FloatArray, m: int) -> ChainFrames:
-        """:meth:`forward` for B = 1 (the controller node's case).
+        """:meth:`forward` for B = 1 (the controller node's case): one Pinocchio pass.
 
-        The same operations on 2-D views, so the same bits as a row of a batch (tested), at about
-        two thirds of the cost (fewer 4-D index operations).
+        The same model as the batch code (equal to 1e-12, tested), at a tenth of the cost; it
+        also gives the tool tip's body Jacobian (``tip_jacobian``, when ``m == n``).
         """
-        links = np.empty((1, m + 1, 4, 4))
-        L = links[0]
-        L[0] = _I4
-        for i in range(m):
-            P = L[i] @ self.placements[i]
-            out = L[i + 1]
-            if self._prismatic[i]:
-                out[:] = P
-                out[:, 3] += q[0, i] * P[:, 2]
-            else:
-                c, s = np.cos(q[:, i]), np.sin(q[:, i])  # (1,) as in the batch code
-                out[:, 0] = c * P[:, 0] + s * P[:, 1]
-                out[:, 1] = c * P[:, 1] - s * P[:, 0]
-                out[:, 2:] = P[:, 2:]
-        return ChainFrames(links, links[:, m] @ self.tooltip)
+        model, data = self._model, self._data
+        pin.computeJointJacobians(model, data, q[0])  # FK and the joint Jacobians
+        pin.updateFramePlacements(model, data)
+        oMf = data.oMf
+        links = np.array([[oMf[f].homogeneous for f in self._link_fids[: m + 1]]])
+        if m < self.n:  # only the links are meaningful (as in the batch code)
+            return ChainFrames(links, links[:, m] @ self.tooltip)
+        tip = oMf[self._tip_fid].homogeneous[None]
+        J = pin.getFrameJacobian(model, data, self._tip_fid, pin.ReferenceFrame.LOCAL)[None]
+        return ChainFrames(links, tip, J)
+
+    def tip_jacobian(self, frames: ChainFrames) -> FloatArray:
+        """Body Jacobian (B, 6, n) of the tool tip of ``frames`` (from :meth:`forward` with all joints).
+
+        The one the FK pass gave when it gave one, else :meth:`jacobian`.
+        """
+        if frames.tip_jacobian is not None:
+            return frames.tip_jacobian
+        return self.jacobian(frames.links, frames.tip, self.n)
 
     def jacobian(self, links: FloatArray, T_base_frame: FloatArray, joints: int) -> FloatArray:
         """Body Jacobian (B, 6, joints) of a frame w.r.t. joints 1..``joints``.
