@@ -3,7 +3,9 @@ r"""Vectorised forward kinematics and body Jacobians of a :class:`PsmKinematics`
 The controllers and the simulator step thousands of episodes at once, so they need FK and
 Jacobians over a leading batch axis, which Pinocchio does not offer. :class:`BatchChain` is built
 from the same modified-DH rows as the Pinocchio model (``JointSpec.placement``) and is tested
-against it to 1e-12. Joint ``i`` (1-based) turns about, or slides along, the z axis of frame
+against it to 1e-12; one configuration (B = 1, the controller node's case) goes to that Pinocchio
+model itself, whose FK and tip Jacobian cost a few microseconds where the batch code's small-array
+numpy calls cost hundreds. Joint ``i`` (1-based) turns about, or slides along, the z axis of frame
 ``link<i>``, whose origin lies on that axis, so the body Jacobian column of a frame F is
 
 .. math:: J_i = \begin{bmatrix} R_F^T (z_i \times (p_F - o_i)) \\ R_F^T z_i \end{bmatrix}
@@ -16,6 +18,7 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+import pinocchio as pin
 
 from rcm_control.exceptions import ConfigError, ShapeError
 from rcm_control.kinematics import PsmKinematics
@@ -47,13 +50,22 @@ class ChainFrames:
     Attributes (computed on first use):
         links: (B, m + 1, 4, 4) poses of link0..link m in the base frame.
         tip: (B, 4, 4) pose of the tool tip in the base frame.
+        tip_jacobian: (B, 6, n) body Jacobian of the tool tip when the FK pass gave it (B = 1),
+            else None (:meth:`BatchChain.tip_jacobian` computes it).
     """
 
-    def __init__(self, columns: FloatArray, tooltip: FloatArray) -> None:
+    def __init__(
+        self,
+        columns: FloatArray,
+        tooltip: FloatArray,
+        tip: FloatArray | None = None,
+        tip_jacobian: FloatArray | None = None,
+    ) -> None:
         self.columns = columns
         self.tooltip = tooltip
+        self.tip_jacobian = tip_jacobian
         self._links: FloatArray | None = None
-        self._tip: FloatArray | None = None
+        self._tip: FloatArray | None = tip
         self._link: dict[int, FloatArray] = {}
 
     @property
@@ -136,6 +148,10 @@ class BatchChain:
         self._a = tuple(j.a for j in kin.joints)
         self.tooltip = np.array(kin.tooltip_offset)
         self.shaft_offset = kin.shaft_offset
+        # B = 1: the Pinocchio model, with data of its own (kin.data stays the model's)
+        self._model, self._data = kin.model, kin.model.createData()
+        self._link_fids = tuple(kin.frame_ids[f"link{i}"] for i in range(kin.n + 1))
+        self._tip_fid = kin.frame_ids["tool_tip"]
 
     def check_batch(self, q: FloatArray, name: str = "q") -> FloatArray:
         """Validate a (B, n) batch of joint vectors.
@@ -154,13 +170,16 @@ class BatchChain:
         Closed form of the modified-DH rows on the columns of the link poses: each row
         ``RotX(alpha) TransX(a) RotZ(theta) TransZ(d)`` updates the columns (3, B) of the previous
         pose with elementwise products only, so every episode's bits are independent of the
-        batch it is in (no matrix kernels whose blocking depends on B).
+        batch it is in (no matrix kernels whose blocking depends on B). One configuration (B = 1,
+        the controller node's case) takes one Pinocchio pass instead (:meth:`_forward_one`).
 
         Returns:
             Link poses (B, upto + 1, 4, 4); ``tip`` is only meaningful when ``upto == n``.
         """
         m = self.n if upto is None else upto
         B = q.shape[0]
+        if B == 1:
+            return self._forward_one(q, m)
         # W[i, j]: column j (x, y, z axis, origin) of link i, one (3, B) array per column.
         W = np.empty((m + 1, 4, 3, B))
         W[0] = _I4[:3].T[:, :, None]
@@ -204,6 +223,36 @@ class BatchChain:
                 np.multiply(n2, self._d0[i], out=tmp)
                 nt += tmp
         return ChainFrames(W, self.tooltip)
+
+    def _forward_one(self, q: FloatArray, m: int) -> ChainFrames:
+        """:meth:`forward` for B = 1 (the controller node's case): one Pinocchio pass.
+
+        The same model as the batch code (equal to 1e-12, tested), at a tenth of the cost; it
+        also gives the tool tip's body Jacobian (``tip_jacobian``, when ``m == n``).
+        """
+        model, data = self._model, self._data
+        q_full = np.zeros(self.n)  # joints after m do not move links 0..m
+        q_full[: q.shape[1]] = q[0]
+        pin.computeJointJacobians(model, data, q_full)  # FK and the joint Jacobians
+        pin.updateFramePlacements(model, data)
+        oMf = data.oMf
+        W = np.empty((m + 1, 4, 3, 1))
+        for i, f in enumerate(self._link_fids[: m + 1]):
+            W[i, :, :, 0] = oMf[f].homogeneous[:3, :].T
+        if m < self.n:  # only the links are meaningful (as in the batch code)
+            return ChainFrames(W, self.tooltip)
+        tip = oMf[self._tip_fid].homogeneous[None]
+        J = pin.getFrameJacobian(model, data, self._tip_fid, pin.ReferenceFrame.LOCAL)[None]
+        return ChainFrames(W, self.tooltip, tip, J)
+
+    def tip_jacobian(self, frames: ChainFrames) -> FloatArray:
+        """Body Jacobian (B, 6, n) of the tool tip of ``frames`` (from :meth:`forward` with all joints).
+
+        The one the FK pass gave when it gave one, else :meth:`jacobian`.
+        """
+        if frames.tip_jacobian is not None:
+            return frames.tip_jacobian
+        return self.jacobian(frames, frames.tip, self.n)
 
     def _axes(self, links: FloatArray | ChainFrames, joints: int) -> tuple[FloatArray, FloatArray]:
         """Joint axes z_i and origins o_i (joints, 3, B) of links 1..``joints``."""
