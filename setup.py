@@ -101,6 +101,7 @@ setup(
             "rcm-bench-mock = rcm_control.bench.mock:main",
             "rcm-bench-bags = rcm_control.bench.bags:main",
             "rcm-bench-tables = rcm_control.bench.tables:main",
+            "rcm-bench-closed-loop = rcm_control.bench.closed_loop:main",
         ],
     },
 )

@@ -179,6 +179,7 @@ class Probe(Node):
         self.reached_since: float | None = None
         self.tip_log: list[tuple[float, np.ndarray]] = []
         self.last_lumped: TransformStamped | None = None
+        self.lumped_log: list[tuple[float, float]] = []  #: (receive time, stamp) of each [s]
         self.cmd_topic, self.js_topic = ctrl["servo_jv_topic"], mock["measured_js_topic"]
         self.create_subscription(JointState, self.cmd_topic, self._on_cmd, 100)
         # the mock's own readings, before any relay: what the arm really reported
@@ -236,6 +237,7 @@ class Probe(Node):
 
     def _on_lumped(self, msg: TransformStamped) -> None:
         self.last_lumped = msg
+        self.lumped_log.append((self.now(), cv.stamp_to_s(msg.header.stamp)))
 
     @property
     def arm_state(self) -> tuple[str, bool, bool] | None:
