@@ -287,6 +287,8 @@ class ToolProjection:
         """
         rel = points - np.array([offset, 0.0, 0.0])
         radius, fx, margin = self.markers.marker_radius, self.cam.fx, self.merge_margin
+        if uv.shape[0] == 1:  # one state: merge_touching's own bound is the candidates' test
+            return merge_touching(uv, vis, rel, normals, cosv, radius, fx, margin)
         sub = self._merge_candidates(uv, vis, rel, radius * fx, margin)
         if sub is None:
             return merge_touching(uv, vis, rel, normals, cosv, radius, fx, margin)
