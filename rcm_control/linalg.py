@@ -114,8 +114,13 @@ def quat_to_matrix(q_xyzw: FloatArray) -> FloatArray:
 
 
 def matrix_to_quat(R: FloatArray) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a rotation matrix."""
-    q = pin.Quaternion(np.asarray(R, dtype=np.float64))
+    """Unit quaternion (x, y, z, w) of a rotation matrix.
+
+    The matrix goes to Pinocchio in column-major (Fortran) order: its ``Quaternion(R)`` constructor
+    (eigenpy 3.13) leaks the column-major copy it makes of a row-major array, about 80 bytes a
+    call, which at the mock PSM's 400 poses/s was its whole memory growth (1.8 MB/min).
+    """
+    q = pin.Quaternion(np.asfortranarray(R, dtype=np.float64))
     q.normalize()
     return float(q.x), float(q.y), float(q.z), float(q.w)
 

@@ -1,6 +1,7 @@
 """Config search, typed config dataclasses (missing, unknown, mistyped, out-of-range values)."""
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -110,3 +111,24 @@ def test_quaternion_round_trip():
         [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
         atol=1e-12,
     )
+
+
+def _rss_mb():
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return None
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
+def test_matrix_to_quat_keeps_no_memory():
+    # eigenpy's Quaternion(R) leaked ~80 B per row-major R (the mock's 4 poses per 100 Hz step:
+    # 1.8 MB/min); 100000 calls on such a view leaked ~7.6 MB, allowed here: 2 MB
+    T = np.eye(4)
+    for _ in range(1000):
+        matrix_to_quat(T[:3, :3])
+    before = _rss_mb()
+    for _ in range(100_000):
+        matrix_to_quat(T[:3, :3])
+    grown = _rss_mb() - before
+    assert grown < 2.0, f"matrix_to_quat: resident memory grew {grown:.1f} MB in 100000 calls"
