@@ -9,6 +9,12 @@ rate (its camera_info), the tracker's processed rate (its diagnostics) and the c
 in cores) with the load average at the start: on a shared machine the gaps follow the load.
 With ``--compare`` the same run is made twice: the renderer in the mock's own
 process (``render_process: false``, as before the render worker) and in its render process.
+
+``--memory`` measures instead the mock's resident memory: the mock alone at its shipped defaults
+(camera and render process on, nothing subscribed), its RSS and its render process's sampled
+every :data:`MEMORY_SAMPLE_S` over ``--duration`` seconds after :data:`MEMORY_WARMUP_S`; the
+figures are the growth (last minus first sample), the least-squares slope per minute and that
+slope over the soak's 30 minutes.
 ``--json PATH`` writes the figures (:mod:`rcm_control.bench.record`).
 """
 
@@ -32,6 +38,7 @@ from rcm_control.bench.record import write_json
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.config import load_yaml
 from rcm_control.demo.thread_trial import ThreadTrialConfig, make_goals
+from rcm_control.faults.soak import rss_mb
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.nodes import conversions as cv
 from rcm_control.nodes.console_user import ConsoleUser
@@ -44,6 +51,12 @@ STARTUP_TIMEOUT_S = 90.0
 GOAL_PERIOD_S = 2.0
 #: Percentiles of the gap figures.
 PERCENTILES = (50.0, 99.0)
+#: Seconds between two resident-memory samples (``--memory``).
+MEMORY_SAMPLE_S = 10.0
+#: Seconds of the mock's start (imports, first frames, DDS discovery) left out of ``--memory``.
+MEMORY_WARMUP_S = 30.0
+#: Minutes of the soak (config/faults.yaml ``soak.minutes``) the slope is projected over.
+SOAK_MINUTES = 30.0
 
 
 def mock_topics() -> dict[str, str]:
@@ -73,13 +86,18 @@ def cpu_s(pid: int) -> float:
             return 0.0
         return (int(fields[11]) + int(fields[12])) / tick  # utime, stime
 
+    return own(pid) + sum(own(k) for k in children(pid))
+
+
+def children(pid: int) -> list[int]:
+    """PIDs of the living children of a process (Linux /proc; the mock's render process)."""
     kids: list[int] = []
     for task in Path(f"/proc/{pid}/task").glob("*"):
         try:
             kids += [int(k) for k in (task / "children").read_text().split()]
         except OSError:
             pass
-    return own(pid) + sum(own(k) for k in kids)
+    return kids
 
 
 def gap_figures(stamps: list[float]) -> dict[str, float | None]:
@@ -274,6 +292,74 @@ def run_once(
     return figures, ready and not bad
 
 
+def memory_figures(t_s: list[float], rss: list[float | None]) -> dict[str, float | None]:
+    """Growth [MB] and least-squares slope [MB/min] of resident memory samples (None if < 2)."""
+    pts = np.array([(t, r) for t, r in zip(t_s, rss, strict=True) if r is not None], float)
+    if len(pts) < 2:
+        keys = ("start_mb", "end_mb", "growth_mb", "slope_mb_per_min", "soak_projection_mb")
+        return dict.fromkeys(keys)
+    slope = float(np.polyfit(pts[:, 0] / 60.0, pts[:, 1], 1)[0])
+    return {
+        "start_mb": float(pts[0, 1]),
+        "end_mb": float(pts[-1, 1]),
+        "growth_mb": float(pts[-1, 1] - pts[0, 1]),
+        "slope_mb_per_min": slope,
+        "soak_projection_mb": slope * SOAK_MINUTES,
+    }
+
+
+def run_memory(duration_s: float, domain_id: int, log_dir: Path | None) -> tuple[dict, bool]:
+    """The mock alone: its and its render process's resident memory over ``duration_s``."""
+    proc = NodeProcess(
+        "rcm_control.nodes.mock_psm_node",
+        domain_id,
+        (),
+        log_dir / "memory_mock_psm.log" if log_dir else None,
+        "mock_psm",
+    ).start()
+    load_start = os.getloadavg()[0]
+    t: list[float] = []
+    rss: dict[str, list[float | None]] = {"mock_psm": [], "render_worker": []}
+    try:
+        time.sleep(MEMORY_WARMUP_S)
+        t0 = time.monotonic()
+        while proc.running():
+            kids = children(proc.pid)
+            t.append(time.monotonic() - t0)
+            rss["mock_psm"].append(rss_mb(proc.pid))
+            rss["render_worker"].append(rss_mb(kids[0]) if kids else None)
+            if t[-1] >= duration_s:
+                break
+            time.sleep(MEMORY_SAMPLE_S)
+        alive = proc.running()
+    finally:
+        code = proc.stop(10.0)
+    figures = {name: memory_figures(t, r) for name, r in rss.items()}
+    figures["samples"] = len(t)
+    figures["load_avg_1min_start"] = load_start
+    ok = alive and code == 0 and len(t) >= 2
+    if not ok:
+        print(f"{PROG}: --memory: mock alive {alive}, exit code {code}, {len(t)} samples")
+    return figures, ok
+
+
+def print_memory(f: dict[str, Any]) -> None:
+    for name in ("mock_psm", "render_worker"):
+        m = f[name]
+        if m["growth_mb"] is None:
+            print(f"  {name:14s} resident memory not measured")
+            continue
+        print(
+            f"  {name:14s} resident memory {m['start_mb']:.1f} -> {m['end_mb']:.1f} MB "
+            f"({m['growth_mb']:+.1f} MB), slope {m['slope_mb_per_min']:+.3f} MB/min, "
+            f"{m['soak_projection_mb']:+.1f} MB over {SOAK_MINUTES:g} min",
+            flush=True,
+        )
+    print(
+        f"  {'':14s} {f['samples']} samples; load average at start {f['load_avg_1min_start']:.1f}"
+    )
+
+
 def print_figures(mode: str, f: dict[str, Any]) -> None:
     def ms(x: float | None) -> str:
         return "   n/a" if x is None else f"{x:6.1f}"
@@ -299,6 +385,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--compare", action="store_true", help="also run with the renderer in the mock's process"
     )
+    ap.add_argument(
+        "--memory",
+        action="store_true",
+        help="measure the mock's resident memory growth instead (the mock alone)",
+    )
     ap.add_argument("--logs", type=Path, default=None, help="directory for the nodes' logs")
     ap.add_argument("--json", metavar="PATH", help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
@@ -308,6 +399,22 @@ def main(argv: list[str] | None = None) -> int:
         args.logs.mkdir(parents=True, exist_ok=True)
     domain_id = fresh_domain_id()
     use_loopback_discovery(domain_id)
+    if args.memory:
+        print(
+            f"mock PSM alone, resident memory every {MEMORY_SAMPLE_S:g} s for {args.duration:g} s "
+            f"after {MEMORY_WARMUP_S:g} s (domain {domain_id}):"
+        )
+        mem, ok = run_memory(args.duration, domain_id, args.logs)
+        print_memory(mem)
+        if args.json:
+            settings = {
+                "duration_s": args.duration,
+                "sample_s": MEMORY_SAMPLE_S,
+                "warmup_s": MEMORY_WARMUP_S,
+                "rmw": rclpy.get_rmw_implementation_identifier(),
+            }
+            write_json(args.json, PROG, argv, settings, {"memory": mem})
+        return 0 if ok else 1
     print(
         f"mock PSM + tracker + controller processes, camera {args.camera_rate:g} Hz, controller "
         f"{args.controller_rate:g} Hz, {args.duration:g} s per run (domain {domain_id}):"

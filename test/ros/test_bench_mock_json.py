@@ -35,3 +35,33 @@ def test_mock_json_with_both_render_modes(tmp_path, domain_id):
         assert set(run["cpu_cores"]) == {"mock_psm", "rcm_tracker", "rcm_controller"}
         assert all(v > 0 for v in run["cpu_cores"].values()), run["cpu_cores"]
         assert run["load_avg_1min_start"] >= 0
+
+
+#: [MB/min] allowed slope of the mock's resident memory: generous (the leak fixed in
+#: rcm_control.linalg.matrix_to_quat was 1.8 MB/min; the soak allows 20 MB over 30 min).
+MEMORY_SLOPE_MB_PER_MIN = 0.6
+
+
+def test_mock_memory_stays_flat_over_90_s(tmp_path, domain_id):
+    from rcm_control.bench.mock import main
+
+    out = tmp_path / "memory.json"
+    argv = ["--memory", "--duration", "90", "--json", str(out)]
+    assert main(argv) == 0  # the mock ran throughout and exited with 0
+    doc = json.loads(out.read_text())
+    m = doc["figures"]["memory"]
+    assert m["samples"] >= 9
+    for name in ("mock_psm", "render_worker"):
+        assert set(m[name]) == {
+            "start_mb",
+            "end_mb",
+            "growth_mb",
+            "slope_mb_per_min",
+            "soak_projection_mb",
+        }, name
+        slope = m[name]["slope_mb_per_min"]
+        assert slope < MEMORY_SLOPE_MB_PER_MIN, (
+            f"{name}: resident memory grows {slope:.2f} MB/min over 90 s "
+            f"({m[name]['start_mb']:.1f} -> {m[name]['end_mb']:.1f} MB), "
+            f"allowed {MEMORY_SLOPE_MB_PER_MIN} MB/min"
+        )
