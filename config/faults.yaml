@@ -44,7 +44,7 @@ campaign:
 # Each fault: kind = signal (SIGSTOP for duration_s, then SIGCONT) | kill (SIGKILL, restart after
 # restart_wait_s) | relay (the relays of `topics` get `relay` settings, config/relay.yaml, for duration_s) |
 # load (load_processes busy loops) | wild_estimate (the lumped error jumped by jump_m / jump_rad,
-# published for duration_s);
+# published for duration_s) | hide_tool (the mock PSM's camera sees no tool for duration_s: it left the view);
 # expect = stop (the command must be zero or withheld within stop_deadline_s) | continue.
 faults:
   - {name: tracker frozen, kind: signal, target: rcm_tracker, duration_s: 2.0, expect: stop}
@@ -91,6 +91,7 @@ faults:
      expect: stop, relay: {corrupt: saturated}}
   - {name: blurred frames 2 s, kind: relay, topics: [left_image, right_image], duration_s: 2.0,
      expect: continue, relay: {corrupt: blur, corrupt_size: 7.0}}
+  - {name: tool leaves the view, kind: hide_tool, duration_s: 2.0, expect: stop}
   - {name: recorder killed, kind: kill, target: rcm_recorder, expect: continue}
   - {name: mock killed, kind: kill, target: mock_psm, expect: stop}
   - {name: wild estimate 5 cm, kind: wild_estimate, duration_s: 1.0, jump_m: 0.05, jump_rad: 0.0,

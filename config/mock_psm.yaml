@@ -58,3 +58,6 @@ mock_psm:
     ground_truth_js_topic: /ground_truth/PSM1/measured_js          # true joints + jaw
     ground_truth_tool_pose_topic: /ground_truth/PSM1/tool_pose     # true tool tip, camera frame
     ground_truth_jaw_tip_topic: /ground_truth/PSM1/jaw_tip_pose    # true jaw tip, camera frame
+    # in, for tests and the fault campaign only: std_msgs/Bool, false = the camera sees no tool
+    # (it left the view) until true again
+    tool_visible_topic: /mock_psm/tool_visible

@@ -107,15 +107,26 @@ class RenderWorker:
         self.frames = 0
 
     # ------------------------------------------------------------------ requests
-    def submit(self, t: float, q_true: Any, jaw_true: float, T_c_b: Any) -> bool:
+    def submit(
+        self, t: float, q_true: Any, jaw_true: float, T_c_b: Any, tool_visible: bool = True
+    ) -> bool:
         """Ask for the frame of this pose if the worker is ready and idle; True if sent.
+
+        ``tool_visible`` False renders the scene without the tool (it left the view).
 
         Raises:
             RenderWorkerError: the worker has exited.
         """
         if not self.ready or self.busy:
             return False
-        msg = ("render", float(t), np.asarray(q_true, float), float(jaw_true), np.asarray(T_c_b))
+        msg = (
+            "render",
+            float(t),
+            np.asarray(q_true, float),
+            float(jaw_true),
+            np.asarray(T_c_b),
+            bool(tool_visible),
+        )
         try:
             self._conn.send(msg)
         except OSError as err:
@@ -214,10 +225,10 @@ def serve(conn: Connection, mem: mmap.mmap, job: RenderJob) -> int:
             return 0
         if msg[0] == "stop":
             return 0
-        _, t, q, jaw, T_c_b = msg
+        _, t, q, jaw, T_c_b, visible = msg
         t0 = time.perf_counter()
         try:
-            left, right = renderer.render(q, jaw, T_c_b, rng)
+            left, right = renderer.render(q, jaw, T_c_b, rng, tool_visible=visible)
         except RcmError as err:
             reply: tuple[Any, ...] = ("error", f"frame at t={t:.6f} s not rendered: {err}")
         else:

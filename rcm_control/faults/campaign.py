@@ -169,6 +169,7 @@ class Probe(Node):
         self.pub_control = {
             name: self.create_publisher(String, relay_control(name), 10) for name in cfg.relayed
         }
+        self.pub_tool_visible = self.create_publisher(Bool, mock["tool_visible_topic"], 10)
         self.cmd_t: list[float] = []
         self.cmd_v: list[list[float]] = []
         self.js_t: list[float] = []
@@ -349,6 +350,8 @@ class Campaign:
             self.load_procs = [subprocess.Popen(busy) for _ in range(self.cfg.load_processes)]
         elif f.kind is FaultKind.WILD_ESTIMATE:
             self.probe.relay("lumped_error", {"mode": "stop"})
+        elif f.kind is FaultKind.HIDE_TOOL:
+            self.probe.pub_tool_visible.publish(Bool(data=False))
 
     def hold(self, f: Fault) -> None:
         """Keep the fault on for its duration (a wild tracker keeps publishing)."""
@@ -376,6 +379,8 @@ class Campaign:
             self.load_procs = []
         elif f.kind is FaultKind.WILD_ESTIMATE:
             self.probe.relay("lumped_error", None)
+        elif f.kind is FaultKind.HIDE_TOOL:
+            self.probe.pub_tool_visible.publish(Bool(data=True))
 
     def run_fault(self, f: Fault, index: int) -> FaultRow:
         """Inject fault ``f`` (catalogue position ``index``) while the arm moves; score it."""

@@ -21,6 +21,7 @@ class FaultKind(enum.Enum):
     RELAY = "relay"  #: the relayed topic's relay applies ``relay`` settings for duration_s
     LOAD = "load"  #: CPU-bound processes for duration_s
     WILD_ESTIMATE = "wild_estimate"  #: the tracker's estimate replaced by a jumped one
+    HIDE_TOOL = "hide_tool"  #: the mock's camera sees no tool for duration_s (it left the view)
 
 
 class Expect(enum.Enum):
@@ -130,7 +131,14 @@ def parse_fault(data: dict[str, Any], relayed: dict[str, Any], processes: set[st
         raise ConfigError(where, data, f"bad kind or expect ({err})") from err
     duration = float(data.get("duration_s", 0.0))
     if duration < 0.0 or (
-        kind in (FaultKind.SIGNAL, FaultKind.RELAY, FaultKind.LOAD, FaultKind.WILD_ESTIMATE)
+        kind
+        in (
+            FaultKind.SIGNAL,
+            FaultKind.RELAY,
+            FaultKind.LOAD,
+            FaultKind.WILD_ESTIMATE,
+            FaultKind.HIDE_TOOL,
+        )
         and duration <= 0
     ):
         raise ConfigError(f"{where}.duration_s", duration, "must be > 0 for this kind")

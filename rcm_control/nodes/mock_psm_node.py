@@ -30,7 +30,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
-from std_msgs.msg import String
+from std_msgs.msg import Bool, String
 
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.config import param
@@ -88,6 +88,7 @@ class MockPsmNodeParams:
         "out: true tool pose in the camera (evaluation only)"
     )
     ground_truth_jaw_tip_topic: str = param("out: true jaw tip in the camera (evaluation only)")
+    tool_visible_topic: str = param("in: false hides the tool from the camera (tests, faults)")
 
 
 class MockPsmNode(Node):
@@ -155,6 +156,11 @@ class MockPsmNode(Node):
             10,
             callback_group=arm_group,
         )
+        #: False while the tool is out of the camera's view (tool_visible_topic)
+        self.tool_visible = True
+        self._subscription(
+            Bool, p.tool_visible_topic, self._on_tool_visible, 10, callback_group=camera_group
+        )
         self.t_last = now_s(self)
         self.create_timer(1.0 / p.joint_rate_hz, self._physics, callback_group=arm_group)
         self.worker: RenderWorker | None = None
@@ -212,6 +218,11 @@ class MockPsmNode(Node):
     def _subscription(self, cls: Any, topic: str, callback: Any, qos: Any, **kw: Any) -> Any:
         events = SubscriptionEventCallbacks(use_default_callbacks=False)
         return self.create_subscription(cls, topic, callback, qos, event_callbacks=events, **kw)
+
+    def _on_tool_visible(self, msg: Bool) -> None:
+        if bool(msg.data) != self.tool_visible:
+            self.get_logger().warning(f"tool {'back in' if msg.data else 'out of'} the view")
+        self.tool_visible = bool(msg.data)
 
     # commands -----------------------------------------------------------------
     # The send time orders servo_jv against servo_jp (see rcm_control.mock_psm): the DDS source
@@ -301,7 +312,7 @@ class MockPsmNode(Node):
         try:
             if w.busy or not w.ready:
                 self._publish_frame(w.poll(0.0))
-            if w.submit(t, q_true, jaw_true, T_c_b):
+            if w.submit(t, q_true, jaw_true, T_c_b, self.tool_visible):
                 self._publish_frame(w.poll(self.p.render_wait_s))
         except RenderWorkerError as err:
             self.get_logger().error(f"camera stopped: {err}")
@@ -314,7 +325,9 @@ class MockPsmNode(Node):
     def _render_here(self, t: float, q_true: Any, jaw_true: float, T_c_b: Any) -> None:
         from rcm_control.bag.images import encode_jpeg
 
-        left, right = self.renderer.render(q_true, jaw_true, T_c_b, self.rng)
+        left, right = self.renderer.render(
+            q_true, jaw_true, T_c_b, self.rng, tool_visible=self.tool_visible
+        )
         jpeg = None
         if self.jpeg_quality:
             jpeg = (encode_jpeg(left, self.jpeg_quality), encode_jpeg(right, self.jpeg_quality))

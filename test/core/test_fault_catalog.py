@@ -29,6 +29,7 @@ def test_shipped_catalogue_covers_each_kind_and_both_expectations() -> None:
         ({"name": "x", "kind": "relay", "expect": "stop", "topics": ["measured_js"], "duration_s": 1,
           "relay": {"drop_fraction": 2.0}}, "drop_fraction"),
         ({"name": "x", "kind": "load", "expect": "continue", "duration_s": 1, "colour": "red"}, "colour"),
+        ({"name": "x", "kind": "hide_tool", "expect": "stop"}, "duration_s"),
     ],
 )  # fmt: skip
 def test_bad_fault_entries_are_refused_naming_the_value(entry: dict, bad: str) -> None:

@@ -77,6 +77,30 @@ def test_frames_equal_the_in_process_renderer_and_carry_the_pose_time():
         assert w.close() == 0
 
 
+def test_a_hidden_tool_is_not_drawn_and_shows_again_when_visible():
+    """The mock's "tool leaves the view" fault: the frame without the tool, then with it."""
+    T_c_b = load_hand_eye("camera")[0]
+    kin = PsmKinematics.from_config("psm_classic", "lnd_400006")
+    cam = StereoCamera.from_config("camera")
+    here = StereoRenderer(kin, cam, RenderConfig.from_yaml("camera"))
+    rng = np.random.default_rng(3)
+    w = started(job())
+    try:
+        frames = []
+        for k, visible in enumerate((False, True)):
+            assert w.submit(1.0 + k, Q, JAW, T_c_b, visible)
+            f = w.poll(STARTUP_S)
+            assert f is not None
+            frames.append(f.left.copy())  # a view of the shared frame buffer
+            left, _ = here.render(Q, JAW, T_c_b, rng, tool_visible=visible)
+            np.testing.assert_array_equal(f.left, left[:, :, ::-1])
+        # the tool (dark shaft, blue markers) changes a good part of the image
+        changed = np.abs(frames[1].astype(int) - frames[0].astype(int)).max(axis=2) > 30
+        assert changed.mean() > 0.01
+    finally:
+        assert w.close() == 0
+
+
 def test_a_bad_pose_is_reported_and_the_worker_keeps_rendering():
     T_c_b = load_hand_eye("camera")[0]
     w = started(job())
