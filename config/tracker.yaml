@@ -183,3 +183,23 @@ rcm_tracker_bench:
     # The tracked reference also keeps the lumped transform's error: a linearised Kalman filter
     # about the truth with the tracker's random walk (sigma_*_rate, motion gains; no drift model)
     information_lumped_sigma: [0.01, 0.05]  # [m, rad] its prior stds of the lumped transform
+    # --roll-sweep: each start of startup_starts again with the particles turned about the shaft
+    # after the first frame by each of these (0, 90 deg, a half turn), each run this long
+    roll_offsets: [0.0, 1.5707963, 3.1415927]  # [rad]
+    roll_sweep_duration: 2.0           # [s]
+    wrong_hypothesis_rotation: 0.349   # [rad] still this far off after startup_target: a wrong hypothesis (20 deg)
+
+# The tool rcm-bench-tracker --mismatch draws (rcm_control.tracking.render.ToolMismatch): how a
+# real Large Needle Driver differs from config/tool/lnd_400006.yaml.
+rcm_tracker_mismatch:
+  ros__parameters:
+    seed: 21                           # [-] seed of the marker shifts and radii
+    shaft_radius_scale: 1.05           # [-] drawn shaft radius / model's (4.2 against 4.0 mm)
+    wrist_radius_scale: 1.15           # [-] the wrist fork bulkier than the model's cylinder
+    jaw_radius_scale: 0.5              # [-] thin jaw blades (0.375 against 0.75 mm)
+    marker_shift: 0.0005               # [m] every marker moved up to this along its surface
+    marker_radius_range: [0.0006, 0.0010]  # [m] drawn marker radii (model: 0.8 mm)
+    jaw_marker_aspect: 0.4             # [-] jaw markers painted as thin strips (width / length)
+    specular_gain: 0.6                 # [-] peak of the specular streaks (share of 255)
+    specular_exponent: 40.0            # [-] headlight cosine exponent (narrow streaks)
+    shading_strips: 24                 # [-] strips per shaded part (resolves the streaks)

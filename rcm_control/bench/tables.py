@@ -50,6 +50,7 @@ SOURCES: dict[str, str] = {
     "tracker": "docs/tracker/bench.json",
     "tracker_seeds": "docs/tracker/bench_seeds.json",
     "tracker_untuned": "docs/tracker/bench_seeds_untuned.json",
+    "tracker_mismatch": "docs/tracker/mismatch_before.json",
     "demo": "docs/demo/report.json",
     "kinematics": "docs/bench/kinematics.json",
     "nodes": "docs/bench/nodes.json",
@@ -438,6 +439,13 @@ def table_tracker_untuned(s: dict[str, Source]) -> str:
     return seed_table(_file(s["tracker_untuned"]))
 
 
+def table_tracker_mismatch(s: dict[str, Source]) -> str:
+    """docs/tracker: the model-mismatch runs (``mismatch_*.json``), the bench's ``mismatch_table``."""
+    from rcm_control.bench.tracker import mismatch_table
+
+    return mismatch_table(_file(s["tracker_mismatch"]))
+
+
 def table_tracker_options(s: dict[str, Source]) -> str:
     """docs/tracker: the defaults' seed 1, then each ``option_*.json`` beside the seeds file."""
     from rcm_control.bench.tracker import options_table
@@ -739,6 +747,7 @@ TABLES: dict[str, Table] = {
     "tracker-seeds": Table(("tracker_seeds",), table_tracker_seeds),
     "tracker-untuned": Table(("tracker_untuned",), table_tracker_untuned),
     "tracker-options": Table(("tracker_seeds",), table_tracker_options),
+    "tracker-mismatch": Table(("tracker_mismatch",), table_tracker_mismatch),
     "demo": Table(("demo",), table_demo),
     "demo-sample": Table(("demo",), table_demo_sample),
     "kinematics": Table(("kinematics",), bench_table("kinematics")),

@@ -43,6 +43,7 @@ from rcm_control.tracking.projection import shaft_lines
 from rcm_control.tracking.render import (
     RenderConfig,
     StereoRenderer,
+    ToolMismatch,
     draw_overlay,
     limit_cv_threads,
     write_png,
@@ -105,6 +106,15 @@ class BenchConfig:
     )
     information_lumped_sigma: tuple[float, ...] = param(
         "[m, rad] the tracked reference's prior stds of the lumped transform", 1e-9, 10.0
+    )
+    roll_offsets: tuple[float, ...] = param(
+        "[rad] --roll-sweep: the particles turned by these about the shaft after frame 0",
+        -7.0,
+        7.0,
+    )
+    roll_sweep_duration: float = param("[s] length of each --roll-sweep run", 0.1, 3600.0)
+    wrong_hypothesis_rotation: float = param(
+        "[rad] a start still this far off after startup_target converged to a wrong one", 0.0, 3.2
     )
 
     def __post_init__(self) -> None:
@@ -179,6 +189,8 @@ def run(
     overlay: Path | None = None,
     quiet: bool = False,
     repeat: int = 1,
+    mismatch: ToolMismatch | None = None,
+    tool: str | None = None,
 ) -> dict[str, object]:
     """Run the sequence ``repeat`` times (the tracker is seeded: the same estimates); the figures.
 
@@ -187,11 +199,11 @@ def run(
     processes share the cores: the rate falls with the load).
     """
     load_before = os.getloadavg()[0]
-    a, t_render, t_track, c_track = simulate(bench, tcfg, overlay)
+    a, t_render, t_track, c_track = simulate(bench, tcfg, overlay, mismatch, tool=tool)
     n = len(a) - 1
     rates = [n / c_track if c_track > 0 else math.nan]
     for _ in range(repeat - 1):
-        _, _, _, c_k = simulate(bench, tcfg)
+        _, _, _, c_k = simulate(bench, tcfg, None, mismatch, tool=tool)
         rates.append(n / c_k if c_k > 0 else math.nan)
     c_median = n / float(np.median(rates)) if all(math.isfinite(r) for r in rates) else c_track
     figures = summarise(bench, tcfg, a, t_render, t_track, c_median, True)
@@ -203,9 +215,19 @@ def run(
 
 
 def simulate(
-    bench: BenchConfig, tcfg: TrackerConfig, overlay: Path | None = None
-) -> tuple[FloatArray, float, float]:
+    bench: BenchConfig,
+    tcfg: TrackerConfig,
+    overlay: Path | None = None,
+    mismatch: ToolMismatch | None = None,
+    roll_offset: float = 0.0,
+    tool: str | None = None,
+) -> tuple[FloatArray, float, float, float]:
     """Run the sequence.
+
+    ``mismatch``: the renderer draws a tool that differs from the tracker's model this way.
+    ``roll_offset`` [rad]: after the first frame the particles are turned by this about the
+    shaft of the estimate's link n_b (a start that took that hypothesis). ``tool``: the
+    tracker's tool file (e.g. a calibrated one; None: the configured one, the renderer's).
 
     Returns:
         The per-frame table (frames, len(COLUMNS)), the render and tracker wall-clock seconds and
@@ -216,9 +238,12 @@ def simulate(
     cam = StereoCamera.from_config()
     T_c_b, T_c_bminus = load_hand_eye()
     rcfg = dataclasses.replace(RenderConfig.from_yaml(), marker_jitter_px=bench.detection_noise_px)
-    renderer = StereoRenderer(kin, cam, rcfg)
+    renderer = StereoRenderer(kin, cam, rcfg, mismatch)
     rng_render = np.random.default_rng(bench.seed)
-    tracker = LumpedErrorTracker(kin, cam, tcfg, T_c_bminus, np.random.default_rng(bench.seed + 1))
+    kin_t = kin if tool is None else PsmKinematics.from_config(tool=tool)
+    tracker = LumpedErrorTracker(
+        kin_t, cam, tcfg, T_c_bminus, np.random.default_rng(bench.seed + 1)
+    )
     e = reading_errors(bench, kin)
     n_frames = round(bench.duration * bench.rate)
     t_overlay = min(bench.overlay_time, (n_frames - 1) / bench.rate)  # a short run: its last frame
@@ -241,6 +266,8 @@ def simulate(
             t_render += t1 - t0
             t_track += t2 - t1
             c_track += c2 - c1
+        elif roll_offset != 0.0:
+            turn_particles(tracker, q_read, roll_offset)
         T_true = T_c_b @ kin.tip_pose(q_true)
         dp, dr = position_orientation_error(out.T_c_tip, T_true)
         corr_err = np.abs(out.estimate.in_view_correction - e[kin.n_out :])
@@ -278,6 +305,85 @@ def simulate(
             overlay_img = img[y0 : y0 + h, x0 : x0 + w]
             write_png(overlay, overlay_img)
     return np.array(rows, dtype=np.float64), t_render, t_track, c_track
+
+
+def turn_particles(tracker: LumpedErrorTracker, q_read: FloatArray, angle: float) -> None:
+    """Turn every particle by ``angle`` [rad] about the shaft (z) of the estimate's link n_b."""
+    last = tracker.last
+    if last is None:
+        return
+    E_est = last.estimate.T_bminus_bplus
+    A = tracker.kin.nb_pose(q_read)
+    Rz = np.eye(4)
+    Rz[:2, :2] = [[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]]
+    X = E_est @ A @ Rz @ inverse(A) @ inverse(E_est)
+    E, c, _ = tracker.particles
+    tracker.set_particles(X @ E, c)
+    tracker.output_filter.clear()
+
+
+def cold_start(bench: BenchConfig, index: int, duration: float) -> BenchConfig:
+    """The run of start ``index`` of ``startup_starts``: this long, no occlusion, seed + index."""
+    return dataclasses.replace(
+        bench,
+        start_time=bench.startup_starts[index],
+        duration=duration,
+        occlusion_duration=0.0,
+        seed=bench.seed + index,
+    )
+
+
+def roll_sweep(
+    bench: BenchConfig,
+    tcfg: TrackerConfig,
+    mismatch: ToolMismatch | None = None,
+    tool: str | None = None,
+) -> dict[str, object]:
+    """Cold starts at ``startup_starts``, each with the particles turned by every roll offset.
+
+    Each run lasts ``roll_sweep_duration`` (no occlusion; run k of a start uses seed + start
+    index). A run converged to a wrong hypothesis when its tip orientation error after
+    ``startup_target`` exceeds ``wrong_hypothesis_rotation`` at some frame.
+    """
+    runs = []
+    for i, start in enumerate(bench.startup_starts):
+        run_cfg = cold_start(bench, i, bench.roll_sweep_duration)
+        for offset in bench.roll_offsets:
+            a, *_ = simulate(run_cfg, tcfg, None, mismatch, offset, tool)
+            t, dr = a[:, 0], a[:, 2]
+            after = t >= bench.startup_target
+            _, ok = converged_flags(bench, a)
+            conv = settle_time(t, ok, 0.0, bench.converged_hold)
+            runs.append(
+                {
+                    "start_s": start,
+                    "roll_offset_deg": math.degrees(offset),
+                    "seed": run_cfg.seed,
+                    "max_rotation_error_after_target_deg": float(np.degrees(dr[after].max())),
+                    "final_rotation_error_deg": float(np.degrees(dr[-1])),
+                    "max_position_error_after_target_mm": float(a[after, 1].max() * 1e3),
+                    "converged_position_and_orientation_after_s": None
+                    if math.isnan(conv)
+                    else conv,
+                    "wrong_hypothesis": bool(dr[after].max() > bench.wrong_hypothesis_rotation),
+                }
+            )
+    worst = max(r["max_rotation_error_after_target_deg"] for r in runs)  # type: ignore[type-var]
+    return {
+        "starts_s": list(bench.startup_starts),
+        "roll_offsets_deg": [math.degrees(x) for x in bench.roll_offsets],
+        "run_s": bench.roll_sweep_duration,
+        "target_s": bench.startup_target,
+        "wrong_hypothesis_deg": math.degrees(bench.wrong_hypothesis_rotation),
+        "runs": runs,
+        "wrong_hypotheses": sum(bool(r["wrong_hypothesis"]) for r in runs),
+        "worst_rotation_error_after_target_deg": worst,
+        "converged_within_target": sum(
+            r["converged_position_and_orientation_after_s"] is not None
+            and r["converged_position_and_orientation_after_s"] <= bench.startup_target  # type: ignore[operator]
+            for r in runs
+        ),
+    }
 
 
 def summarise(
@@ -379,14 +485,8 @@ def startup_sweep(bench: BenchConfig, tcfg: TrackerConfig) -> dict[str, object]:
     reference_at_target: list[float] = []
     tracked_at_target: list[float] = []
     determined: list[float | None] = []
-    for i, start in enumerate(bench.startup_starts):
-        run_cfg = dataclasses.replace(
-            bench,
-            start_time=start,
-            duration=bench.startup_duration,
-            occlusion_duration=0.0,
-            seed=bench.seed + i,
-        )
+    for i in range(len(bench.startup_starts)):
+        run_cfg = cold_start(bench, i, bench.startup_duration)
         a, *_ = simulate(run_cfg, tcfg)
         t = a[:, 0]
         ok_pos, ok = converged_flags(bench, a)
@@ -530,6 +630,54 @@ def options_table(json_paths: list[Path]) -> str:
     return "\n".join([head, rule, *rows])
 
 
+#: The model-mismatch runs beside ``mismatch_before.json``: file stem and row label.
+MISMATCH_RUNS = (
+    ("mismatch_before", "tracker on the tool file (lnd_400006)"),
+    ("mismatch_calibrated", "tracker on the tool fitted by tool_calibration"),
+)
+
+
+def mismatch_table(before_path: str | Path) -> str:
+    """Markdown table of the ``--mismatch --roll-sweep`` JSON files beside ``before_path``."""
+    head = (
+        "| tracker | position median [mm] | p95 [mm] | orientation median [deg] | p95 [deg] "
+        "| lost [%] | sweep: wrong hypothesis after 1 s | of which half-turn starts "
+        "| worst orientation after 1 s [deg] | CPU rate [Hz] |"
+    )
+    rows = [head, "|" + "---|" * 10]
+    for stem, label in MISMATCH_RUNS:
+        path = Path(before_path).parent / f"{stem}.json"
+        if not path.is_file():
+            continue
+        f = json.loads(path.read_text())
+        pos, ori, sweep = (
+            f["tip_position_error_mm"],
+            f["tip_orientation_error_deg"],
+            f.get("roll_sweep"),
+        )
+        if sweep:
+            half = [r for r in sweep["runs"] if abs(r["roll_offset_deg"] - 180.0) < 1.0]
+            wrong = f"{sweep['wrong_hypotheses']} / {len(sweep['runs'])}"
+            half_s = f"{sum(r['wrong_hypothesis'] for r in half)} / {len(half)}"
+            worst = f"{sweep['worst_rotation_error_after_target_deg']:.1f}"
+        else:
+            wrong = half_s = worst = "-"
+        cells = [
+            label,
+            f"{pos['median']:.2f}",
+            f"{pos['p95']:.2f}",
+            f"{ori['median']:.2f}",
+            f"{ori['p95']:.2f}",
+            f"{100.0 * f['lost_outside_occlusion']:.1f}",
+            wrong,
+            half_s,
+            worst,
+            f"{f['tracker_cpu_rate_hz']:.1f}",
+        ]
+        rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path, default=Path("tracker_bench.json"), help="output JSON")
@@ -559,6 +707,29 @@ def main(argv: list[str] | None = None) -> int:
         "--startup-sweep",
         action="store_true",
         help="also time cold starts from the startup_starts of config/tracker.yaml",
+    )
+    ap.add_argument(
+        "--mismatch",
+        action="store_true",
+        help="draw the tool of rcm_tracker_mismatch in config/tracker.yaml, not the model's",
+    )
+    ap.add_argument(
+        "--roll-sweep",
+        action="store_true",
+        help="also the cold starts of startup_starts with the particles turned by roll_offsets",
+    )
+    ap.add_argument(
+        "--tool",
+        default=None,
+        help="the tracker's tool file (name under config/tool or a path; the renderer keeps "
+        "the configured one): e.g. one fitted by rcm_control.tracking.tool_calibration",
+    )
+    ap.add_argument(
+        "--bench-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a rcm_tracker_bench value (YAML), e.g. startup_starts=[0.0,8.0]",
     )
     ap.add_argument(
         "--set",
@@ -608,6 +779,12 @@ def _run_cli(args: argparse.Namespace) -> int:
         bench = dataclasses.replace(bench, duration=args.duration)
     if args.seed is not None:
         bench = dataclasses.replace(bench, seed=args.seed)
+    for text in args.bench_set:
+        key, sep, value = text.partition("=")
+        if not sep:
+            raise ConfigError("--bench-set", text, "must be KEY=VALUE")
+        values = {**dataclasses.asdict(bench), key.strip(): yaml.safe_load(value)}
+        bench = from_mapping(BenchConfig, values, BENCH_NODE)
     tcfg = TrackerConfig.from_yaml()
     if args.particles is not None:
         tcfg = tcfg.replace(particle_filter__num_particles=args.particles)
@@ -623,8 +800,12 @@ def _run_cli(args: argparse.Namespace) -> int:
         args.seeds_json.write_text(json.dumps(out, indent=2) + "\n")
         print(seed_table(args.seeds_json))
         return 0
-    figures = run(bench, tcfg, args.png, repeat=args.repeat)
+    mismatch = ToolMismatch.from_yaml() if args.mismatch else None
+    figures = run(bench, tcfg, args.png, repeat=args.repeat, mismatch=mismatch, tool=args.tool)
+    figures["tracker_tool"] = args.tool
     figures["settings"] = settings
+    figures["bench_settings"] = list(args.bench_set)
+    figures["mismatch"] = None if mismatch is None else dataclasses.asdict(mismatch)
     if args.static_check:
         amp = np.array(bench.q_amplitude)
         amp[:3] = 0.0  # yaw, pitch, insertion
@@ -638,6 +819,14 @@ def _run_cli(args: argparse.Namespace) -> int:
             f"start-up sweep: {sweep['within_target']} of {len(bench.startup_starts)} starts "
             f"converged within {bench.startup_target:g} s, median {median}, "
             f"{sweep['not_converged']} not within {bench.startup_duration:g} s"
+        )
+    if args.roll_sweep:
+        rolls = roll_sweep(bench, tcfg, mismatch, args.tool)
+        figures["roll_sweep"] = rolls
+        print(
+            f"roll sweep: {rolls['wrong_hypotheses']} of {len(rolls['runs'])} runs on a wrong "  # type: ignore[arg-type]
+            f"hypothesis after {bench.startup_target:g} s, worst rotation error "
+            f"{rolls['worst_rotation_error_after_target_deg']:.1f} deg"
         )
     args.json.write_text(json.dumps(figures, indent=2) + "\n")
     runs = " ".join(f"{r:.1f}" for r in figures["tracker_cpu_rate_hz_runs"])  # type: ignore[attr-defined]

@@ -77,10 +77,18 @@ class ToolModel:
         marker_positions: (M, 3) [m] in their link frames.
         marker_normals: (M, 3) unit outward normals in their link frames.
         shaft_radius, shaft_start, shaft_stop: the shaft cylinder along z of link n_b [m].
+        wrist_radius, jaw_radius: radii of the wrist parts and the jaws [m] (the module's
+            ``WRIST_RADIUS`` and ``JAW_RADIUS`` unless given: the renderer's tool may differ).
     """
 
-    def __init__(self, kin: PsmKinematics) -> None:
+    def __init__(
+        self,
+        kin: PsmKinematics,
+        wrist_radius: float = WRIST_RADIUS,
+        jaw_radius: float = JAW_RADIUS,
+    ) -> None:
         self.kin = kin
+        self.wrist_radius, self.jaw_radius = float(wrist_radius), float(jaw_radius)
         if not kin.markers:
             raise ConfigError(f"{kin.name}.markers", [], "the tool file defines no markers")
         if kin.shaft is None or kin.shaft.link != kin.n_out:
@@ -169,6 +177,7 @@ class ToolModel:
         """
         n, nb = self.kin.n, self.kin.n_out
         jaw_len = self.kin.jaw.length if self.kin.jaw is not None else 0.0
+        pin = WRIST_RADIUS  # the yaw pin (the pitch markers sit on it)
 
         def pt(link: int, p: tuple[float, float, float]) -> FloatArray:
             T = T_x_nb @ frames[link]
@@ -180,7 +189,7 @@ class ToolModel:
                 pt(nb, (0, 0, self.clevis_stop)),
                 self.shaft_radius,
             ),
-            (pt(n, (0, 0, -WRIST_RADIUS)), pt(n, (0, 0, WRIST_RADIUS)), WRIST_RADIUS),
+            (pt(n, (0, 0, -pin)), pt(n, (0, 0, pin)), pin),
         ]
         if n - nb >= 2:
             # the wrist link (a fork in the real tool) ends at the yaw pin's curved surface,
@@ -188,10 +197,10 @@ class ToolModel:
             a, b = pt(nb + 1, (0, 0, 0)), pt(n, (0, 0, 0))
             ab = b - a
             length = np.linalg.norm(ab, axis=1, keepdims=True)
-            b = a + ab * np.maximum(length - WRIST_RADIUS, 0.0) / np.maximum(length, _AXIS_EPS)
-            parts.append((a, b, WRIST_RADIUS))
+            b = a + ab * np.maximum(length - pin, 0.0) / np.maximum(length, _AXIS_EPS)
+            parts.append((a, b, self.wrist_radius))
         for j in (n + 1, n + 2):
-            parts.append((pt(j, (0, 0, 0)), pt(j, (0, jaw_len, 0)), JAW_RADIUS))
+            parts.append((pt(j, (0, 0, 0)), pt(j, (0, jaw_len, 0)), self.jaw_radius))
         return parts
 
     def hidden(

@@ -17,6 +17,7 @@ the arc between them through ``phi = pi``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -27,10 +28,10 @@ import numpy as np
 import numpy.typing as npt
 
 from rcm_control.camera import CAMERA_NODE, StereoCamera, camera_section, pick
-from rcm_control.config import from_mapping, param
+from rcm_control.config import from_mapping, load_yaml, param
 from rcm_control.exceptions import ConfigError
-from rcm_control.kinematics import PsmKinematics
-from rcm_control.tracking.model import ToolModel
+from rcm_control.kinematics import MarkerSpec, PsmKinematics, ShaftSpec
+from rcm_control.tracking.model import JAW_RADIUS, WRIST_RADIUS, ToolModel
 from rcm_control.validation import as_transform
 
 FloatArray = npt.NDArray[np.float64]
@@ -102,6 +103,88 @@ class RenderConfig:
         return from_mapping(cls, pick(cls, camera_section(path)), CAMERA_NODE)
 
 
+#: Node section of ``config/tracker.yaml`` with the drawn tool's differences from the model.
+MISMATCH_NODE = "rcm_tracker_mismatch"
+
+
+@dataclass(frozen=True)
+class ToolMismatch:
+    """How the drawn tool differs from the tool file (``rcm_tracker_mismatch`` of tracker.yaml).
+
+    The renderer draws the shaft ``shaft_radius_scale`` thicker (its markers on the thicker
+    surface), the wrist link (the fork) ``wrist_radius_scale`` and the jaws
+    ``jaw_radius_scale`` as thick as the model's, every marker moved by up to
+    ``marker_shift`` along its surface in a random direction, each marker's radius drawn from
+    ``marker_radius_range``, the jaw markers as thin strips (ellipses ``jaw_marker_aspect`` as
+    wide), and specular streaks on every part (``specular_gain * 255 * (cos / cos_max)^
+    specular_exponent`` added, cos the headlight's and cos_max its largest on the part's
+    ``shading_strips`` strips: a streak along its brightest generator). ``seed`` fixes the
+    random choices.
+    """
+
+    seed: int = param("[-] seed of the marker shifts and radii", 0, 2**31 - 1)
+    shaft_radius_scale: float = param("[-] drawn shaft radius / model's", 0.5, 2.0)
+    wrist_radius_scale: float = param("[-] drawn wrist-fork radius / model's", 0.5, 2.0)
+    jaw_radius_scale: float = param("[-] drawn jaw radius / model's", 0.1, 2.0)
+    marker_shift: float = param("[m] largest shift of a marker along its surface", 0.0, 0.005)
+    marker_radius_range: tuple[float, ...] = param(
+        "[m] range of the drawn marker radii", 1e-5, 0.01
+    )
+    jaw_marker_aspect: float = param("[-] width / length of the jaw markers' strips", 0.05, 1.0)
+    specular_gain: float = param("[-] peak of the specular streaks (share of 255)", 0.0, 1.0)
+    specular_exponent: float = param(
+        "[-] exponent of the headlight cosine of the streaks", 1.0, 1e4
+    )
+    shading_strips: int = param("[-] strips per shaded part (resolves the streaks)", 1, 256)
+
+    def __post_init__(self) -> None:
+        lo_hi = self.marker_radius_range
+        if len(lo_hi) != 2 or lo_hi[0] > lo_hi[1]:
+            raise ConfigError(f"{MISMATCH_NODE}.marker_radius_range", lo_hi, "must be [low, high]")
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike[str] = "tracker") -> ToolMismatch:
+        """Load the ``rcm_tracker_mismatch`` section."""
+        return from_mapping(cls, load_yaml(path, node=MISMATCH_NODE), MISMATCH_NODE)
+
+    def tool(self, kin: PsmKinematics) -> tuple[PsmKinematics, FloatArray, FloatArray]:
+        """The drawn tool: ``(kinematics, marker radii (M,) [m], ellipse aspects (M,))``.
+
+        The kinematics are ``kin``'s with the markers and the shaft changed.
+        """
+        rng = np.random.default_rng(self.seed)
+        model = ToolModel(kin)
+        markers = []
+        for m, n in zip(kin.markers, model.marker_normals, strict=True):
+            p = np.array(m.position, dtype=np.float64)
+            if m.link == kin.n_out:  # on the shaft: on its thicker surface
+                p[:2] *= self.shaft_radius_scale
+            # a random direction in the tangent plane, a length up to marker_shift
+            t = rng.normal(size=3)
+            t -= (t @ n) * n
+            t /= max(float(np.linalg.norm(t)), 1e-12)
+            p += float(rng.uniform(0.0, self.marker_shift)) * t
+            markers.append(MarkerSpec(m.name, m.link, (float(p[0]), float(p[1]), float(p[2]))))
+        shaft = kin.shaft
+        if shaft is not None:
+            shaft = ShaftSpec(
+                shaft.link, shaft.radius * self.shaft_radius_scale, shaft.start, shaft.stop
+            )
+        drawn = PsmKinematics(
+            list(kin.joints[:3]),
+            list(kin.joints[3:]),
+            kin.tooltip_offset,
+            n_out_of_view=kin.n_out,
+            jaw=kin.jaw,
+            markers=tuple(markers),
+            shaft=shaft,
+            name=f"{kin.name} (drawn)",
+        )
+        radii = rng.uniform(*self.marker_radius_range, size=len(markers))
+        aspect = np.where(model.marker_links > kin.n, self.jaw_marker_aspect, 1.0)
+        return drawn, radii, aspect
+
+
 @dataclass(frozen=True)
 class _Cylinder:
     p0: FloatArray  # (3,) axis start, left camera frame [m]
@@ -119,6 +202,7 @@ class _Surface:
     band: _EdgeBand  # pixels along the outline
     quads: npt.NDArray[np.int32]  # (S, 4, 2) [1/2**_SHIFT px] strip corners
     colours: list[list[float]]  # (S, 3) BGR of each strip
+    cap: list[float] | None = None  # BGR of the hull under the strips (None: the middle strip's)
 
 
 @dataclass(frozen=True)
@@ -252,14 +336,31 @@ class StereoRenderer:
         kin: the tool's kinematics (markers and shaft from the tool file).
         cam: the stereo pair.
         cfg: the look; :meth:`RenderConfig.from_yaml` by default.
+        mismatch: draw a tool that differs from ``kin``'s tool file this way (None: exactly it).
     """
 
     def __init__(
-        self, kin: PsmKinematics, cam: StereoCamera, cfg: RenderConfig | None = None
+        self,
+        kin: PsmKinematics,
+        cam: StereoCamera,
+        cfg: RenderConfig | None = None,
+        mismatch: ToolMismatch | None = None,
     ) -> None:
         self.kin, self.cam = kin, cam
         self.cfg = cfg if cfg is not None else RenderConfig.from_yaml()
-        self.model = ToolModel(kin)
+        self.mismatch = mismatch
+        if mismatch is None:
+            self.model = ToolModel(kin)
+            self._marker_radii = np.full(len(kin.markers), self.cfg.marker_radius)
+            self._marker_aspect = np.ones(len(kin.markers))
+        else:
+            self.kin, self._marker_radii, self._marker_aspect = mismatch.tool(kin)
+            self.model = ToolModel(
+                self.kin,
+                WRIST_RADIUS * mismatch.wrist_radius_scale,
+                JAW_RADIUS * mismatch.jaw_radius_scale,
+            )
+            self.cfg = dataclasses.replace(self.cfg, shading_strips=mismatch.shading_strips)
         self._backgrounds = self._make_backgrounds()
         self._noise_pos, self._noise_neg = self._make_noise_bank()
 
@@ -502,9 +603,16 @@ class StereoRenderer:
                 -np.einsum("...i,...i->...", nm, mid) / (_norms_sum(nm) * _norms_sum(mid)),
             )
             bgr = np.array([c.bgr for c in parts]) * gain  # (K, 3)
-            colours = np.minimum(
-                np.maximum(bgr[:, None] * (amb + (1.0 - amb) * lam)[..., None], 0), 255
-            )
+            shade = bgr[:, None] * (amb + (1.0 - amb) * lam)[..., None]
+            caps = None
+            mm = self.mismatch
+            if mm is not None and mm.specular_gain > 0.0:
+                # streaks of real (brushed) metal along each part's brightest generator
+                rel = lam / np.maximum(lam.max(axis=-1, keepdims=True), 1e-12)
+                streak = 255.0 * mm.specular_gain * gain * rel**mm.specular_exponent
+                caps = np.minimum(shade[..., shade.shape[-2] // 2, :], 255).tolist()
+                shade = shade + streak[..., None]
+            colours = np.minimum(np.maximum(shade, 0), 255)
             ring0, ring1 = rings[:, :, 0], rings[:, :, 1]
             quads = np.stack(
                 (ring0[..., :-1, :], ring0[..., 1:, :], ring1[..., 1:, :], ring1[..., :-1, :]),
@@ -520,7 +628,8 @@ class StereoRenderer:
         bgr_strips = colours.tolist()
         surfaces: list[list[_Surface | None]] = [[None] * len(parts) for _ in eyes]
         for (e, k), fill, band in zip(pairs, fills, bands, strict=True):
-            surfaces[e][k] = _Surface(fill, band, quads[e, k], bgr_strips[e][k])
+            cap = None if caps is None else caps[e][k]
+            surfaces[e][k] = _Surface(fill, band, quads[e, k], bgr_strips[e][k], cap)
         return surfaces
 
     def _discs(
@@ -553,7 +662,8 @@ class StereoRenderer:
             P = P_m[None] - eyes[:, None]  # (E, M, 3) eye frames
             uv = (cam.project_eye(P) + jitter).tolist()
             Z = P[..., 2]
-            r_px = (cfg.marker_radius * cam.fx / Z).tolist()
+            r_px = (self._marker_radii[None] * cam.fx / Z).tolist()
+            aspect = self._marker_aspect.tolist()
             cosv = np.vecdot(n_m, -P / _norms_dot(P)[..., None]).tolist()
             # the disc's normal projected into the image gives the direction of its short axis
             n_img = n_m[:, :2] - n_m[:, 2:] * P[..., :2] / Z[..., None]
@@ -568,7 +678,11 @@ class StereoRenderer:
                 colour = tuple(float(x) * gain * shade for x in cfg.marker_bgr)
                 centre = (round(uv[e][i][0] * _SCALE), round(uv[e][i][1] * _SCALE))
                 r = r_px[e][i]
-                axes = (max(1, round(r * cosv[e][i] * _SCALE)), max(1, round(r * _SCALE)))
+                # a strip (aspect < 1) is thin across the ellipse's short axis
+                axes = (
+                    max(1, round(r * cosv[e][i] * aspect[i] * _SCALE)),
+                    max(1, round(r * _SCALE)),
+                )
                 discs[e][i] = _Disc(centre, axes, angle, colour)
         return discs
 
@@ -610,7 +724,8 @@ class StereoRenderer:
         saved = surface.band.pixels(img)
         # the hull first (the end cap a strip union may leave open), then the shaded strips;
         # both cover every pixel they touch, so the edge band is blended back by coverage
-        cv2.fillConvexPoly(img, surface.hull, colours[len(colours) // 2], cv2.LINE_8, _SHIFT)
+        cap = surface.cap if surface.cap is not None else colours[len(colours) // 2]
+        cv2.fillConvexPoly(img, surface.hull, cap, cv2.LINE_8, _SHIFT)
         for quad, colour in zip(surface.quads, colours, strict=True):
             cv2.fillConvexPoly(img, quad, colour, cv2.LINE_8, _SHIFT)
         surface.band.blend(img, saved)

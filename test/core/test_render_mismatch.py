@@ -1,0 +1,58 @@
+"""The renderer's mismatched tool (rcm_control.tracking.render.ToolMismatch)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from rcm_control.bench.tracker import BenchConfig, true_joints
+from rcm_control.camera import StereoCamera, load_hand_eye
+from rcm_control.exceptions import ConfigError
+from rcm_control.kinematics import PsmKinematics
+from rcm_control.tracking.model import ToolModel
+from rcm_control.tracking.render import StereoRenderer, ToolMismatch
+
+
+@pytest.fixture(scope="module")
+def setup():
+    kin = PsmKinematics.from_config()
+    return kin, StereoCamera.from_config(), load_hand_eye()[0], ToolMismatch.from_yaml()
+
+
+def test_the_drawn_tool_differs_from_the_model_by_the_configured_amounts(setup):
+    kin, _cam, _T, mm = setup
+    drawn, radii, aspect = mm.tool(kin)
+    assert drawn.shaft.radius == pytest.approx(kin.shaft.radius * mm.shaft_radius_scale)
+    p0 = np.array([m.position for m in kin.markers])
+    p1 = np.array([m.position for m in drawn.markers])
+    on_shaft = np.array([m.link == kin.n_out for m in kin.markers])
+    p0[on_shaft, :2] *= mm.shaft_radius_scale  # the shaft markers on the thicker surface
+    shift = p1 - p0
+    assert np.all(np.linalg.norm(shift, axis=1) <= mm.marker_shift + 1e-12)
+    assert np.linalg.norm(shift, axis=1).max() > 0.5 * mm.marker_shift
+    normals = ToolModel(kin).marker_normals  # moved along the surface: normal to the normal
+    assert np.abs(np.einsum("mi,mi->m", shift, normals)).max() < 1e-12
+    lo, hi = mm.marker_radius_range
+    assert np.all((radii >= lo) & (radii <= hi))
+    jaws = np.array([m.link > kin.n for m in kin.markers])
+    assert np.all(aspect[jaws] == mm.jaw_marker_aspect) and np.all(aspect[~jaws] == 1.0)
+    # the joints are the model's: the same tool-tip pose
+    q = np.array([0.1, -0.1, 0.12, 0.3, 0.2, -0.2])
+    np.testing.assert_allclose(drawn.tip_pose(q), kin.tip_pose(q), atol=1e-12)
+    with pytest.raises(ConfigError):
+        dataclasses.replace(mm, marker_radius_range=(0.001, 0.0005))
+
+
+def test_the_mismatched_frame_shows_a_thicker_shaft_and_specular_streaks(setup):
+    kin, cam, T_c_b, mm = setup
+    q, jaw = true_joints(BenchConfig.from_yaml(), 6.0)
+    plain = StereoRenderer(kin, cam).render(q, jaw, T_c_b, np.random.default_rng(0))[0]
+    other = StereoRenderer(kin, cam, None, mm).render(q, jaw, T_c_b, np.random.default_rng(0))[0]
+    no_streak = dataclasses.replace(mm, specular_gain=0.0)
+    dull = StereoRenderer(kin, cam, None, no_streak).render(
+        q, jaw, T_c_b, np.random.default_rng(0)
+    )[0]
+    dark = lambda img: int(np.sum(img.max(axis=2) < 60))  # noqa: E731  the black shaft's pixels
+    assert dark(dull) > dark(plain)  # the thicker shaft (the streaks aside)
+    bright = lambda img: int(np.sum(img.min(axis=2) > 235))  # noqa: E731  near-white pixels
+    assert bright(other) > bright(dull) + 20
