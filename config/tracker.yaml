@@ -203,3 +203,23 @@ rcm_tracker_mismatch:
     specular_gain: 0.6                 # [-] peak of the specular streaks (share of 255)
     specular_exponent: 40.0            # [-] headlight cosine exponent (narrow streaks)
     shading_strips: 24                 # [-] strips per shaded part (resolves the streaks)
+
+# Tool calibration (rcm_control.tracking.tool_calibration): bundle adjustment of the marker
+# positions and the shaft radius over a recording.
+rcm_tool_calibration:
+  ros__parameters:
+    gate: 6.0                          # [px] marker association gate at the tracker's estimates
+    huber: 2.0                         # [-] Huber threshold of the whitened residuals
+    marker_px: 0.5                     # [px] std of a marker coordinate
+    line_rho_px: 0.8                   # [px] std of a shaft line's offset
+    line_theta_rad: 0.005              # [rad] std of a shaft line's angle
+    line_gate_px: 15.0                 # [px] shaft-line association gate (offset)
+    marker_sigma: 0.001                # [m] prior std of a marker position about the tool file
+    radius_sigma: 0.0005               # [m] prior std of the shaft radius about the tool file
+    correction_sigma: 0.05             # [rad] prior std of the corrections about the tracker's
+    max_nfev: 60                       # [-] most function evaluations of the solver
+    frames: 30                         # [-] CLI: frames recorded ...
+    frame_step: 6                      # [-] ... one every this many bench frames (0.2 s) ...
+    warmup: 1.5                        # [s] ... after this much of the recording ...
+    start_time: 20.0                   # [s] ... which starts here on the bench trajectory (after
+                                       #     the evaluated 20 s: the fit never sees those frames)

@@ -281,6 +281,34 @@ class PsmKinematics:
             name=f"{arm_name}+{tool_name}",
         )
 
+    def with_tool(
+        self, positions: Any, shaft_radius: float | None = None, name: str | None = None
+    ) -> PsmKinematics:
+        """A copy with the markers at ``positions`` (M, 3) [m] and the shaft ``shaft_radius`` [m].
+
+        Joints, jaw and tool tip are this one's; ``None`` keeps the shaft radius and the name.
+        Used by the mismatch renderer and the tool calibration (built once, never per frame).
+        """
+        p = as_array(positions, (len(self.markers), 3), "positions")
+        markers = tuple(
+            MarkerSpec(m.name, m.link, (float(x), float(y), float(z)))
+            for m, (x, y, z) in zip(self.markers, p, strict=True)
+        )
+        shaft = self.shaft
+        if shaft is not None and shaft_radius is not None:
+            radius = require_range("shaft_radius", shaft_radius, 0.0, lo_open=True)
+            shaft = ShaftSpec(shaft.link, radius, shaft.start, shaft.stop)
+        return PsmKinematics(
+            list(self.joints[: self.n_out]),
+            list(self.joints[self.n_out :]),
+            self.tooltip_offset,
+            n_out_of_view=self.n_out,
+            jaw=self.jaw,
+            markers=markers,
+            shaft=shaft,
+            name=self.name if name is None else name,
+        )
+
     def _build_model(self) -> pin.Model:
         model = pin.Model()
         model.name = self.name

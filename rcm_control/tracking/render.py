@@ -30,7 +30,7 @@ import numpy.typing as npt
 from rcm_control.camera import CAMERA_NODE, StereoCamera, camera_section, pick
 from rcm_control.config import from_mapping, load_yaml, param
 from rcm_control.exceptions import ConfigError
-from rcm_control.kinematics import MarkerSpec, PsmKinematics, ShaftSpec
+from rcm_control.kinematics import PsmKinematics
 from rcm_control.tracking.model import JAW_RADIUS, WRIST_RADIUS, ToolModel
 from rcm_control.validation import as_transform
 
@@ -154,9 +154,9 @@ class ToolMismatch:
         """
         rng = np.random.default_rng(self.seed)
         model = ToolModel(kin)
-        markers = []
-        for m, n in zip(kin.markers, model.marker_normals, strict=True):
-            p = np.array(m.position, dtype=np.float64)
+        positions = model.marker_positions.copy()
+        for i, (m, n) in enumerate(zip(kin.markers, model.marker_normals, strict=True)):
+            p = positions[i]
             if m.link == kin.n_out:  # on the shaft: on its thicker surface
                 p[:2] *= self.shaft_radius_scale
             # a random direction in the tangent plane, a length up to marker_shift
@@ -164,23 +164,9 @@ class ToolMismatch:
             t -= (t @ n) * n
             t /= max(float(np.linalg.norm(t)), 1e-12)
             p += float(rng.uniform(0.0, self.marker_shift)) * t
-            markers.append(MarkerSpec(m.name, m.link, (float(p[0]), float(p[1]), float(p[2]))))
-        shaft = kin.shaft
-        if shaft is not None:
-            shaft = ShaftSpec(
-                shaft.link, shaft.radius * self.shaft_radius_scale, shaft.start, shaft.stop
-            )
-        drawn = PsmKinematics(
-            list(kin.joints[:3]),
-            list(kin.joints[3:]),
-            kin.tooltip_offset,
-            n_out_of_view=kin.n_out,
-            jaw=kin.jaw,
-            markers=tuple(markers),
-            shaft=shaft,
-            name=f"{kin.name} (drawn)",
-        )
-        radii = rng.uniform(*self.marker_radius_range, size=len(markers))
+        radius = None if kin.shaft is None else kin.shaft.radius * self.shaft_radius_scale
+        drawn = kin.with_tool(positions, radius, f"{kin.name} (drawn)")
+        radii = rng.uniform(*self.marker_radius_range, size=len(positions))
         aspect = np.where(model.marker_links > kin.n, self.jaw_marker_aspect, 1.0)
         return drawn, radii, aspect
 
