@@ -1,14 +1,16 @@
 """The renderer's mismatched tool (rcm_control.tracking.render.ToolMismatch)."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
 
-from rcm_control.bench.tracker import BenchConfig, true_joints
+from rcm_control.bench.tracker import BenchConfig, simulate, true_joints
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
+from rcm_control.tracking.config import TrackerConfig
 from rcm_control.tracking.model import ToolModel
 from rcm_control.tracking.render import StereoRenderer, ToolMismatch
 
@@ -56,3 +58,18 @@ def test_the_mismatched_frame_shows_a_thicker_shaft_and_specular_streaks(setup):
     assert dark(dull) > dark(plain)  # the thicker shaft (the streaks aside)
     bright = lambda img: int(np.sum(img.min(axis=2) > 235))  # noqa: E731  near-white pixels
     assert bright(other) > bright(dull) + 20
+
+
+def test_a_half_turn_of_the_particles_is_kept_by_the_next_frame_and_a_zero_turn_is_not_one():
+    """--roll-sweep's turn: a start turned half a turn about the shaft after frame 0 has its
+    estimate about 180 deg off at frame 1; unturned, the same start is within 20 deg."""
+    bench = dataclasses.replace(
+        BenchConfig.from_yaml(), duration=2.0 / 30.0, rate=30.0, occlusion_duration=0.0
+    )
+    tcfg = TrackerConfig.from_yaml()
+    plain, *_ = simulate(bench, tcfg)
+    turned, *_ = simulate(bench, tcfg, None, None, math.pi)
+    assert len(plain) == len(turned) == 2
+    np.testing.assert_array_equal(plain[0], turned[0])  # frame 0 is before the turn
+    assert plain[1, 2] < math.radians(20.0), math.degrees(plain[1, 2])
+    assert turned[1, 2] > math.radians(150.0), math.degrees(turned[1, 2])
