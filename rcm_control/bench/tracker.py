@@ -632,8 +632,9 @@ def options_table(json_paths: list[Path]) -> str:
 
 #: The model-mismatch runs beside ``mismatch_before.json``: file stem and row label.
 MISMATCH_RUNS = (
-    ("mismatch_before", "tracker on the tool file (lnd_400006)"),
-    ("mismatch_calibrated", "tracker on the tool fitted by tool_calibration"),
+    ("mismatch_nominal", "no mismatch: the drawn tool is the tool file"),
+    ("mismatch_before", "mismatched tool, tracker on the tool file"),
+    ("mismatch_calibrated", "mismatched tool, tracker on the tool fitted by tool_calibration"),
 )
 
 

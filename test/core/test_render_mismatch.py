@@ -1,12 +1,13 @@
 """The renderer's mismatched tool (rcm_control.tracking.render.ToolMismatch)."""
 
 import dataclasses
+import json
 import math
 
 import numpy as np
 import pytest
 
-from rcm_control.bench.tracker import BenchConfig, simulate, true_joints
+from rcm_control.bench.tracker import BenchConfig, mismatch_table, simulate, true_joints
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
@@ -73,3 +74,25 @@ def test_a_half_turn_of_the_particles_is_kept_by_the_next_frame_and_a_zero_turn_
     np.testing.assert_array_equal(plain[0], turned[0])  # frame 0 is before the turn
     assert plain[1, 2] < math.radians(20.0), math.degrees(plain[1, 2])
     assert turned[1, 2] > math.radians(150.0), math.degrees(turned[1, 2])
+
+
+def test_the_mismatch_table_counts_the_half_turn_starts_among_the_wrong_ones(tmp_path):
+    def figures(sweep):
+        return {
+            "tip_position_error_mm": {"median": 0.8, "p95": 3.0},
+            "tip_orientation_error_deg": {"median": 2.6, "p95": 9.5},
+            "lost_outside_occlusion": 0.1,
+            "tracker_cpu_rate_hz": 19.0,
+            "roll_sweep": sweep,
+        }
+
+    run = lambda offset, wrong: {"roll_offset_deg": offset, "wrong_hypothesis": wrong}  # noqa: E731
+    runs = [run(0.0, False), run(90.0, True), run(180.0, True), run(180.0, False)]
+    sweep = {"runs": runs, "wrong_hypotheses": 2, "worst_rotation_error_after_target_deg": 179.9}
+    (tmp_path / "mismatch_before.json").write_text(json.dumps(figures(sweep)))
+    (tmp_path / "mismatch_calibrated.json").write_text(json.dumps(figures(None)))
+    rows = mismatch_table(tmp_path / "mismatch_before.json").splitlines()
+    assert len(rows) == 4  # head, rule, the two files present (no mismatch_nominal.json)
+    cells = [c.strip() for c in rows[2].split("|")[1:-1]]
+    assert cells[1:] == ["0.80", "3.00", "2.60", "9.50", "10.0", "2 / 4", "1 / 2", "179.9", "19.0"]
+    assert rows[3].split("|")[7].strip() == "-"
