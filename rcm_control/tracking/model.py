@@ -177,7 +177,7 @@ class ToolModel:
         """
         n, nb = self.kin.n, self.kin.n_out
         jaw_len = self.kin.jaw.length if self.kin.jaw is not None else 0.0
-        pin = WRIST_RADIUS  # the yaw pin (the pitch markers sit on it)
+        pin_r = WRIST_RADIUS  # the yaw pin's radius (the pitch markers sit on it)
 
         def pt(link: int, p: tuple[float, float, float]) -> FloatArray:
             T = T_x_nb @ frames[link]
@@ -189,7 +189,7 @@ class ToolModel:
                 pt(nb, (0, 0, self.clevis_stop)),
                 self.shaft_radius,
             ),
-            (pt(n, (0, 0, -pin)), pt(n, (0, 0, pin)), pin),
+            (pt(n, (0, 0, -pin_r)), pt(n, (0, 0, pin_r)), pin_r),
         ]
         if n - nb >= 2:
             # the wrist link (a fork in the real tool) ends at the yaw pin's curved surface,
@@ -197,7 +197,7 @@ class ToolModel:
             a, b = pt(nb + 1, (0, 0, 0)), pt(n, (0, 0, 0))
             ab = b - a
             length = np.linalg.norm(ab, axis=1, keepdims=True)
-            b = a + ab * np.maximum(length - pin, 0.0) / np.maximum(length, _AXIS_EPS)
+            b = a + ab * np.maximum(length - pin_r, 0.0) / np.maximum(length, _AXIS_EPS)
             parts.append((a, b, self.wrist_radius))
         for j in (n + 1, n + 2):
             parts.append((pt(j, (0, 0, 0)), pt(j, (0, jaw_len, 0)), self.jaw_radius))
