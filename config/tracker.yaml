@@ -140,6 +140,21 @@ rcm_tracker:
       # about 40 units of 4-60 ms: the hypotheses' generation, the likelihood of score_chunk
       # hypotheses, or one refinement): this many units per frame
       reinit_units_per_frame: 2          # [-]
+      # an implausible estimate (lumped_bound) is first turned about its shaft by each of these (the
+      # markers' near symmetry), refined briefly; the best plausible turn that explains the frame
+      # replaces it, else the search runs
+      twin_turns: [3.1415927, 1.5707963, -1.5707963]  # [rad]
+    lumped_bound:  # rcm_control/lumped_bound.py: the lumped transforms the arm can produce
+      # E = H FK(q + e) FK(q)^-1 is plausible when some reading error e within these bounds leaves a
+      # hand-eye error H = T_bminus_b whose log (v, w) lies in |v/t_max|^2 + |w/r_max|^2 <= 1. An
+      # implausible estimate is never output (lost, a re-initialisation at once) and implausible
+      # initialisation candidates are discarded. A half turn about the shaft needs |e4| >= pi - |e4_true|.
+      joint_error_max: [0.925025, 0.925025, 0.1835, 1.5707963]  # [rad, rad, m, rad] yaw, pitch, insertion,
+                                         #     roll: the paper's e_max (53 deg, 0.1835 m, 90 deg; yaw as pitch)
+      hand_eye_translation_max: 0.02     # [m] t_max: the calibration's translation error (bench: 10 mm)
+      hand_eye_rotation_max: 0.0873      # [rad] r_max (5 deg; bench: 3 deg)
+      solver_tolerance: 1.0e-8           # [-] relative tolerance of the bounded least squares
+      max_evaluations: 50                # [-] most residual evaluations of it
 
 # Synthetic evaluation of rcm-bench-tracker (rcm_control.bench.tracker). The trajectory is on the
 # TRUE joints (q_true = centre + amplitude sin(2 pi t / period + phase)); the readings are

@@ -66,7 +66,7 @@ from rcm_control.stereo_input import (
 from rcm_control.tool_type import ToolMismatchError, UnknownToolError, check_tool
 from rcm_control.tracking.confidence import ConvergenceThresholds, tracker_confidence
 from rcm_control.tracking.config import TRACKER_NODE, TrackerConfig
-from rcm_control.tracking.tracker import LumpedErrorTracker
+from rcm_control.tracking.tracker import LumpedErrorTracker, TrackerOutput
 
 NODE_NAME = "rcm_tracker"
 #: Unpaired images kept per eye while waiting for the other eye.
@@ -79,6 +79,18 @@ CHOICES = {
     "camera_model": ("camera_info", "camera_config"),
     "registration_format": ("detect", "opencv", "dvrk", "suj"),
 }
+
+
+def _status(out: TrackerOutput | None) -> str:
+    """The diagnostics message of a tracker step: tracking, lost or implausible."""
+    if out is None or (out.lost and out.plausible):
+        return "lost"
+    if not out.plausible:
+        return (
+            f"implausible lumped error (bound violation {out.bound_violation:.2f} > 1): "
+            "not published, re-initialising"
+        )
+    return "tracking"
 
 
 @dataclass(frozen=True)
@@ -483,7 +495,7 @@ class TrackerNode(Node):
         st = DiagnosticStatus(
             level=level,
             name=NODE_NAME,
-            message="; ".join(problems) if problems else "lost" if lost else "tracking",
+            message="; ".join(problems) if problems else _status(out),
             hardware_id=self.kin.name,
         )
         nan = float("nan")
@@ -496,6 +508,12 @@ class TrackerNode(Node):
             KeyValue(key="features", value=str(0 if out is None else out.n_features)),
             KeyValue(key="confidence", value=f"{0.0 if out is None else out.confidence:.3f}"),
             KeyValue(key="lost", value=str(lost)),
+            # the lumped-bound check of the estimate (<= 1: some reading error within the
+            # configured bounds explains it; above, it is not published)
+            KeyValue(
+                key="lumped_bound_violation",
+                value=f"{nan if out is None else out.bound_violation:.3f}",
+            ),
             KeyValue(key="converged", value=str(conf is not None and conf.converged)),
             KeyValue(
                 key="position_std_m", value=f"{nan if conf is None else conf.position_std_m:.6f}"

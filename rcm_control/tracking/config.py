@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from rcm_control.config import from_mapping, group, load_yaml, param
 from rcm_control.exceptions import ConfigError
+from rcm_control.lumped_bound import LumpedBoundConfig
 
 #: Node section of ``config/tracker.yaml``.
 TRACKER_NODE = "rcm_tracker"
@@ -289,6 +290,9 @@ class RecoveryConfig:
     reinit_units_per_frame: int = param(
         "[-] a weak estimate's re-initialisation runs this many units of work per frame", 1, 10**6
     )
+    twin_turns: tuple[float, ...] = param(
+        "[rad] turns about the shaft tried first on an implausible estimate", -3.1416, 3.1416
+    )
 
 
 @dataclass(frozen=True)
@@ -309,6 +313,9 @@ class TrackerConfig:
         metadata=group(InitialisationConfig, "the initialisation")
     )
     recovery: RecoveryConfig = field(metadata=group(RecoveryConfig, "lost and re-initialisation"))
+    lumped_bound: LumpedBoundConfig = field(
+        metadata=group(LumpedBoundConfig, "the lumped transforms the arm can produce")
+    )
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike[str] = "tracker") -> TrackerConfig:

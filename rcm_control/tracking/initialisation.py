@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rcm_control.linalg import inverse
+from rcm_control.lumped_bound import LumpedBound
 from rcm_control.tracking.config import InitialisationConfig, RecoveryConfig
 from rcm_control.tracking.features import Observation
 from rcm_control.tracking.fit import Fitter
@@ -70,6 +71,8 @@ class Initialiser:
         fitter: refines them.
         cfg: hypothesis generation and refinement counts.
         recovery: ``reinit_confidence``, the share a preferred candidate explains.
+        bound: the plausible lumped transforms; refined candidates outside it are discarded
+            (None: none is).
     """
 
     def __init__(
@@ -79,9 +82,10 @@ class Initialiser:
         fitter: Fitter,
         cfg: InitialisationConfig,
         recovery: RecoveryConfig,
+        bound: LumpedBound | None = None,
     ) -> None:
         self.projection, self.likelihood, self.fitter = projection, likelihood, fitter
-        self.cfg, self.recovery = cfg, recovery
+        self.cfg, self.recovery, self.bound = cfg, recovery, bound
         M = projection.model.n_markers
         self._model_triples = np.array(list(itertools.permutations(range(M), 3)), dtype=np.intp)
 
@@ -212,6 +216,9 @@ class Initialiser:
                 break
         return chosen
 
+    def _plausible(self, E: FloatArray, q: FloatArray) -> bool:
+        return self.bound is None or self.bound.check(E, q).plausible
+
     def best(
         self, obs: Observation, q: FloatArray, jaw: float
     ) -> tuple[FloatArray, FloatArray, float] | None:
@@ -251,8 +258,12 @@ class Initialiser:
         short = fitter.refinement(cfg.coarse_iterations)
         coarse = []
         for i in chosen:
-            coarse.append(fitter.fit(hyps[i], zeros, obs, q, jaw, short))
+            fit = fitter.fit(hyps[i], zeros, obs, q, jaw, short)
+            if self._plausible(fit.E, q):
+                coarse.append(fit)
             yield
+        if not coarse:
+            return None
         E_c = np.array([f.E for f in coarse])
         c_c = np.array([f.c for f in coarse])
         scores, _, _ = lik(E_c, c_c, obs, q, jaw)
@@ -260,8 +271,12 @@ class Initialiser:
         best = np.argsort(-scores)[: cfg.final_candidates]
         cands = []
         for i in best:
-            cands.append(fitter.fit(E_c[i], c_c[i], obs, q, jaw, full))
+            fit = fitter.fit(E_c[i], c_c[i], obs, q, jaw, full)
+            if self._plausible(fit.E, q):
+                cands.append(fit)
             yield
+        if not cands:
+            return None
         E_c = np.array([f.E for f in cands])
         c_c = np.array([f.c for f in cands])
         scores, matched, expected = lik(E_c, c_c, obs, q, jaw)

@@ -27,7 +27,8 @@ import numpy.typing as npt
 from rcm_control.camera import MarkerGeometry, StereoCamera
 from rcm_control.exceptions import InputError, NonFiniteError, OutOfOrderError
 from rcm_control.kinematics import PsmKinematics
-from rcm_control.linalg import inverse
+from rcm_control.linalg import exp3, inverse
+from rcm_control.lumped_bound import LumpedBound
 from rcm_control.lumped_error import LumpedEstimate, imaginary_poses
 from rcm_control.tracking.config import TrackerConfig
 from rcm_control.tracking.drift import DriftModel
@@ -57,12 +58,16 @@ class TrackerOutput:
         T_c_nb: (4, 4) corrected pose of link n_b in the left camera frame.
         confidence: posterior mean of the matched share of the features each particle expects
             (markers in both images and shaft lines), in [0, 1]; 0 when too few are detected.
-        lost: True when the features vanished or the estimate explains too few of them.
+        lost: True when the features vanished, the estimate explains too few of them, or it is
+            implausible.
         n_features: detected markers + lines in both images.
         t: time of the frame [s].
         n_eff: effective sample size after the weight update, before any resampling.
         resampled: whether this step resampled.
         initialised: whether this step (re-)initialised the particles from the markers.
+        plausible: whether some reading error within the bounds explains the estimate
+            (:class:`rcm_control.lumped_bound.LumpedBound`); False makes it lost.
+        bound_violation: the bound check's violation (<= 1 plausible).
     """
 
     estimate: LumpedEstimate
@@ -75,6 +80,8 @@ class TrackerOutput:
     n_eff: float
     resampled: bool
     initialised: bool
+    plausible: bool
+    bound_violation: float
 
 
 def _log_mean_exp(x: FloatArray) -> float:
@@ -96,7 +103,7 @@ class LumpedErrorTracker:
 
     Its parts are public for inspection: :attr:`projection`, :attr:`likelihood`,
     :attr:`fitter`, :attr:`motion`, :attr:`initialiser`, :attr:`output_filter`, :attr:`drift`
-    (None when off).
+    (None when off), :attr:`bound`.
     """
 
     def __init__(
@@ -126,8 +133,9 @@ class LumpedErrorTracker:
         self.likelihood = Likelihood(self.projection, c.likelihood)
         self.fitter = Fitter(self.projection, c.likelihood, c.fit)
         self.motion = MotionModel(kin, c.particle_filter)
+        self.bound = LumpedBound(kin, c.lumped_bound)
         self.initialiser = Initialiser(
-            self.projection, self.likelihood, self.fitter, c.initialisation, c.recovery
+            self.projection, self.likelihood, self.fitter, c.initialisation, c.recovery, self.bound
         )
         self.output_filter = OutputFilter(c.output_filter, c.fit, self.fitter)
         self.drift = DriftModel(kin, c.drift) if c.drift.enabled else None
@@ -141,7 +149,7 @@ class LumpedErrorTracker:
         self._search: Generator[None, None, tuple[FloatArray, FloatArray, float] | None] | None
         self._search = None
         self._search_start: tuple[FloatArray, FloatArray] | None = None
-        self.reinit_attempts = 0  #: re-initialisation searches started
+        self.reinit_attempts = 0  #: re-initialisations tried (shaft twins and searches)
         self.reinits = 0  #: ... whose candidate replaced the particles (the first one not counted)
         self._t_start: float | None = None  # time of the first frame or the last initialisation
         self._was_blind = False  # the previous frame had too few features
@@ -307,8 +315,11 @@ class LumpedErrorTracker:
                 enough and not initialised,
             )
         rec = cfg.recovery
-        lost = (not enough) or confidence < rec.min_confidence
-        weak = (not enough) or confidence < rec.reinit_confidence
+        check = self.bound.check(E_mean, q)
+        # an estimate no reading error within the bounds explains is lost, and searched at once
+        implausible = not check.plausible
+        lost = (not enough) or confidence < rec.min_confidence or implausible
+        weak = (not enough) or confidence < rec.reinit_confidence or implausible
         self._weak_since = (t if self._weak_since is None else self._weak_since) if weak else None
         if initialised or not enough:
             self._search = None  # a new start, or no features to score a candidate on
@@ -316,36 +327,44 @@ class LumpedErrorTracker:
             not initialised
             and enough
             and self._weak_since is not None
-            and (self._was_blind or t - self._weak_since >= rec.reinit_after)
+            and (self._was_blind or implausible or t - self._weak_since >= rec.reinit_after)
             and (self._last_reinit is None or t - self._last_reinit >= rec.reinit_after)
         )
         best: tuple[FloatArray, FloatArray, float] | None = None
         searched = False
-        if due and (lost or self._was_blind):  # nothing to keep: search this frame's features now
+        if implausible and enough and not initialised:
+            # the markers' near symmetry first: the estimate turned about its shaft
+            self.reinit_attempts += 1
+            best = self._plausible_twin(E_mean, c_mean, obs, q, jaw, A)
+            searched = best is not None
+            if searched:
+                self._search = None
+        if not searched and due and (lost or self._was_blind):  # nothing to keep: search now
             self._search = None
             self._last_reinit = t
             self.reinit_attempts += 1
             best, searched = self.initialiser.best(obs, q, jaw), True
-        elif due and self._search is None:  # weak only: the search runs over the next frames
+        elif not searched and due and self._search is None:  # weak only: over the next frames
             self._last_reinit = t
             self.reinit_attempts += 1
             self._search = self.initialiser.search(obs, q, jaw)
             # the particles' link n_b and A at its frame: its candidate is carried forward from them
             self._search_start = (self._pf_mean[0] @ A, A)
-        if self._search is not None:
+        if not searched and self._search is not None:
             best, searched = self._advance_search(rec.reinit_units_per_frame)
             if searched:
                 self._last_reinit = t
                 if best is not None:
                     best = self._carried_forward(best, obs, q, jaw, A)
-        if searched and self._adopt(best, obs, q, jaw, A):
+        if searched and self._adopt(best, obs, q, jaw, A, implausible):
             initialised = True
             self.reinits += 1
             E_mean, c_mean = pf.mean(pf.weights(), A)
             self._pf_mean = (E_mean, c_mean)
             self.output_filter.clear()  # it restarts from the new particles
             confidence = self.likelihood.confidence(E_mean, c_mean, obs, q, jaw)
-            lost = confidence < rec.min_confidence
+            check = self.bound.check(E_mean, q)
+            lost = confidence < rec.min_confidence or not check.plausible
         self._was_blind = not enough
         self._q_prev, self._t_prev, self._jaw_prev = q.copy(), t, jaw
         if initialised or self._t_start is None:
@@ -365,6 +384,8 @@ class LumpedErrorTracker:
             n_eff=n_eff,
             resampled=resampled,
             initialised=initialised,
+            plausible=check.plausible,
+            bound_violation=check.violation,
         )
         return self._last
 
@@ -381,6 +402,37 @@ class LumpedErrorTracker:
                 self._search = None
                 return done.value, True
         return None, False
+
+    def _plausible_twin(
+        self,
+        E: FloatArray,
+        c: FloatArray,
+        obs: Observation,
+        q: FloatArray,
+        jaw: float,
+        A: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, float] | None:
+        """The best plausible turn of an implausible estimate about its shaft, or None.
+
+        Each of ``recovery.twin_turns`` turns ``E`` about z of its link n_b (``A``: the link's
+        pose at ``q``), gets the initialisation's short refinement on this frame, and is kept
+        when the bound finds it plausible; the best-scoring one is the candidate.
+        """
+        short = self.fitter.refinement(self.cfg.initialisation.coarse_iterations)
+        fits = []
+        for angle in self.cfg.recovery.twin_turns:
+            turn = np.eye(4)
+            turn[:3, :3] = exp3(np.array([0.0, 0.0, angle]))
+            fit = self.fitter.fit(E @ A @ turn @ inverse(A), c, obs, q, jaw, short)
+            if self.bound.check(fit.E, q).plausible:
+                fits.append(fit)
+        if not fits:
+            return None
+        scores, _, _ = self.likelihood(
+            np.array([f.E for f in fits]), np.array([f.c for f in fits]), obs, q, jaw
+        )
+        k = int(np.argmax(scores))
+        return fits[k].E, fits[k].c, float(scores[k])
 
     def _carried_forward(
         self,
@@ -412,13 +464,15 @@ class LumpedErrorTracker:
         q: FloatArray,
         jaw: float,
         A: FloatArray,
+        implausible: bool = False,
     ) -> bool:
         """Spread the particles around candidate ``best`` if it explains this frame clearly better.
 
         ``A`` (4, 4) is the link-n_b pose of ``q``. The candidate may come from a search over
-        earlier frames: it is scored on this one.
+        earlier frames: it is scored on this one. When the current estimate is ``implausible``,
+        a plausible candidate that explains the frame (``min_confidence``) is enough.
         """
-        if best is None:
+        if best is None or not self.bound.check(best[0], q).plausible:
             return False
         E_k, c_k, _ = best
         pf = self._particles
@@ -434,7 +488,7 @@ class LumpedErrorTracker:
         # explains what it expects and the current state does not: the sum likelihood barely
         # charges expected features that are not seen, and a half turn can outscore the truth
         explains = share[1] >= rec.reinit_confidence > share[0]
-        if not (scores[1] > scores[0] + rec.reinit_margin or explains):
+        if not (scores[1] > scores[0] + rec.reinit_margin or explains or implausible):
             return False
         pf.spread_around(E_k, c_k, A, self.rng)
         return True

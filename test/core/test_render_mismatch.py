@@ -61,19 +61,28 @@ def test_the_mismatched_frame_shows_a_thicker_shaft_and_specular_streaks(setup):
     assert bright(other) > bright(dull) + 20
 
 
-def test_a_half_turn_of_the_particles_is_kept_by_the_next_frame_and_a_zero_turn_is_not_one():
-    """--roll-sweep's turn: a start turned half a turn about the shaft after frame 0 has its
-    estimate about 180 deg off at frame 1; unturned, the same start is within 20 deg."""
+def test_a_half_turn_of_the_particles_is_never_output_and_kept_only_without_the_bound():
+    """--roll-sweep's turn: particles turned half a turn about the shaft after frame 0 give an
+    implausible estimate (a roll error beyond the 90 deg bound), which the tracker never outputs:
+    it searches at once, and every estimate it does output is within 20 deg. With a roll bound
+    of pi (no bound on the roll) the same start keeps the half turn: the bound is what rejects it.
+    """
     bench = dataclasses.replace(
-        BenchConfig.from_yaml(), duration=2.0 / 30.0, rate=30.0, occlusion_duration=0.0
+        BenchConfig.from_yaml(), duration=0.5, rate=30.0, occlusion_duration=0.0
     )
     tcfg = TrackerConfig.from_yaml()
     plain, *_ = simulate(bench, tcfg)
     turned, *_ = simulate(bench, tcfg, None, None, math.pi)
-    assert len(plain) == len(turned) == 2
+    assert len(plain) == len(turned) == 15
     np.testing.assert_array_equal(plain[0], turned[0])  # frame 0 is before the turn
     assert plain[1, 2] < math.radians(20.0), math.degrees(plain[1, 2])
-    assert turned[1, 2] > math.radians(150.0), math.degrees(turned[1, 2])
+    assert np.all(turned[1:, 2] < math.radians(20.0)), np.degrees(turned[:, 2])
+    e_max = list(tcfg.lumped_bound.joint_error_max)
+    e_max[3] = math.pi
+    unbounded = tcfg.replace(lumped_bound__joint_error_max=tuple(e_max))
+    short = dataclasses.replace(bench, duration=2.0 / 30.0)
+    kept, *_ = simulate(short, unbounded, None, None, math.pi)
+    assert kept[1, 2] > math.radians(150.0), math.degrees(kept[1, 2])
 
 
 def test_the_mismatch_table_counts_the_half_turn_starts_among_the_wrong_ones(tmp_path):

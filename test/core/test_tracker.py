@@ -682,11 +682,21 @@ def test_search_in_chunks_finds_the_candidate_of_one_batch(world):
 
 @pytest.mark.slow
 def test_a_weak_estimate_is_reinitialised_over_frames_not_in_one(world):
-    """Particles turned half a turn about the shaft (the markers' near symmetry) are weak, not
-    lost: the re-initialisation search runs two units per frame over many frames, the tracker
-    publishes an estimate every frame meanwhile, and the search's candidate replaces the turn."""
+    """Particles turned half a turn about the shaft (the markers' near symmetry) with no bound
+    on the roll error are weak, not lost: the re-initialisation search runs two units per frame
+    over many frames, the tracker publishes an estimate every frame meanwhile, and the search's
+    candidate replaces the turn. (With the configured bound the turn is implausible: the next
+    test.)"""
     kin, _cam, T_c_b, _T, ren, _bench, _e = world
-    trk = make_tracker(world, seed=4, recovery__reinit_after=0.0, recovery__min_confidence=0.0)
+    e_max = list(TrackerConfig.from_yaml().lumped_bound.joint_error_max)
+    e_max[3] = np.pi  # no bound on the roll
+    trk = make_tracker(
+        world,
+        seed=4,
+        recovery__reinit_after=0.0,
+        recovery__min_confidence=0.0,
+        lumped_bound__joint_error_max=tuple(e_max),
+    )
     rng = np.random.default_rng(4)
     t0 = 2.0
     for k in range(10):  # converge first
@@ -713,3 +723,37 @@ def test_a_weak_estimate_is_reinitialised_over_frames_not_in_one(world):
     assert trk.reinits == 1 and trk.reinit_attempts == 1
     assert sum(searching) >= 10  # spread over frames
     assert np.degrees(errors[-1]) < 10.0
+
+
+def test_a_half_turn_is_implausible_never_output_and_searched_at_once(world):
+    """The same half turn with the configured bound (roll error <= 90 deg): the turned estimate
+    is implausible (violation > 1), so the tracker turns it back about its shaft on that frame
+    (``recovery.twin_turns``, before any search); the plausible twin replaces the turn there,
+    and every estimate the tracker outputs as not lost is within 10 deg."""
+    kin, _cam, T_c_b, _T, ren, _bench, _e = world
+    trk = make_tracker(world, seed=4)
+    rng = np.random.default_rng(4)
+    t0 = 2.0
+    for k in range(10):  # converge first
+        t = t0 + k / 30
+        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+    assert out.plausible and out.bound_violation < 1.0
+    E, c, _w = trk.particles
+    turn = np.eye(4)
+    turn[:3, :3] = exp3(np.array([0.0, 0.0, np.pi]))
+    A = kin.nb_pose(q_read)
+    assert not trk.bound.check(E[0] @ A @ turn @ inverse(A), q_read).plausible
+    trk.set_particles(E @ A @ turn @ inverse(A), c)
+    trk.output_filter.clear()
+    attempts = trk.reinit_attempts
+    for k in range(10, 25):
+        t = t0 + k / 30
+        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+        err = position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))[1]
+        if k == 10:  # turned back and replaced on the first turned frame
+            assert trk.reinit_attempts == attempts + 1 and out.initialised
+        if not out.lost:
+            assert out.plausible and np.degrees(err) < 10.0, np.degrees(err)
+    assert not out.lost and np.degrees(err) < 10.0
