@@ -343,8 +343,10 @@ def roll_sweep(
 
     Each run lasts ``roll_sweep_duration`` (no occlusion; run k of a start uses seed + start
     index). A run converged to a wrong hypothesis when its tip orientation error after
-    ``startup_target`` exceeds ``wrong_hypothesis_rotation`` at some frame.
+    ``startup_target`` exceeds ``wrong_hypothesis_rotation`` at some frame; it *output* one
+    when that holds at a frame not lost (the tracker node publishes only those).
     """
+    lost_col = COLUMNS.index("lost")
     runs = []
     for i, start in enumerate(bench.startup_starts):
         run_cfg = cold_start(bench, i, bench.roll_sweep_duration)
@@ -352,6 +354,8 @@ def roll_sweep(
             a, *_ = simulate(run_cfg, tcfg, None, mismatch, offset, tool)
             t, dr = a[:, 0], a[:, 2]
             after = t >= bench.startup_target
+            shown = after & (a[:, lost_col] < 0.5)
+            worst_shown = float(np.degrees(dr[shown].max())) if shown.any() else 0.0
             _, ok = converged_flags(bench, a)
             conv = settle_time(t, ok, 0.0, bench.converged_hold)
             runs.append(
@@ -366,6 +370,11 @@ def roll_sweep(
                     if math.isnan(conv)
                     else conv,
                     "wrong_hypothesis": bool(dr[after].max() > bench.wrong_hypothesis_rotation),
+                    "max_output_rotation_error_after_target_deg": worst_shown,
+                    "wrong_hypothesis_output": bool(
+                        worst_shown > math.degrees(bench.wrong_hypothesis_rotation)
+                    ),
+                    "lost_after_target": float(np.mean(a[after, lost_col] > 0.5)),
                 }
             )
     worst = max(r["max_rotation_error_after_target_deg"] for r in runs)  # type: ignore[type-var]
@@ -377,6 +386,11 @@ def roll_sweep(
         "wrong_hypothesis_deg": math.degrees(bench.wrong_hypothesis_rotation),
         "runs": runs,
         "wrong_hypotheses": sum(bool(r["wrong_hypothesis"]) for r in runs),
+        "wrong_hypotheses_output": sum(bool(r["wrong_hypothesis_output"]) for r in runs),
+        "worst_output_rotation_error_after_target_deg": max(
+            r["max_output_rotation_error_after_target_deg"]  # type: ignore[type-var]
+            for r in runs
+        ),
         "worst_rotation_error_after_target_deg": worst,
         "converged_within_target": sum(
             r["converged_position_and_orientation_after_s"] is not None
@@ -643,9 +657,10 @@ def mismatch_table(before_path: str | Path) -> str:
     head = (
         "| tracker | position median [mm] | p95 [mm] | orientation median [deg] | p95 [deg] "
         "| lost [%] | sweep: wrong hypothesis after 1 s | of which half-turn starts "
-        "| worst orientation after 1 s [deg] | CPU rate [Hz] |"
+        "| worst orientation after 1 s [deg] | wrong hypothesis output (not lost) "
+        "| worst output orientation [deg] | CPU rate [Hz] |"
     )
-    rows = [head, "|" + "---|" * 10]
+    rows = [head, "|" + "---|" * 12]
     for stem, label in MISMATCH_RUNS:
         path = Path(before_path).parent / f"{stem}.json"
         if not path.is_file():
@@ -661,8 +676,10 @@ def mismatch_table(before_path: str | Path) -> str:
             wrong = f"{sweep['wrong_hypotheses']} / {len(sweep['runs'])}"
             half_s = f"{sum(r['wrong_hypothesis'] for r in half)} / {len(half)}"
             worst = f"{sweep['worst_rotation_error_after_target_deg']:.1f}"
+            shown = f"{sweep['wrong_hypotheses_output']} / {len(sweep['runs'])}"
+            worst_shown = f"{sweep['worst_output_rotation_error_after_target_deg']:.1f}"
         else:
-            wrong = half_s = worst = "-"
+            wrong = half_s = worst = shown = worst_shown = "-"
         cells = [
             label,
             f"{pos['median']:.2f}",
@@ -673,6 +690,8 @@ def mismatch_table(before_path: str | Path) -> str:
             wrong,
             half_s,
             worst,
+            shown,
+            worst_shown,
             f"{f['tracker_cpu_rate_hz']:.1f}",
         ]
         rows.append("| " + " | ".join(cells) + " |")

@@ -97,11 +97,18 @@ def test_the_mismatch_table_counts_the_half_turn_starts_among_the_wrong_ones(tmp
 
     run = lambda offset, wrong: {"roll_offset_deg": offset, "wrong_hypothesis": wrong}  # noqa: E731
     runs = [run(0.0, False), run(90.0, True), run(180.0, True), run(180.0, False)]
-    sweep = {"runs": runs, "wrong_hypotheses": 2, "worst_rotation_error_after_target_deg": 179.9}
+    sweep = {
+        "runs": runs,
+        "wrong_hypotheses": 2,
+        "worst_rotation_error_after_target_deg": 179.9,
+        "wrong_hypotheses_output": 1,
+        "worst_output_rotation_error_after_target_deg": 25.0,
+    }
     (tmp_path / "mismatch_before.json").write_text(json.dumps(figures(sweep)))
     (tmp_path / "mismatch_calibrated.json").write_text(json.dumps(figures(None)))
     rows = mismatch_table(tmp_path / "mismatch_before.json").splitlines()
     assert len(rows) == 4  # head, rule, the two files present (no mismatch_nominal.json)
     cells = [c.strip() for c in rows[2].split("|")[1:-1]]
-    assert cells[1:] == ["0.80", "3.00", "2.60", "9.50", "10.0", "2 / 4", "1 / 2", "179.9", "19.0"]
+    assert cells[1:6] == ["0.80", "3.00", "2.60", "9.50", "10.0"]
+    assert cells[6:] == ["2 / 4", "1 / 2", "179.9", "1 / 4", "25.0", "19.0"]
     assert rows[3].split("|")[7].strip() == "-"
