@@ -131,15 +131,28 @@ class LumpedBound:
         # A(q + e + d) = exp(J_w d) A(q + e)  =>  H(d) = H exp(-J_w d)
         return self._w * log, -self._w[:, None] * (pin.Jlog6(H) @ J_w), log
 
-    def check(self, E: Any, q: Any) -> BoundCheck:
+    def check(self, E: Any, q: Any, start: FloatArray | None = None) -> BoundCheck:
         """Whether ``E`` (4, 4) ``T_bminus_bplus`` is plausible at the readings ``q`` (n,).
+
+        ``start`` (n_out,): the solve's first reading error, e.g. the previous check's
+        ``joint_error`` (clipped to the box; None: zero). The solve is local: a start that ends
+        implausible is tried again from zero (the roll enters periodically, and a start half a
+        turn away can stop on the box's edge).
 
         Raises:
             ShapeError, NonFiniteError: a bad transform or readings.
         """
         E = as_transform(E, "T_bminus_bplus")
         q = self.kin.check_q(q, "q_read")
+        zero = np.zeros(self.kin.n_out)
         M = pin.SE3(E) * self._pose_and_jacobian(q)[0]
+        if start is None:
+            return self._solve(M, q, zero)
+        warm = self._solve(M, q, np.clip(start, -self.e_max, self.e_max))
+        return warm if warm.plausible else self._solve(M, q, zero)
+
+    def _solve(self, M: pin.SE3, q: FloatArray, e0: FloatArray) -> BoundCheck:
+        """The bounded least-squares solve for ``M = E FK_{n_b}(q)`` from ``e0`` (n_out,)."""
         last: dict[bytes, tuple[FloatArray, FloatArray, FloatArray]] = {}
 
         def at(e: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -152,7 +165,7 @@ class LumpedBound:
         tol = self.cfg.solver_tolerance
         sol = least_squares(
             lambda e: at(e)[0],
-            np.zeros(self.kin.n_out),
+            e0,
             jac=lambda e: at(e)[1],
             bounds=(-self.e_max, self.e_max),
             method="trf",

@@ -157,6 +157,8 @@ class LumpedErrorTracker:
         # the output filter never steers the particles it is checked against
         self._pf_mean: tuple[FloatArray, FloatArray] | None = None
         self._last: TrackerOutput | None = None
+        # the last bound check's reading error: the next check starts its solve there
+        self._bound_start: FloatArray | None = None
 
     # ------------------------------------------------------------------ inspection
     @property
@@ -315,7 +317,7 @@ class LumpedErrorTracker:
                 enough and not initialised,
             )
         rec = cfg.recovery
-        check = self.bound.check(E_mean, q)
+        check = self.bound.check(E_mean, q, self._bound_start)
         # an estimate no reading error within the bounds explains is lost, and searched at once
         implausible = not check.plausible
         lost = (not enough) or confidence < rec.min_confidence or implausible
@@ -363,9 +365,10 @@ class LumpedErrorTracker:
             self._pf_mean = (E_mean, c_mean)
             self.output_filter.clear()  # it restarts from the new particles
             confidence = self.likelihood.confidence(E_mean, c_mean, obs, q, jaw)
-            check = self.bound.check(E_mean, q)
+            check = self.bound.check(E_mean, q)  # a new estimate: the solve starts at zero
             lost = confidence < rec.min_confidence or not check.plausible
         self._was_blind = not enough
+        self._bound_start = check.joint_error
         self._q_prev, self._t_prev, self._jaw_prev = q.copy(), t, jaw
         if initialised or self._t_start is None:
             self._t_start = t

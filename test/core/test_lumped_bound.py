@@ -109,3 +109,36 @@ def test_a_bound_of_the_wrong_length_is_refused(setup):
     kin, cfg, _ = setup
     with pytest.raises(ConfigError, match="joint_error_max"):
         LumpedBound(kin, dataclasses.replace(cfg, joint_error_max=(0.1, 0.1, 0.01)))
+
+
+def test_a_warm_start_finds_the_same_explanation_and_is_kept_in_the_box(setup):
+    """Started at the previous solution (as the tracker does frame to frame), or at a start
+    outside the box (clipped), the solve ends where the start at zero does."""
+    kin, cfg, bound = setup
+    H = pin.exp6(np.array([0.004, -0.003, 0.002, 0.01, -0.02, 0.015])).homogeneous
+    E = _lumped(kin, np.array([0.0, 0.15, 0.004, 0.4]), H)
+    cold = bound.check(E, Q_READ)
+    e_max = np.array(cfg.joint_error_max)
+    for start in (cold.joint_error + 0.01, 3.0 * e_max, -3.0 * e_max):
+        warm = bound.check(E, Q_READ, start)
+        assert warm.plausible
+        assert warm.violation == pytest.approx(cold.violation, abs=1e-6)
+        np.testing.assert_allclose(warm.joint_error, cold.joint_error, atol=1e-5)
+
+
+def test_a_start_half_a_turn_away_is_retried_from_zero(setup):
+    """With the roll unbounded (pi), a half turn of an estimate whose roll error is 45 deg is
+    explained by a roll error of 45 - 180 deg; the solve started at the old explanation (45 deg)
+    runs to the box's edge at +180 deg, and the check retries from zero and finds it."""
+    kin, cfg, _ = setup
+    e_max = list(cfg.joint_error_max)
+    e_max[3] = math.pi
+    bound = LumpedBound(kin, dataclasses.replace(cfg, joint_error_max=tuple(e_max)))
+    e = np.array([0.0, 0.2, 0.01, math.radians(45.0)])
+    E = _about_shaft(kin, _lumped(kin, e, np.eye(4)), math.pi)
+    warm_only = bound._solve(pin.SE3(E) * pin.SE3(kin.nb_pose(Q_READ)), Q_READ, e)
+    check = bound.check(E, Q_READ, e)
+    assert check.plausible, check.violation
+    assert check.joint_error[3] == pytest.approx(math.radians(45.0) - math.pi, abs=0.05)
+    assert not warm_only.plausible  # the retry was needed: the warm solve stops at the edge
+    assert warm_only.joint_error[3] == pytest.approx(math.pi)
