@@ -180,6 +180,7 @@ COLUMNS = (
     "n_features",
     "nb_position_error",
     "nb_orientation_error",
+    "bound_violation",
 )
 
 
@@ -283,6 +284,7 @@ def simulate(
                 occluded,
                 out.n_features,
                 *position_orientation_error(out.T_c_nb, T_c_b @ kin.nb_pose(q_true)),
+                out.bound_violation,
             )
         )
         if overlay is not None and overlay_img is None and t >= t_overlay:
@@ -346,7 +348,7 @@ def roll_sweep(
     ``startup_target`` exceeds ``wrong_hypothesis_rotation`` at some frame; it *output* one
     when that holds at a frame not lost (the tracker node publishes only those).
     """
-    lost_col = COLUMNS.index("lost")
+    lost_col, bound_col = COLUMNS.index("lost"), COLUMNS.index("bound_violation")
     runs = []
     for i, start in enumerate(bench.startup_starts):
         run_cfg = cold_start(bench, i, bench.roll_sweep_duration)
@@ -375,6 +377,10 @@ def roll_sweep(
                         worst_shown > math.degrees(bench.wrong_hypothesis_rotation)
                     ),
                     "lost_after_target": float(np.mean(a[after, lost_col] > 0.5)),
+                    # frames output (not lost) with an estimate outside the lumped bound: must be 0
+                    "implausible_output_frames": int(
+                        np.sum((a[:, lost_col] < 0.5) & (a[:, bound_col] > 1.0))
+                    ),
                 }
             )
     worst = max(r["max_rotation_error_after_target_deg"] for r in runs)  # type: ignore[type-var]
@@ -387,6 +393,7 @@ def roll_sweep(
         "runs": runs,
         "wrong_hypotheses": sum(bool(r["wrong_hypothesis"]) for r in runs),
         "wrong_hypotheses_output": sum(bool(r["wrong_hypothesis_output"]) for r in runs),
+        "implausible_output_frames": sum(int(r["implausible_output_frames"]) for r in runs),
         "worst_output_rotation_error_after_target_deg": max(
             r["max_output_rotation_error_after_target_deg"]  # type: ignore[type-var]
             for r in runs
@@ -846,7 +853,10 @@ def _run_cli(args: argparse.Namespace) -> int:
         print(
             f"roll sweep: {rolls['wrong_hypotheses']} of {len(rolls['runs'])} runs on a wrong "  # type: ignore[arg-type]
             f"hypothesis after {bench.startup_target:g} s, worst rotation error "
-            f"{rolls['worst_rotation_error_after_target_deg']:.1f} deg"
+            f"{rolls['worst_rotation_error_after_target_deg']:.1f} deg; output (not lost): "
+            f"{rolls['wrong_hypotheses_output']} runs, worst "
+            f"{rolls['worst_output_rotation_error_after_target_deg']:.1f} deg; "
+            f"{rolls['implausible_output_frames']} frames output outside the lumped bound"
         )
     args.json.write_text(json.dumps(figures, indent=2) + "\n")
     runs = " ".join(f"{r:.1f}" for r in figures["tracker_cpu_rate_hz_runs"])  # type: ignore[attr-defined]

@@ -7,7 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from rcm_control.bench.tracker import BenchConfig, mismatch_table, simulate, true_joints
+from rcm_control.bench.tracker import (
+    BenchConfig,
+    mismatch_table,
+    roll_sweep,
+    simulate,
+    true_joints,
+)
 from rcm_control.camera import StereoCamera, load_hand_eye
 from rcm_control.exceptions import ConfigError
 from rcm_control.kinematics import PsmKinematics
@@ -83,6 +89,23 @@ def test_a_half_turn_of_the_particles_is_never_output_and_kept_only_without_the_
     short = dataclasses.replace(bench, duration=2.0 / 30.0)
     kept, *_ = simulate(short, unbounded, None, None, math.pi)
     assert kept[1, 2] > math.radians(150.0), math.degrees(kept[1, 2])
+
+
+def test_no_start_of_a_roll_sweep_outputs_an_estimate_outside_the_bound():
+    """The sweep on the mismatched tool (starts at 0, 10 and 18 s, turned by 0, 90 and 180 deg,
+    0.4 s each): no frame the tracker outputs (not lost) has a bound violation above 1. (Without
+    the bound's verdict on the output the half-turn starts would output the turn: the test of
+    --roll-sweep's turn above.)"""
+    bench = dataclasses.replace(
+        BenchConfig.from_yaml(),
+        startup_starts=(0.0, 10.0, 18.0),
+        roll_sweep_duration=0.4,
+        startup_target=0.2,
+    )
+    sweep = roll_sweep(bench, TrackerConfig.from_yaml(), ToolMismatch.from_yaml())
+    assert len(sweep["runs"]) == 9
+    assert sweep["implausible_output_frames"] == 0
+    assert all(r["implausible_output_frames"] == 0 for r in sweep["runs"])
 
 
 def test_the_mismatch_table_counts_the_half_turn_starts_among_the_wrong_ones(tmp_path):
