@@ -369,6 +369,8 @@ class Campaign:
             self.system.signal(f.target, signal.SIGCONT)
         elif f.kind is FaultKind.KILL:
             self.system.start(f.target)
+            if f.target == "mock_psm":  # the old console's ENABLED no longer holds
+                self.probe.console.forget()
         elif f.kind is FaultKind.RELAY:
             for topic in f.topics:
                 self.probe.relay(topic, None)

@@ -63,6 +63,10 @@ class ConsoleUser:
     def _on_state(self, msg: OperatingState) -> None:
         self.arm_state = (msg.state, msg.is_homed, msg.is_busy)
 
+    def forget(self) -> None:
+        """Drop the arm's last state (its console restarted: it is unknown until it speaks)."""
+        self.arm_state = None
+
     def ready(self) -> bool:
         """The arm is enabled, homed and not busy."""
         return self.arm_state == READY

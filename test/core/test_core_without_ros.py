@@ -9,6 +9,7 @@ import rcm_control
 
 #: The rclpy-using modules outside rcm_control.nodes (ROS tools, not core).
 ROS_MODULES = {
+    "rcm_control.bench.closed_loop",
     "rcm_control.bench.mock",
     "rcm_control.bench.nodes",
     "rcm_control.demo.runner",
