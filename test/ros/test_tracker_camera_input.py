@@ -36,6 +36,8 @@ MOCK = load_yaml("mock_psm", node="mock_psm")
 # frames leave a wide margin.
 DURATION_S = 20.0
 NEGATIVE_DURATION_S = 10.0
+#: [s] the wrong-tool test's wait for the console's tool_type (the whole negative run)
+TOOL_TYPE_WAIT_S = 30.0
 MIN_POSES = 6
 # The uncorrected (calibrated-chain) tool pose of this scene is 8.5 mm off (hand-eye error 10 mm /
 # 3 deg plus the mock's reading errors). Measured here: rectified input 0.9 mm, bayer over best
@@ -175,8 +177,11 @@ def test_inconsistent_camera_info_stops_the_tracker_with_the_named_error(
 def test_wrong_console_tool_stops_the_tracker_naming_both(
     executor, spin_until, ros_context, domain_id, tmp_path
 ):
+    # the tracker waits for the console's tool_type longer than discovery can take on a loaded
+    # machine (at the default 2 s a pair could pass before the latched message arrived)
     got, _log = run(
-        "rect", {}, executor, spin_until, ros_context, domain_id, tmp_path,
+        "rect", {"tool_type_wait_s": TOOL_TYPE_WAIT_S}, executor, spin_until, ros_context,
+        domain_id, tmp_path,
         tool_type="LARGE_NEEDLE_DRIVER:420006", duration_s=NEGATIVE_DURATION_S,
     )  # fmt: skip
     assert got["pose"] == []
