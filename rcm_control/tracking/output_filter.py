@@ -9,8 +9,11 @@ the drift model predicts nothing), and its update is the fit
 (:class:`~rcm_control.tracking.fit.Fitter`: markers, shaft lines, jaw-outline offsets) with the
 predicted state as a :class:`~rcm_control.tracking.fit.StatePrior`. The covariance is the
 inverse of the last step's information. It (re)starts from the particles' mean at an
-initialisation, without features, after a failed update, and whenever the particles' mean lies
-beyond ``gate`` (squared Mahalanobis distance under both covariances).
+initialisation and without features (the estimate is then that mean), and after a failed update
+or whenever the particles' mean lies beyond ``gate`` (squared Mahalanobis distance under both
+covariances) from its update: the restart is then updated on the same frame, from the particles'
+mean with the start's wide prior, so that the frame's features still correct the estimate (at
+frame rates below about 10 Hz the particles' mean is millimetres off where the fit is not).
 """
 
 from __future__ import annotations
@@ -115,8 +118,29 @@ class OutputFilter:
             self._start(E_pf, c_pf)
             return E_pf, c_pf
         E, c, P = self._state
-        E = E @ self._drift
-        P = P + np.diag(self._walk**2)
+        updated = self._update(E @ self._drift, c, P + np.diag(self._walk**2), obs, q, jaw)
+        if updated is not None:
+            E_f, c_f, P_f = updated
+            d = np.concatenate((log6(inverse(E_f @ A) @ E_pf @ A), c_pf - c_f))
+            m2 = float(d @ np.linalg.solve(P_f + particle_cov(), d))
+            if math.isfinite(m2) and m2 <= self.cfg.gate:
+                self._state = updated
+                return E_f, c_f
+        # diverged from the particles (or a failed update): restart at their mean, updated on
+        # this frame's features with the restart's wide prior
+        self._start(E_pf, c_pf)
+        assert self._state is not None
+        updated = self._update(*self._state, obs, q, jaw)
+        if updated is None:
+            return E_pf, c_pf
+        self._state = updated
+        return updated[0], updated[1]
+
+    def _update(
+        self, E: FloatArray, c: FloatArray, P: FloatArray, obs: Observation, q: FloatArray,
+        jaw: float,
+    ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        """The fit from the prior ``(E, c, P)``: ``(E, c, covariance)``, None if it failed."""
         options = FitOptions(
             self._options.gates,
             self._options.huber,
@@ -127,15 +151,6 @@ class OutputFilter:
         fit = self.fitter.fit(E, c, obs, q, jaw, options)
         E_f, c_f, H = fit.E, fit.c, fit.information
         if H is None or not (np.all(np.isfinite(E_f)) and np.all(np.isfinite(c_f))):
-            self._start(E_pf, c_pf)
-            return E_pf, c_pf
+            return None
         P_f = np.linalg.inv(H)
-        P_f = 0.5 * (P_f + P_f.T)
-        d = np.concatenate((log6(inverse(E_f @ A) @ E_pf @ A), c_pf - c_f))
-        S = P_f + particle_cov()
-        m2 = float(d @ np.linalg.solve(S, d))
-        if not (math.isfinite(m2) and m2 <= self.cfg.gate):
-            self._start(E_pf, c_pf)
-            return E_pf, c_pf
-        self._state = (E_f, c_f, P_f)
-        return E_f, c_f
+        return E_f, c_f, 0.5 * (P_f + P_f.T)

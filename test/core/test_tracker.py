@@ -581,8 +581,9 @@ def test_output_filter_takes_the_newly_seen_jaw_in_at_once(world):
 @pytest.mark.slow
 def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
     """A filter state rolled 10 deg about the shaft is not followed: the particles' mean lies
-    far beyond the gate, the filter restarts from it (initial covariance), and the estimate
-    stays within 1 deg of the truth."""
+    far beyond the gate, the filter restarts from it (forgetting the information it had) and is
+    updated on the same frame (the start's covariance shrunk by the frame's features), and the
+    estimate stays within 1 deg of the truth."""
     kin, _cam, T_c_b, _T, ren, _bench, _e = world
     trk = make_tracker(world, seed=4)
     rng = np.random.default_rng(4)
@@ -600,7 +601,8 @@ def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
     out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
     of = trk.cfg.output_filter
     sigma0 = [of.sigma_translation] * 3 + [of.sigma_rotation] * 3
-    np.testing.assert_allclose(np.diag(trk.output_filter.state[2])[:6], np.square(sigma0))
+    var = np.diag(trk.output_filter.state[2])[:6]
+    assert np.all(var < np.square(sigma0)) and np.trace(trk.output_filter.state[2]) > np.trace(P_f)
     err = position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))[1]
     assert err < np.radians(1.0)
     # the tool gone: lost, a finite estimate (the particles'), and the filter waits at its start
@@ -611,6 +613,21 @@ def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
         out = trk.step(*images, q_read, jaw_read, t)
         assert out.lost and np.all(np.isfinite(out.T_c_tip))
         np.testing.assert_allclose(np.diag(trk.output_filter.state[2])[:6], np.square(sigma0))
+
+
+@pytest.mark.slow
+def test_at_6_hz_a_restart_of_the_output_filter_is_updated_on_its_frame():
+    """The bench sequence at 6 Hz (a live tracker's rate next to the other nodes on 2 cores):
+    the motion between frames is five times that at 30 Hz, the filter's update often lies beyond
+    the gate from the particles' mean, and it restarts. Updated on the restart's frame, the
+    estimate stays within 3.5 mm over 1.5-5 s on every seed, 1 mm median (the particles' mean as
+    the restart's estimate: 4.1 and 6.6 mm worst on seeds 1 and 2)."""
+    bench = BenchConfig.from_yaml()
+    tcfg = TrackerConfig.from_yaml()
+    for seed in (1, 2, 3):
+        a, *_ = simulate(dataclasses.replace(bench, rate=6.0, seed=seed, duration=5.0), tcfg)
+        late = a[a[:, 0] >= 1.5, 1]  # tip position error [m]
+        assert late.max() < 0.0035 and np.median(late) < 0.001, (seed, late.max())
 
 
 @pytest.mark.slow
