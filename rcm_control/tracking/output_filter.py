@@ -11,9 +11,10 @@ predicted state as a :class:`~rcm_control.tracking.fit.StatePrior`. The covarian
 inverse of the last step's information. It (re)starts from the particles' mean at an
 initialisation and without features (the estimate is then that mean), and after a failed update
 or whenever the particles' mean lies beyond ``gate`` (squared Mahalanobis distance under both
-covariances) from its update: the restart is then updated on the same frame, from the particles'
-mean with the start's wide prior, so that the frame's features still correct the estimate (at
-frame rates below about 10 Hz the particles' mean is millimetres off where the fit is not).
+covariances) from its update. Then the restart is updated on the same frame (from the particles'
+mean with the start's wide prior; the mean itself if that update fails), and the frame's
+likelihood decides between it and the filter's update: a diverged filter does not explain the
+frame, while at frame rates below about 10 Hz it is the particles' mean that lags by millimetres.
 """
 
 from __future__ import annotations
@@ -102,6 +103,7 @@ class OutputFilter:
         E_pf: FloatArray,
         c_pf: FloatArray,
         particle_cov: Callable[[], FloatArray],
+        score: Callable[[FloatArray, FloatArray], FloatArray],
         obs: Observation,
         q: FloatArray,
         jaw: float,
@@ -111,8 +113,9 @@ class OutputFilter:
         """The estimate ``(E, c)`` of this frame from the particles' mean ``(E_pf, c_pf)``.
 
         ``particle_cov()`` gives the particles' covariance (9, 9) about their mean (called only
-        for the gate); ``A`` (4, 4) is the link-n_b pose of ``q``; ``usable`` False (no
-        features, or an initialisation) restarts the filter.
+        for the gate); ``score(E (K, 4, 4), c (K, n_c))`` their log-likelihoods (K,) on this
+        frame (called only when the gate fails); ``A`` (4, 4) is the link-n_b pose of ``q``;
+        ``usable`` False (no features, or an initialisation) restarts the filter.
         """
         if self._state is None or not usable:
             self._start(E_pf, c_pf)
@@ -126,18 +129,30 @@ class OutputFilter:
             if math.isfinite(m2) and m2 <= self.cfg.gate:
                 self._state = updated
                 return E_f, c_f
-        # diverged from the particles (or a failed update): restart at their mean, updated on
-        # this frame's features with the restart's wide prior
+        # far from the particles (or a failed update): a restart at their mean, updated on this
+        # frame's features with the start's wide prior (the mean itself if that update fails);
+        # the frame's likelihood decides between it and the filter's update (the particles' mean
+        # lags at low frame rates, a diverged filter does not explain the frame)
         self._start(E_pf, c_pf)
         assert self._state is not None
-        updated = self._update(*self._state, obs, q, jaw)
-        if updated is None:
-            return E_pf, c_pf
-        self._state = updated
-        return updated[0], updated[1]
+        restart = self._update(*self._state, obs, q, jaw) or self._state
+        if updated is not None:
+            s_kept, s_restart = score(
+                np.stack((updated[0], restart[0])), np.stack((updated[1], restart[1]))
+            )
+            if s_kept >= s_restart:
+                self._state = updated
+                return updated[0], updated[1]
+        self._state = restart
+        return restart[0], restart[1]
 
     def _update(
-        self, E: FloatArray, c: FloatArray, P: FloatArray, obs: Observation, q: FloatArray,
+        self,
+        E: FloatArray,
+        c: FloatArray,
+        P: FloatArray,
+        obs: Observation,
+        q: FloatArray,
         jaw: float,
     ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
         """The fit from the prior ``(E, c, P)``: ``(E, c, covariance)``, None if it failed."""

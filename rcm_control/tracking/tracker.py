@@ -310,6 +310,7 @@ class LumpedErrorTracker:
                 E_pf,
                 c_pf,
                 lambda: pf.covariance(w, E_pf, c_pf, A),
+                lambda E, c: self.likelihood(E, c, obs, q, jaw)[0],
                 obs,
                 q,
                 jaw,

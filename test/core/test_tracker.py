@@ -616,12 +616,40 @@ def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
 
 
 @pytest.mark.slow
+def test_output_filter_is_kept_over_lagging_particles_when_it_explains_the_frame_better(world):
+    """Particles moved 5 mm along the shaft (a cloud that lags at a low frame rate): the filter's
+    update lies beyond the gate from their mean, the restart at that mean (whose own update finds
+    no features 5 mm off: the mean itself) is scored against it on the frame, and the filter is
+    kept: its information stays (no restart's wide covariance) and the estimate stays within 1 mm
+    of the truth."""
+    kin, _cam, T_c_b, _T, ren, _bench, _e = world
+    trk = make_tracker(world, seed=4)
+    rng = np.random.default_rng(4)
+    for k in range(45):
+        t = 2.0 + k / 30
+        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+    _E_f, _c_f, P_f = trk.output_filter.state
+    E_est = out.estimate.T_bminus_bplus
+    A = kin.nb_pose(q_read)
+    shift = np.eye(4)
+    shift[2, 3] = 0.005
+    E, c, _w = trk.particles
+    trk.set_particles(E_est @ A @ shift @ inverse(A) @ inverse(E_est) @ E, c)
+    t = 2.0 + 45 / 30
+    q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+    out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+    assert np.trace(trk.output_filter.state[2]) < 2.0 * np.trace(P_f)
+    assert position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))[0] < 0.001
+
+
+@pytest.mark.slow
 def test_at_6_hz_a_restart_of_the_output_filter_is_updated_on_its_frame():
     """The bench sequence at 6 Hz (a live tracker's rate next to the other nodes on 2 cores):
     the motion between frames is five times that at 30 Hz, the filter's update often lies beyond
-    the gate from the particles' mean, and it restarts. Updated on the restart's frame, the
-    estimate stays within 3.5 mm over 1.5-5 s on every seed, 1 mm median (the particles' mean as
-    the restart's estimate: 4.1 and 6.6 mm worst on seeds 1 and 2)."""
+    the gate from the particles' mean. With the restart updated on its frame and scored against
+    the filter's update, the estimate stays within 3.5 mm over 1.5-5 s on every seed, 1 mm median
+    (the particles' mean as the restart's estimate: 4.1 and 6.6 mm worst on seeds 1 and 2)."""
     bench = BenchConfig.from_yaml()
     tcfg = TrackerConfig.from_yaml()
     for seed in (1, 2, 3):
