@@ -44,6 +44,9 @@ rcm_tracker:
       point_gate: 15.0                   # [px] tau: pairs at or beyond this distance are unmatched
       image_margin: 2.0                  # [px] expected markers project this far inside the image
       marker_merge_margin: 0.5           # [px] two discs' image ellipses this close are one blob
+      marker_merge_margin_observed: 2.5  # [px] ... and this close when the frame shows one blob (within
+                                         #     point_gate of their merged centroid, no two detections ...
+      marker_merge_tolerance: 3.0        # [px] ... offset as the two discs are, within this)
       line_gamma_rho: 0.05               # [1/px] gamma_rho of the shaft lines
       line_gamma_theta: 7.5              # [1/rad] gamma_theta
       line_gate_rho: 30.0                # [px] rho_th of the gate gamma_rho*rho_th + gamma_theta*theta_th

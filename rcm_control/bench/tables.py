@@ -439,6 +439,15 @@ def table_tracker_untuned(s: dict[str, Source]) -> str:
     return seed_table(_file(s["tracker_untuned"]))
 
 
+def table_tracker_rates(s: dict[str, Source]) -> str:
+    """docs/tracker: the bench at 10, 6 and 5 Hz (``rate_*hz.json``), the bench's ``rate_table``."""
+    from rcm_control.bench.tracker import RATE_RUNS, rate_table
+
+    return rate_table(
+        [_file(s["tracker_seeds"]).with_name(f"{stem}.json") for stem, _ in RATE_RUNS]
+    )
+
+
 def table_tracker_mismatch(s: dict[str, Source]) -> str:
     """docs/tracker: the model-mismatch runs (``mismatch_*.json``), the bench's ``mismatch_table``."""
     from rcm_control.bench.tracker import mismatch_table
@@ -748,6 +757,7 @@ TABLES: dict[str, Table] = {
     "tracker-untuned": Table(("tracker_untuned",), table_tracker_untuned),
     "tracker-options": Table(("tracker_seeds",), table_tracker_options),
     "tracker-mismatch": Table(("tracker_mismatch",), table_tracker_mismatch),
+    "tracker-rates": Table(("tracker_seeds",), table_tracker_rates),
     "demo": Table(("demo",), table_demo),
     "demo-sample": Table(("demo",), table_demo_sample),
     "kinematics": Table(("kinematics",), bench_table("kinematics")),

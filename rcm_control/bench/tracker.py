@@ -651,6 +651,21 @@ def options_table(json_paths: list[Path]) -> str:
     return "\n".join([head, rule, *rows])
 
 
+#: The bench at lower frame rates (``--bench-set rate=...``): file stem and frame rate [Hz].
+RATE_RUNS = (("rate_10hz", 10), ("rate_6hz", 6), ("rate_5hz", 5))
+
+
+def rate_table(json_paths: list[Path]) -> str:
+    """Markdown table, one row per seed of each ``--seeds`` JSON of :data:`RATE_RUNS`."""
+    head = "| frame rate [Hz], seed | " + _HEAD
+    rule = "|" + "---|" * 10
+    rows = []
+    for path, (_, rate) in zip(json_paths, RATE_RUNS, strict=True):
+        _, runs = _runs(path)
+        rows += [f"| {rate}, {f['seed']} | " + _cells(f) for f in runs]
+    return "\n".join([head, rule, *rows])
+
+
 #: The model-mismatch runs beside ``mismatch_before.json``: file stem and row label.
 MISMATCH_RUNS = (
     ("mismatch_nominal", "no mismatch: the drawn tool is the tool file"),

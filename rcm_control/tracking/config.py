@@ -125,6 +125,12 @@ class LikelihoodConfig:
     marker_merge_margin: float = param(
         "[px] gap below which two marker discs merge", -100.0, 100.0
     )
+    marker_merge_margin_observed: float = param(
+        "[px] gap below which two marker discs merge when the frame shows one blob", -100.0, 100.0
+    )
+    marker_merge_tolerance: float = param(
+        "[px] two detections offset as two discs are, within this, are those discs", 0.0, 100.0
+    )
     line_gamma_rho: float = param("[1/px] line likelihood gamma_rho", 0.0, 100.0)
     line_gamma_theta: float = param("[1/rad] line likelihood gamma_theta", 0.0, 1000.0)
     line_gate_rho: float = param("[px] line gate rho_th", 0.0, 1e4)

@@ -161,9 +161,18 @@ class Fitter:
         #: The outline every linearisation computes when the frame has jaw edges (the output
         #: filter's), so that the fits of one frame can share a linearisation.
         self.shared_outline: OutlineTerm | None = None
-        # the last linearisation: (q, jaw), its state (E, c), its predictions, their outline
+        # the last linearisation: (q, jaw), its state (E, c), its predictions, their outline,
+        # the frame whose detections decided its merges
         self._lin: (
-            tuple[bytes, float, FloatArray, FloatArray, list[EyePrediction], OutlineTerm | None]
+            tuple[
+                bytes,
+                float,
+                FloatArray,
+                FloatArray,
+                list[EyePrediction],
+                OutlineTerm | None,
+                Observation,
+            ]
             | None
         ) = None
 
@@ -188,12 +197,14 @@ class Fitter:
         q: FloatArray,
         jaw: float,
         outline: OutlineTerm | None = None,
+        obs: Observation | None = None,
     ) -> list[EyePrediction]:
         """The features a state ``(E (4, 4), c)`` predicts per eye (left, right), with derivatives.
 
         The derivatives are by a body twist ``[v; w]`` of link n_b (``perturb(E, A, xi)``) and
         the corrections, at readings ``(q, jaw)``. Visibility, occlusion, merges and covered
-        outline points are those of this state.
+        outline points are those of this state (merges as the frame ``obs`` shows them, when
+        given).
         """
         proj = self.projection
         cam, model, kin = proj.cam, proj.model, proj.kin
@@ -215,12 +226,15 @@ class Fitter:
         lines_e, valid_e, J_l = shaft_lines_jacobian(T, model.shaft_radius, cam, proj.eyes[:, 0])
         J_lines_e = np.zeros((len(proj.eyes), 2, 2, n_par))
         J_lines_e[..., :6] = J_l
+        dets = [None, None] if obs is None else [d for _, d, _, _ in obs.per_eye(0.0)]
         for e, offset in enumerate(proj.eyes[:, 0].tolist()):
             uv, vis, cos_e = proj.visible(view, offset, min_cos, hidden[e], cosv[e])
             J_uv = pixel_jacobian(cam, P, offset) @ J_P  # (M, 2, 9)
-            uv_m, vis_m = proj.merged(uv, vis, view.points, view.normals, cos_e, offset)
+            uv_m, vis_m = proj.merged(uv, vis, view.points, view.normals, cos_e, offset, dets[e])
             if not np.array_equal(vis_m, vis):  # touching discs merged: through the merge
-                J_uv = self._merge_jacobian(P, nrm, J_P, J_n, uv[0], vis, J_uv, offset)
+                J_uv = self._merge_jacobian(
+                    P, nrm, J_P, J_n, uv[0], vis, J_uv, offset, vis_m[0], dets[e]
+                )
             lines = lines_e[e] if valid_e[e] else None
             pred = EyePrediction(uv_m[0], vis_m[0], J_uv, lines, J_lines_e[e])
             if out_pts is not None and out_J is not None and outline is not None:
@@ -251,8 +265,14 @@ class Fitter:
         vis: npt.NDArray[np.bool_],
         J_uv: FloatArray,
         offset: float,
+        vis_m: npt.NDArray[np.bool_],
+        detections: FloatArray | None,
     ) -> FloatArray:
-        """Derivatives (M, 2, 9) of the merged marker pixels: a step along each derivative."""
+        """Derivatives (M, 2, 9) of the merged marker pixels: a step along each derivative.
+
+        ``vis_m`` (M,) is the state's merged mask: the steps keep its merges (a step that would
+        change one, e.g. across the detections' decision, is taken with the model's alone).
+        """
         proj, h = self.projection, _MERGE_STEP
         steps = np.vstack((np.zeros(J_P.shape[2]), h * np.eye(J_P.shape[2])))  # (10, 9)
         Ps = P[None] + np.einsum("mip,sp->smi", J_P, steps)
@@ -261,7 +281,9 @@ class Fitter:
         to_eye = np.array([offset, 0.0, 0.0]) - Ps
         cos_s = (ns * to_eye).sum(axis=2) / np.linalg.norm(to_eye, axis=2)
         vis_s = np.broadcast_to(vis, cos_s.shape)
-        uv_m, _ = proj.merged(uvs, vis_s, Ps, ns, cos_s, offset)
+        uv_m, vis_sm = proj.merged(uvs, vis_s, Ps, ns, cos_s, offset, detections)
+        if detections is not None and not (vis_sm == vis_m[None]).all():
+            uv_m, _ = proj.merged(uvs, vis_s, Ps, ns, cos_s, offset)
         return np.moveaxis((uv_m[1:] - uv_m[:1]) / h, 0, -1)
 
     def _outline_jacobian(self, view: View) -> tuple[FloatArray, FloatArray]:
@@ -307,8 +329,9 @@ class Fitter:
         jaw: float,
         A: FloatArray,
         outline: OutlineTerm | None,
+        obs: Observation,
     ) -> tuple[list[EyePrediction], FloatArray]:
-        """The last linearisation if it is of these readings and within ``relinearise_px``.
+        """The last linearisation if it is of these readings, this frame and within ``relinearise_px``.
 
         Returns its predictions and its state relative to ``(E, c)`` (the start of a fit:
         twist 0), or ``([], 0)``.
@@ -316,8 +339,8 @@ class Fitter:
         none: tuple[list[EyePrediction], FloatArray] = ([], np.zeros(6 + self.n_corr))
         if self._lin is None or self.cfg.relinearise_px <= 0.0:
             return none
-        q_key, jaw_key, E_lin, c_lin, preds, lin_outline = self._lin
-        if q_key != q.tobytes() or jaw_key != float(jaw):
+        q_key, jaw_key, E_lin, c_lin, preds, lin_outline, lin_obs = self._lin
+        if q_key != q.tobytes() or jaw_key != float(jaw) or lin_obs is not obs:
             return none
         if outline is not None and (
             lin_outline is None or lin_outline.cover_margin != outline.cover_margin
@@ -359,12 +382,12 @@ class Fitter:
         pred_term = term if term is not None else self.shared_outline
         if pred_term is None or proj.kin.jaw is None or not obs.has_edges:
             pred_term = None
-        preds, x_lin = self._shared_linearisation(E, c, q, jaw, A, pred_term)
+        preds, x_lin = self._shared_linearisation(E, c, q, jaw, A, pred_term, obs)
         for gate in options.gates:
             x_now = np.concatenate((xi_moved, c))
             if not preds or _moved_px(preds, x_now - x_lin) > self.cfg.relinearise_px:
-                preds = self.predict(E, c, q, jaw, pred_term)
-                self._lin = (q.tobytes(), float(jaw), E.copy(), c.copy(), preds, pred_term)
+                preds = self.predict(E, c, q, jaw, pred_term, obs)
+                self._lin = (q.tobytes(), float(jaw), E.copy(), c.copy(), preds, pred_term, obs)
                 x_lin = x_now
             dx = x_now - x_lin  # first order: the features move by J dx from the linearisation
             res, jac, norms = [], [], []

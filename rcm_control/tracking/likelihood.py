@@ -91,7 +91,7 @@ class Likelihood:
                 else jaw_outline(proj.model, occ_view.T_c_nb, occ_view.frames, fractions)[0]
             )
         for e, (offset, dets, lines, edges) in enumerate(obs.per_eye(cam.baseline)):
-            uv, vis = proj.expected(view, offset, hidden=hidden[e], cosv=cosv[e])
+            uv, vis = proj.expected(view, offset, hidden=hidden[e], cosv=cosv[e], detections=dets)
             du = uv[:, :, None, 0] - dets[None, None, :, 0]
             dv = uv[:, :, None, 1] - dets[None, None, :, 1]
             s = cfg.point_gamma * np.sqrt(du * du + dv * dv)

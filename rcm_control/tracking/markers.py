@@ -419,6 +419,42 @@ def _pairs(M: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
     return iu, ju
 
 
+@dataclass(frozen=True)
+class ObservedMerge:
+    """Merges of nearly touching discs decided by the frame (:func:`merge_touching`).
+
+    Attributes:
+        margin: [px] pairs whose ellipses come within this are decided by the detections.
+        tolerance: [px] two detections whose offset matches the pair's within this are its discs.
+        reach: [px] detections this far from the pair's merged centroid are looked at.
+    """
+
+    margin: float
+    tolerance: float
+    reach: float
+
+
+def _nearest(detections: FloatArray, uv: FloatArray) -> FloatArray:
+    """Distance (N,) [px] from each of ``uv`` (N, 2) to the nearest of ``detections`` (K, 2)."""
+    gap = uv[:, None, :] - detections[None, :, :]
+    return np.sqrt(np.min((gap * gap).sum(axis=2), axis=1))
+
+
+def _one_blob(detections: FloatArray, centre: FloatArray, offset: FloatArray, seen: ObservedMerge):
+    """Per state (N,): the detections near ``centre`` (N, 2) show one blob, not two discs.
+
+    Two discs give two detections whose offset is the pair's ``offset`` (N, 2) [px] (whatever
+    the state's own error, which shifts both); a merged pair gives a detection with no partner
+    at that offset. No detection near: not one blob.
+    """
+    gap = detections[None] - centre[:, None]  # (N, K, 2)
+    near = (gap * gap).sum(axis=2) < seen.reach**2  # (N, K)
+    pair = detections[None, :, :] - detections[:, None, :]  # (K, K, 2): from k to l
+    miss = pair[None] - offset[:, None, None]  # (N, K, K, 2)
+    two = ((miss * miss).sum(axis=3) < seen.tolerance**2) & near[:, :, None] & near[:, None, :]
+    return near.any(axis=1) & ~two.any(axis=(1, 2))
+
+
 def merge_touching(
     uv: FloatArray,
     vis: npt.NDArray[np.bool_],
@@ -428,6 +464,8 @@ def merge_touching(
     radius: float,
     fx: float,
     margin: float,
+    detections: FloatArray | None = None,
+    seen: ObservedMerge | None = None,
 ) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
     """Expected markers whose painted discs touch in the image, as the one blob detected.
 
@@ -436,7 +474,13 @@ def merge_touching(
     (semi-axes ``r`` and ``r cos``, ``r = radius fx / z``, the short one along the projected
     normal) come within ``margin`` [px] along the line joining their centres becomes one
     expected marker at the area-weighted centroid (the first index; the second is no longer
-    expected).
+    expected). Whether discs a little farther apart come out as one blob depends on blur, the
+    paint thresholds and the pixel grid: a pair within ``seen.margin`` merges too when the
+    frame shows it: the detection nearest to the merged centroid is nearer to it than the
+    nearest to either disc's centre is to that centre (one blob, not one disc seen and the other
+    missed), and no two of the ``detections`` within ``seen.reach`` of the centroid are offset
+    as the two discs are (within ``seen.tolerance``: a state a few pixels off shifts the pair,
+    not its offset, so two separate discs are not taken for one blob).
 
     Args:
         uv: (N, M, 2) projected marker centres [px] of N states.
@@ -447,6 +491,8 @@ def merge_touching(
         radius: disc radius [m].
         fx: focal length [px].
         margin: [px] gap below which two ellipses merge (0: when they touch).
+        detections: (K, 2) detected marker centroids of this eye [px]; None: the model alone.
+        seen: how the detections decide the pairs beyond ``margin`` (None: they do not).
 
     Returns:
         ``(uv, vis)``: the merged centres and mask (copies when something merged).
@@ -454,13 +500,15 @@ def merge_touching(
     M = uv.shape[1]
     if M < 2 or radius <= 0.0:
         return uv, vis
+    observed = detections is not None and len(detections) > 0 and seen is not None
+    reach = max(margin, seen.margin) if observed and seen is not None else margin
     Z = np.maximum(points[..., 2], 1e-9)
     r = radius * fx / Z  # (N, M) long semi-axis [px]
     iu, ju = _pairs(M)
     du = uv[:, ju] - uv[:, iu]  # (N, P, 2): from i to j
     d = np.linalg.norm(du, axis=2)
     # cheap bound first (the long semi-axes): most pairs are far apart in every state
-    close = (d < r[:, iu] + r[:, ju] + margin) & vis[:, iu] & vis[:, ju]
+    close = (d < r[:, iu] + r[:, ju] + reach) & vis[:, iu] & vis[:, ju]
     pairs = np.flatnonzero(close.any(axis=0))
     if pairs.size == 0:
         return uv, vis
@@ -482,10 +530,21 @@ def merge_touching(
         cj = np.clip((u * n_img[:, kj]).sum(axis=1), -1.0, 1.0)
         hi = np.sqrt((a[:, ki] * ci) ** 2 + r[:, i] ** 2 * (1.0 - ci**2))
         hj = np.sqrt((a[:, kj] * cj) ** 2 + r[:, j] ** 2 * (1.0 - cj**2))
-        sel = (d[:, p] < hi + hj + margin) & vis[:, i] & vis[:, j]
+        both = vis[:, i] & vis[:, j]
+        sel = (d[:, p] < hi + hj + margin) & both
+        wi, wj = (a[:, ki] * r[:, i])[:, None], (a[:, kj] * r[:, j])[:, None]
+        centre = (wi * uv[:, i] + wj * uv[:, j]) / np.maximum(wi + wj, 1e-12)  # (N, 2)
+        if observed:
+            maybe = ~sel & both & (d[:, p] < hi + hj + reach)
+            if maybe.any():
+                assert detections is not None and seen is not None
+                m_c, m_i, m_j = centre[maybe], uv[maybe, i], uv[maybe, j]
+                nearer = _nearest(detections, m_c) < np.minimum(
+                    _nearest(detections, m_i), _nearest(detections, m_j)
+                )
+                sel[maybe] = nearer & _one_blob(detections, m_c, du[maybe, p], seen)
         if not sel.any():
             continue
-        wi, wj = (a[sel, ki] * r[sel, i])[:, None], (a[sel, kj] * r[sel, j])[:, None]
-        uv[sel, i] = (wi * uv[sel, i] + wj * uv[sel, j]) / np.maximum(wi + wj, 1e-12)
+        uv[sel, i] = centre[sel]
         vis[sel, j] = False
     return uv, vis

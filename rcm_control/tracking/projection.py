@@ -23,7 +23,7 @@ import numpy.typing as npt
 from rcm_control.camera import MarkerGeometry, StereoCamera
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import exp6_batch, inverse, skew_batch
-from rcm_control.tracking.markers import merge_touching
+from rcm_control.tracking.markers import ObservedMerge, merge_touching
 from rcm_control.tracking.model import ToolModel
 
 FloatArray = npt.NDArray[np.float64]
@@ -173,6 +173,8 @@ class ToolProjection:
         markers: the marker discs' radius and visibility threshold.
         image_margin: [px] expected markers project this far inside the image.
         merge_margin: [px] two discs' image ellipses this close are expected as one blob.
+        observed_merge: how the frame's detections decide the merge of discs a little farther
+            apart (:func:`~rcm_control.tracking.markers.merge_touching`; None: they do not).
     """
 
     def __init__(
@@ -183,10 +185,12 @@ class ToolProjection:
         markers: MarkerGeometry,
         image_margin: float,
         merge_margin: float,
+        observed_merge: ObservedMerge | None = None,
     ) -> None:
         self.kin, self.cam, self.T_c_bminus = kin, cam, T_c_bminus
         self.markers = markers
         self.image_margin, self.merge_margin = image_margin, merge_margin
+        self.observed_merge = observed_merge
         self.model = ToolModel(kin)
         #: Optical centres (2, 3) of the left and right eye in the left camera frame [m].
         self.eyes = np.array([[0.0, 0.0, 0.0], [cam.baseline, 0.0, 0.0]])
@@ -242,15 +246,17 @@ class ToolProjection:
         min_cos: float | None = None,
         hidden: Any = None,
         cosv: FloatArray | None = None,
+        detections: FloatArray | None = None,
     ) -> tuple[FloatArray, BoolArray]:
         """Pixels (N, M, 2) and expected-visible mask (N, M) of the markers for one eye.
 
         Expected: facing the eye (cos above ``min_cos``, None: ``marker_min_cos``), inside the
         image, and not hidden (``hidden`` (N, M) and ``cosv`` (N, M) when already computed for
-        this eye). Touching discs are merged into the one blob detected.
+        this eye). Touching discs are merged into the one blob detected (:meth:`merged`, with
+        this eye's ``detections`` (K, 2) when given).
         """
         uv, vis, cosv = self.visible(view, offset, min_cos, hidden, cosv)
-        return self.merged(uv, vis, view.points, view.normals, cosv, offset)
+        return self.merged(uv, vis, view.points, view.normals, cosv, offset, detections)
 
     def visible(
         self,
@@ -279,24 +285,30 @@ class ToolProjection:
         normals: FloatArray,
         cosv: FloatArray,
         offset: float,
+        detections: FloatArray | None = None,
     ) -> tuple[FloatArray, BoolArray]:
         """:func:`~rcm_control.tracking.markers.merge_touching` of :meth:`visible`'s markers.
 
         ``points`` and ``normals`` (N, M, 3) in the left camera frame, ``cosv`` (N, M) for the
-        eye at ``offset`` [m].
+        eye at ``offset`` [m]; ``detections`` (K, 2) that eye's detected markers (None: the
+        model's merges only).
         """
         rel = points - np.array([offset, 0.0, 0.0])
         radius, fx, margin = self.markers.marker_radius, self.cam.fx, self.merge_margin
+        observed = self.observed_merge
+        seen = max(margin, observed.margin) if observed and detections is not None else margin
+        extra = (detections, observed)
         if uv.shape[0] == 1:  # one state: merge_touching's own bound is the candidates' test
-            return merge_touching(uv, vis, rel, normals, cosv, radius, fx, margin)
-        sub = self._merge_candidates(uv, vis, rel, radius * fx, margin)
+            return merge_touching(uv, vis, rel, normals, cosv, radius, fx, margin, *extra)
+        sub = self._merge_candidates(uv, vis, rel, radius * fx, seen)
         if sub is None:
-            return merge_touching(uv, vis, rel, normals, cosv, radius, fx, margin)
+            return merge_touching(uv, vis, rel, normals, cosv, radius, fx, margin, *extra)
         if sub.size < 2:
             return uv, vis
         uv_s, vis_s = merge_touching(
-            uv[:, sub], vis[:, sub], rel[:, sub], normals[:, sub], cosv[:, sub], radius, fx, margin
-        )
+            uv[:, sub], vis[:, sub], rel[:, sub], normals[:, sub], cosv[:, sub], radius, fx,
+            margin, *extra,
+        )  # fmt: skip
         if vis_s is vis[:, sub] or np.array_equal(vis_s, vis[:, sub]):
             return uv, vis
         uv, vis = uv.copy(), vis.copy()

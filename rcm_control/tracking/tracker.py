@@ -36,7 +36,7 @@ from rcm_control.tracking.features import Observation, SearchWindows, detect, se
 from rcm_control.tracking.fit import CorrectionPrior, FitOptions, Fitter
 from rcm_control.tracking.initialisation import Initialiser
 from rcm_control.tracking.likelihood import Likelihood
-from rcm_control.tracking.markers import check_image
+from rcm_control.tracking.markers import ObservedMerge, check_image
 from rcm_control.tracking.motion import MotionModel, state_walk_stds
 from rcm_control.tracking.output_filter import OutputFilter
 from rcm_control.tracking.particle_filter import ParticleSet, effective_sample_size
@@ -127,6 +127,11 @@ class LumpedErrorTracker:
             markers if markers is not None else MarkerGeometry.from_config(),
             c.likelihood.image_margin,
             c.likelihood.marker_merge_margin,
+            ObservedMerge(
+                c.likelihood.marker_merge_margin_observed,
+                c.likelihood.marker_merge_tolerance,
+                c.likelihood.point_gate,
+            ),
         )
         self.model = self.projection.model
         self.n_corr = kin.n_in + 1  # wrist corrections + jaw

@@ -8,6 +8,7 @@ from scipy.optimize import linear_sum_assignment
 
 from rcm_control.bench.tracker import BenchConfig, true_joints
 from rcm_control.camera import StereoCamera, load_hand_eye
+from rcm_control.config import load_yaml
 from rcm_control.exceptions import ImageError, InputError, ShapeError
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.tracking.config import TrackerConfig
@@ -150,6 +151,41 @@ def test_touching_discs_are_expected_as_the_one_blob_detected(setup):
         centres = cam.project_eye(view.points[0], offset)
         apart = np.linalg.norm(det[:, None] - centres[None], axis=2).min(axis=1)
         assert apart.max() > 3.0, apart  # the premise: a blob between two disc centres
+
+
+def _mock_home(kin):
+    """True joints and jaw of the mock PSM at its start (config/mock_psm.yaml)."""
+    mock = load_yaml("mock_psm", node="mock_psm")
+    q = np.array(mock["initial_q"]) + np.array(mock["reading_error"])
+    return q, mock["initial_jaw"] + mock["jaw_reading_error"]
+
+
+def test_nearly_touching_discs_follow_the_blob_the_frame_shows(setup):
+    """At the mock PSM's start two wrist discs' model ellipses lie 1-2.5 px apart (beyond
+    ``marker_merge_margin``), and the detector finds one blob between them (the drawn rims
+    meet). From the model alone the tracker expects two markers, the nearest over 2 px from
+    that blob; with the frame's detections it expects one, within 0.5 px of it."""
+    kin, _cam, T_c_b, ren, cfg, _bench = setup
+    q, jaw = _mock_home(kin)
+    left, _ = ren.render(q, jaw, T_c_b, np.random.default_rng(0))
+    det, _ = detect_marker_blobs(left, cfg.detection)
+    trk, view = _true_view(setup, q, jaw)
+    proj = trk.projection
+    uv_v, vis_v, _ = proj.visible(view, 0.0)
+    centres = uv_v[0][vis_v[0]]
+    model_uv, model_vis = proj.expected(view, 0.0)
+    seen_uv, seen_vis = proj.expected(view, 0.0, detections=det)
+    model_uv, seen_uv = model_uv[0][model_vis[0]], seen_uv[0][seen_vis[0]]
+    # the blob that lies between two disc centres (over 2 px from every centre)
+    off = np.linalg.norm(det[:, None] - centres[None], axis=2).min(axis=1)
+    assert (off > 2.0).sum() == 1, off
+    blob = det[np.argmax(off)]
+    assert np.linalg.norm(model_uv - blob, axis=1).min() > 2.0
+    assert np.linalg.norm(seen_uv - blob, axis=1).min() < 0.5
+    assert len(seen_uv) == len(model_uv) - 1
+    # every detection within 0.5 px of an expected marker
+    nearest = np.linalg.norm(det[:, None] - seen_uv[None], axis=2).min(axis=1)
+    assert nearest.max() < 0.5, nearest
 
 
 def test_partly_covered_discs_are_not_expected(setup):

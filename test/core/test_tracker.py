@@ -643,6 +643,36 @@ def test_output_filter_is_kept_over_lagging_particles_when_it_explains_the_frame
     assert position_orientation_error(out.T_c_tip, T_c_b @ kin.tip_pose(q_true))[0] < 0.001
 
 
+@pytest.mark.parametrize("observed", [True, False])
+def test_at_the_mock_psm_start_the_tracker_is_not_pulled_along_the_line_of_sight(world, observed):
+    """The mock PSM's start pose, still, 2 s at 10 Hz, no detection noise: two wrist discs come
+    out of the detector as one blob although their model ellipses lie 2 px apart. With the
+    frame deciding such merges the tip is within 0.3 mm of the truth; with the model's merges
+    alone (both discs matched to the one blob) it sits 1.8 mm nearer the camera."""
+    kin, cam, T_c_b, T_c_bminus, _ren, _bench, _e = world
+    mock = load_yaml("mock_psm", node="mock_psm")
+    q_read, e = np.array(mock["initial_q"]), np.array(mock["reading_error"])
+    jaw_read = mock["initial_jaw"]
+    q_true, jaw_true = q_read + e, jaw_read + mock["jaw_reading_error"]
+    cfg = TrackerConfig.from_yaml()
+    if not observed:
+        cfg = cfg.replace(
+            likelihood__marker_merge_margin_observed=cfg.likelihood.marker_merge_margin
+        )
+    trk = LumpedErrorTracker(kin, cam, cfg, T_c_bminus, np.random.default_rng(2))
+    ren = StereoRenderer(kin, cam, RenderConfig.from_yaml())
+    rng = np.random.default_rng(1)
+    for k in range(20):
+        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, k / 10)
+    T_true = T_c_b @ kin.tip_pose(q_true)
+    d = out.T_c_tip[:3, 3] - T_true[:3, 3]
+    sight = T_true[:3, 3] / np.linalg.norm(T_true[:3, 3])
+    if observed:
+        assert np.linalg.norm(d) < 0.0003
+    else:  # the premise: the bias the data-driven merge removes
+        assert np.linalg.norm(d) > 0.001 and d @ sight < -0.001
+
+
 @pytest.mark.slow
 def test_at_6_hz_a_restart_of_the_output_filter_is_updated_on_its_frame():
     """The bench sequence at 6 Hz (a live tracker's rate next to the other nodes on 2 cores):
