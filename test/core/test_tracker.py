@@ -578,6 +578,19 @@ def test_output_filter_takes_the_newly_seen_jaw_in_at_once(world):
         assert late.max() < np.radians(2.0) and np.median(late) < np.radians(1.0), seed
 
 
+def _tracked_45_frames(world):
+    """A seed-4 tracker after 1.5 s of the bench from 2 s: ``(tracker, render rng, last output,
+    last readings)``."""
+    _kin, _cam, T_c_b, _T, ren, _bench, _e = world
+    trk = make_tracker(world, seed=4)
+    rng = np.random.default_rng(4)
+    for k in range(45):
+        t = 2.0 + k / 30
+        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
+        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+    return trk, rng, out, q_read
+
+
 @pytest.mark.slow
 def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
     """A filter state rolled 10 deg about the shaft is not followed: the particles' mean lies
@@ -585,12 +598,7 @@ def test_output_filter_restarts_from_the_particles_when_they_disagree(world):
     updated on the same frame (the start's covariance shrunk by the frame's features), and the
     estimate stays within 1 deg of the truth."""
     kin, _cam, T_c_b, _T, ren, _bench, _e = world
-    trk = make_tracker(world, seed=4)
-    rng = np.random.default_rng(4)
-    for k in range(45):
-        t = 2.0 + k / 30
-        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
-        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+    trk, rng, out, q_read = _tracked_45_frames(world)
     E_f, c_f, P_f = trk.output_filter.state
     turn = np.eye(4)
     turn[:3, :3] = exp3(np.array([0.0, 0.0, np.radians(10.0)]))
@@ -623,12 +631,7 @@ def test_output_filter_is_kept_over_lagging_particles_when_it_explains_the_frame
     kept: its information stays (no restart's wide covariance) and the estimate stays within 1 mm
     of the truth."""
     kin, _cam, T_c_b, _T, ren, _bench, _e = world
-    trk = make_tracker(world, seed=4)
-    rng = np.random.default_rng(4)
-    for k in range(45):
-        t = 2.0 + k / 30
-        q_true, jaw_true, q_read, jaw_read, _E, _c = truth(world, t)
-        out = trk.step(*ren.render(q_true, jaw_true, T_c_b, rng), q_read, jaw_read, t)
+    trk, rng, out, q_read = _tracked_45_frames(world)
     _E_f, _c_f, P_f = trk.output_filter.state
     E_est = out.estimate.T_bminus_bplus
     A = kin.nb_pose(q_read)
