@@ -1,5 +1,5 @@
 # lnd_400006: markers and shaft radius fitted by rcm_control.tracking.tool_calibration
-# (marker RMS 1.605 -> 1.336 px over 200 pairs); everything else as lnd_400006.yaml.
+# (marker RMS 1.543 -> 1.290 px over 197 pairs); everything else as lnd_400006.yaml.
 name: lnd_400006
 description: Large Needle Driver 400006 (Classic)
 joints:
@@ -48,19 +48,19 @@ markers:
   position: [0.00075, 0.009, 0.0]
 - name: yaw_2
   link: 7
-  position: [-0.0007886, 0.0065484, 2.04e-05]
+  position: [-0.0008165, 0.0065547, 4.38e-05]
 - name: roll_1_front
   link: 4
-  position: [-0.0042393, 0.000209, -0.0060802]
+  position: [-0.004241, 0.0002819, -0.0061075]
 - name: roll_1_back
   link: 4
-  position: [0.004117, 1.16e-05, -0.0061867]
+  position: [0.0041266, -1.06e-05, -0.0061858]
 - name: roll_2_back
   link: 4
   position: [0.0, 0.004, 0.0]
 - name: roll_2_front
   link: 4
-  position: [-6.3e-06, -0.0040198, -1.83e-05]
+  position: [-2.8e-05, -0.0040316, -2.12e-05]
 - name: pitch_2_front
   link: 5
   position: [0.00275, -0.00275, -0.00025]
@@ -72,11 +72,11 @@ markers:
   position: [0.0036, -0.0014, 0.003]
 - name: pitch_1_front
   link: 5
-  position: [0.0036384, 0.0012967, -0.0030052]
+  position: [0.0036365, 0.0012809, -0.0030199]
 - name: pitch_3_front
   link: 6
-  position: [-8.8e-06, 0.0001918, -0.002784]
+  position: [2.75e-05, 0.0001387, -0.0028094]
 - name: pitch_3_back
   link: 6
-  position: [-6.73e-05, 3.6e-06, 0.0027094]
-shaft: {link: 4, radius: 0.00413, start: -0.4, stop: -0.008}
+  position: [-7.32e-05, -1.52e-05, 0.0027379]
+shaft: {link: 4, radius: 0.0041437, start: -0.4, stop: -0.008}
