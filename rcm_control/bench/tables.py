@@ -443,9 +443,7 @@ def table_tracker_rates(s: dict[str, Source]) -> str:
     """docs/tracker: the bench at 10, 6 and 5 Hz (``rate_*hz.json``), the bench's ``rate_table``."""
     from rcm_control.bench.tracker import RATE_RUNS, rate_table
 
-    return rate_table(
-        [_file(s["tracker_seeds"]).with_name(f"{stem}.json") for stem, _ in RATE_RUNS]
-    )
+    return rate_table([_file(s["tracker_seeds"]).with_name(f"{stem}.json") for stem in RATE_RUNS])
 
 
 def table_tracker_mismatch(s: dict[str, Source]) -> str:

@@ -651,18 +651,18 @@ def options_table(json_paths: list[Path]) -> str:
     return "\n".join([head, rule, *rows])
 
 
-#: The bench at lower frame rates (``--bench-set rate=...``): file stem and frame rate [Hz].
-RATE_RUNS = (("rate_10hz", 10), ("rate_6hz", 6), ("rate_5hz", 5))
+#: File stems of the bench at lower frame rates (``--bench-set rate=...``).
+RATE_RUNS = ("rate_10hz", "rate_6hz", "rate_5hz")
 
 
 def rate_table(json_paths: list[Path]) -> str:
-    """Markdown table, one row per seed of each ``--seeds`` JSON of :data:`RATE_RUNS`."""
+    """Markdown table, one row per seed of each ``--seeds`` JSON; the rate is its frames / duration."""
     head = "| frame rate [Hz], seed | " + _HEAD
     rule = "|" + "---|" * 10
     rows = []
-    for path, (_, rate) in zip(json_paths, RATE_RUNS, strict=True):
+    for path in json_paths:
         _, runs = _runs(path)
-        rows += [f"| {rate}, {f['seed']} | " + _cells(f) for f in runs]
+        rows += [f"| {f['frames'] / f['duration_s']:g}, {f['seed']} | " + _cells(f) for f in runs]
     return "\n".join([head, rule, *rows])
 
 

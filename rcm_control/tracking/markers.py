@@ -440,7 +440,9 @@ def _nearest(detections: FloatArray, uv: FloatArray) -> FloatArray:
     return np.sqrt(np.min((gap * gap).sum(axis=2), axis=1))
 
 
-def _one_blob(detections: FloatArray, centre: FloatArray, offset: FloatArray, seen: ObservedMerge):
+def _one_blob(
+    detections: FloatArray, centre: FloatArray, offset: FloatArray, seen: ObservedMerge
+) -> npt.NDArray[np.bool_]:
     """Per state (N,): the detections near ``centre`` (N, 2) show one blob, not two discs.
 
     Two discs give two detections whose offset is the pair's ``offset`` (N, 2) [px] (whatever
@@ -501,14 +503,14 @@ def merge_touching(
     if M < 2 or radius <= 0.0:
         return uv, vis
     observed = detections is not None and len(detections) > 0 and seen is not None
-    reach = max(margin, seen.margin) if observed and seen is not None else margin
+    widest = max(margin, seen.margin) if observed and seen is not None else margin
     Z = np.maximum(points[..., 2], 1e-9)
     r = radius * fx / Z  # (N, M) long semi-axis [px]
     iu, ju = _pairs(M)
     du = uv[:, ju] - uv[:, iu]  # (N, P, 2): from i to j
     d = np.linalg.norm(du, axis=2)
     # cheap bound first (the long semi-axes): most pairs are far apart in every state
-    close = (d < r[:, iu] + r[:, ju] + reach) & vis[:, iu] & vis[:, ju]
+    close = (d < r[:, iu] + r[:, ju] + widest) & vis[:, iu] & vis[:, ju]
     pairs = np.flatnonzero(close.any(axis=0))
     if pairs.size == 0:
         return uv, vis
@@ -535,7 +537,7 @@ def merge_touching(
         wi, wj = (a[:, ki] * r[:, i])[:, None], (a[:, kj] * r[:, j])[:, None]
         centre = (wi * uv[:, i] + wj * uv[:, j]) / np.maximum(wi + wj, 1e-12)  # (N, 2)
         if observed:
-            maybe = ~sel & both & (d[:, p] < hi + hj + reach)
+            maybe = ~sel & both & (d[:, p] < hi + hj + widest)
             if maybe.any():
                 assert detections is not None and seen is not None
                 m_c, m_i, m_j = centre[maybe], uv[maybe, i], uv[maybe, j]
