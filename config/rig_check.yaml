@@ -15,7 +15,8 @@ rcm_rig_check:
     camera_rate_hz: 30.0              # [Hz] expected frame rate per eye
     min_rate_fraction: 0.6            # [-] a rate below 60 % of the expected one is a problem (loaded hosts)
     max_rate_fraction: 1.5            # [-] a rate above 150 % is a problem (two publishers on one topic?)
-    listen_s: 3.0                     # [s] listening time before the checklist
+    listen_s: 3.0                     # [s] listening time from the first message received
+    discovery_timeout_s: 5.0          # [s] longest extra wait for the first message and the latched operating_state, tool_type (discovery: 0.1-3 s on a loaded host)
     max_stereo_skew_s: 0.008          # [s] median |right - left| image stamp (a quarter frame at 30 Hz; skews past half a frame alias)
     max_stamp_age_s: 0.25             # [s] |local clock - stamp| on receipt (clock sync across hosts, latency)
     stereo_tolerance_px: 0.5          # [px] left/right P must share fx, fy, cx, cy within this

@@ -1,14 +1,15 @@
 """rcm-rig-check: a preflight checklist of a live dVRK console and its stereo video (the core).
 
-The rclpy part (:mod:`rcm_control.nodes.rig_check_node`) listens to the rig for ``listen_s`` and
-fills a :class:`RigObservation` (per topic: receive times, header stamps, the last message's
-decoded fields); :func:`run_checks` turns it into one :class:`CheckLine` per item, OK or PROBLEM,
-and :func:`report` prints them. Items: the arm topics and their rates, the joint names and
-count (``disc_*`` = tool not engaged), the CRTK operating state, the console's tool vs the
-configured tool, both cameras' image and camera_info topics and rates, camera_info (size, P,
-baseline, stereo consistency), the left/right stamp skew, the registration file (loaded, RCM
-distance), and the age of the stamps against the local clock (clock sync across hosts).
-Every limit comes from ``config/rig_check.yaml``.
+The rclpy part (:mod:`rcm_control.nodes.rig_check_node`) listens to the rig until
+:func:`listening_done` (``listen_s`` from the first message, and on until the latched topics have
+answered, at most ``discovery_timeout_s`` longer) and fills a :class:`RigObservation` (per topic:
+receive times, header stamps, the last message's decoded fields); :func:`run_checks` turns it
+into one :class:`CheckLine` per item, OK or PROBLEM, and :func:`report` prints them. Items: the
+arm topics and their rates, the joint names and count (``disc_*`` = tool not engaged), the CRTK
+operating state, the console's tool vs the configured tool, both cameras' image and camera_info
+topics and rates, camera_info (size, P, baseline, stereo consistency), the left/right stamp skew,
+the registration file (loaded, RCM distance), and the age of the stamps against the local clock
+(clock sync across hosts). Every limit comes from ``config/rig_check.yaml``.
 """
 
 from __future__ import annotations
@@ -53,7 +54,10 @@ class RigCheckConfig:
     max_rate_fraction: float = param(
         "a rate above this multiple of the expected is a problem [-]", 1, 100
     )
-    listen_s: float = param("how long to listen [s]", 0.5, 600.0)
+    listen_s: float = param("how long to listen from the first message received [s]", 0.5, 600.0)
+    discovery_timeout_s: float = param(
+        "longest extra wait for the first message and the latched topics [s]", 0.0, 600.0
+    )
     max_stereo_skew_s: float = param("max median |right - left| image stamp [s]", 0.0, 1.0)
     max_stamp_age_s: float = param("max |local clock - stamp| on receipt [s]", 0.0, 60.0)
     stereo_tolerance_px: float = param("left/right fx, fy, cx, cy agreement [px]", 0.0, 100.0)
@@ -88,6 +92,10 @@ class RigCheckConfig:
 
     def info_topic(self, eye: str) -> str:
         return f"{self.rig.rstrip('/')}/{eye}/camera_info"
+
+    def latched_topics(self) -> tuple[str, ...]:
+        """The console's transient-local topics: one sample each, sent once a reader matches."""
+        return self.arm_topic("operating_state"), self.arm_topic("tool_type")
 
 
 @dataclass
@@ -141,10 +149,31 @@ class RigObservation:
     def get(self, topic: str) -> TopicRecord:
         return self.topics.get(topic) or TopicRecord()
 
+    def first_receive_s(self) -> float | None:
+        """Local clock at the first message on any topic [s] (None before any)."""
+        firsts = [rec.receive_s[0] for rec in self.topics.values() if rec.count]
+        return min(firsts) if firsts else None
+
+
+def listening_done(obs: RigObservation, cfg: RigCheckConfig, start_s: float, now_s: float) -> bool:
+    """Whether the rclpy part has listened long enough (local clock, [s]).
+
+    Discovery takes 0.1-3 s on a loaded host and each topic matches on its own, so the window
+    starts at the first message received, and listening goes on until every latched topic
+    (:meth:`RigCheckConfig.latched_topics`) has delivered its one sample; never beyond
+    ``listen_s + discovery_timeout_s`` after ``start_s``.
+    """
+    if now_s - start_s >= cfg.listen_s + cfg.discovery_timeout_s:
+        return True
+    first = obs.first_receive_s()
+    if first is None or now_s - first < cfg.listen_s:
+        return False
+    return all(obs.get(topic).count for topic in cfg.latched_topics())
+
 
 def _rate_line(item: str, rec: TopicRecord, expected_hz: float, cfg: RigCheckConfig) -> CheckLine:
     if rec.count == 0:
-        return CheckLine(item, False, f"no message in {cfg.listen_s:g} s (not published?)")
+        return CheckLine(item, False, "no message while listening (not published?)")
     rate = rec.rate_hz()
     lo, hi = cfg.min_rate_fraction * expected_hz, cfg.max_rate_fraction * expected_hz
     text = f"{rec.count} messages, {rate:.1f} Hz (expected {expected_hz:g} Hz)"

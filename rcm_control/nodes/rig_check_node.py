@@ -9,7 +9,6 @@ clock, header stamp, the last message's fields).
 from __future__ import annotations
 
 import sys
-import time
 from typing import Any
 
 import rclpy
@@ -32,6 +31,7 @@ from rcm_control.rig_check import (
     RigCheckConfig,
     RigObservation,
     TopicRecord,
+    listening_done,
     report,
     run_checks,
 )
@@ -134,9 +134,13 @@ def main(args: list[str] | None = None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         cfg = node.cfg
-        print(f"listening {cfg.listen_s:g} s to {cfg.arm_namespace} and {cfg.rig} ...", flush=True)
-        deadline = time.monotonic() + cfg.listen_s
-        while time.monotonic() < deadline:
+        print(
+            f"listening {cfg.listen_s:g} s (up to {cfg.discovery_timeout_s:g} s more for "
+            f"discovery) to {cfg.arm_namespace} and {cfg.rig} ...",
+            flush=True,
+        )
+        start_s = now_s(node)
+        while not listening_done(node.obs, cfg, start_s, now_s(node)):
             executor.spin_once(timeout_sec=0.01)
         text, code = report(run_checks(node.obs, cfg, kin))
         print(text, flush=True)

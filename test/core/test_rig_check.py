@@ -11,7 +11,14 @@ import pytest
 from rcm_control.camera import StereoCamera
 from rcm_control.kinematics import PsmKinematics
 from rcm_control.linalg import exp3, make_transform
-from rcm_control.rig_check import RigCheckConfig, RigObservation, TopicRecord, report, run_checks
+from rcm_control.rig_check import (
+    RigCheckConfig,
+    RigObservation,
+    TopicRecord,
+    listening_done,
+    report,
+    run_checks,
+)
 
 CFG = RigCheckConfig.from_yaml()
 # the real registration in $RCM_REAL_DVRK_DIR or a shared/data/real-dvrk beside the repo
@@ -190,3 +197,33 @@ def test_the_real_registration_file_passes():
         json.loads(REAL_FILE.read_text())["base-frame"]["reference-frame"]
         in by_item["registration"].detail
     )
+
+
+def test_listening_starts_at_the_first_message_and_waits_for_the_latched_topics():
+    t0 = 1000.0
+    obs = RigObservation()
+    start = t0 - 2.5  # discovery took 2.5 s
+    assert not listening_done(obs, CFG, start, t0)  # nothing yet
+    rec = obs.topics.setdefault(CFG.arm_topic("measured_js"), TopicRecord())
+    rec.add(t0, t0, None)
+    # listen_s from the first message, not from the start
+    assert not listening_done(obs, CFG, start, start + CFG.listen_s + 0.1)
+    # listen_s after the first message, but the latched topics have not answered
+    assert not listening_done(obs, CFG, start, t0 + CFG.listen_s + 0.1)
+    operating_state, tool_type = CFG.latched_topics()
+    obs.topics[operating_state] = TopicRecord([t0 + 1.0], [t0], {"state": "ENABLED"})
+    assert not listening_done(obs, CFG, start, t0 + CFG.listen_s + 0.1)
+    obs.topics[tool_type] = TopicRecord([t0 + 4.0], [None], {"data": "LARGE_NEEDLE_DRIVER:400006"})
+    assert listening_done(obs, CFG, start, t0 + CFG.listen_s + 0.1)
+
+
+def test_listening_ends_at_the_discovery_timeout_on_a_silent_rig():
+    start = 1000.0
+    limit = start + CFG.listen_s + CFG.discovery_timeout_s
+    obs = RigObservation()
+    assert not listening_done(obs, CFG, start, limit - 0.01)
+    assert listening_done(obs, CFG, start, limit)
+    # a console without tool_type (dVRK < 2.2) is waited for no longer either
+    obs.topics[CFG.arm_topic("measured_js")] = TopicRecord([start + 0.2], [start], None)
+    assert not listening_done(obs, CFG, start, limit - 0.01)
+    assert listening_done(obs, CFG, start, limit)
