@@ -109,3 +109,4 @@ soak:
   max_memory_growth_mb: 20.0        # [MB] resident memory growth allowed per process
   checked_topics: [/PSM1/measured_js, /PSM1/servo_jv]   # bag counts checked against the probe's ...
   bag_margin_s: 5.0                 # [s] ... over the run minus this at its start and end
+  worst_goals_listed: 5             # reached goals with the largest true error, listed in soak.json

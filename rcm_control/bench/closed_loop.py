@@ -144,12 +144,7 @@ def run_once(cfg: ClosedLoopConfig, out: Path, run: int, rng: np.random.Generato
             p.send_goal(T_goal)
             t_goal = p.now()
 
-            def reached(n_status: int = n_status) -> bool:
-                # goal_reached after a status other than it: not the last goal's flag late
-                later = [t for t, s in p.status_log[n_status:] if not s.startswith("goal_reached")]
-                return bool(later) and p.reached_since is not None and p.reached_since > later[0]
-
-            ok = c.spin(cfg.reach_timeout_s, reached)
+            ok = c.spin(cfg.reach_timeout_s, lambda n_status=n_status: p.reached_after(n_status))
             t_reached = p.reached_since if ok else None
             if ok:
                 c.spin(cfg.settle_s)

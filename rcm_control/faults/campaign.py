@@ -194,6 +194,10 @@ class Probe(Node):
         self.create_subscription(
             PoseStamped, mock["ground_truth_tool_pose_topic"], self._on_tip, 10
         )
+        # the tracker's own tool tip estimate (camera frame): its error against the ground truth
+        self.tracked_tip: np.ndarray | None = None
+        tracker = load_yaml("tracker_node", node="rcm_tracker")
+        self.create_subscription(PoseStamped, tracker["tool_pose_topic"], self._on_tracked, 10)
         lumped = ctrl["lumped_error_topic"]
         raw_lumped = relay_input(lumped) if lumped in relayed_topics else lumped
         self.create_subscription(TransformStamped, raw_lumped, self._on_lumped, 10)
@@ -231,6 +235,9 @@ class Probe(Node):
         self.tip_log.append((self.now(), cv.pose_to_matrix(msg.pose, "ground truth")))
         del self.tip_log[:-2000]
 
+    def _on_tracked(self, msg: PoseStamped) -> None:
+        self.tracked_tip = cv.pose_to_matrix(msg.pose, "tracked tool pose")
+
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
             if st.name == TRACKER_NODE:
@@ -246,6 +253,16 @@ class Probe(Node):
 
     def tip(self) -> np.ndarray | None:
         return self.tip_log[-1][1] if self.tip_log else None
+
+    def reached_after(self, n_status: int) -> bool:
+        """goal_reached came after a status other than goal_reached, logged from ``n_status`` on.
+
+        Called with ``len(status_log)`` taken before :meth:`send_goal`: the controller's
+        goal_reached flag carries no goal, and the last goal's flag can arrive after the new goal
+        was sent; it only counts once the controller has shown it took the new goal.
+        """
+        later = [t for t, s in self.status_log[n_status:] if not s.startswith("goal_reached")]
+        return bool(later) and self.reached_since is not None and self.reached_since > later[0]
 
     def send_goal(self, T_c_goal: np.ndarray) -> None:
         self.reached_since = None

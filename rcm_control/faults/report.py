@@ -103,6 +103,14 @@ def worst_growth_mb(f: Mapping[str, Any]) -> float | None:
     return max((g for g in memory_growth_mb(f).values() if g is not None), default=None)
 
 
+def _worst_goal(worst: list[Mapping[str, Any]]) -> str:
+    if not worst:
+        return "-"
+    g = worst[0]
+    keys = ("true_error_at_reached_mm", "true_error_mm", "tracker_tip_error_mm")
+    return " / ".join(_mm(g.get(k)) for k in keys)
+
+
 def soak_markdown(f: Mapping[str, Any]) -> str:
     """The soak's figures (``soak.json``) as a two-column table."""
     err = f.get("true_error_mm", {})
@@ -120,6 +128,10 @@ def soak_markdown(f: Mapping[str, Any]) -> str:
         (
             "command latency p99 per minute, min - max [ms]",
             f"{_ms(min(p99s))} - {_ms(max(p99s))}" if p99s else "-",
+        ),
+        (
+            "largest true error: at goal_reached / settle_s later / tracker tip error then [mm]",
+            _worst_goal(f.get("worst_goals", [])),
         ),
         ("resident memory growth, worst process [MB]", _ms(worst_growth_mb(f))),
         (

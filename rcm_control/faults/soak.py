@@ -7,7 +7,10 @@ and records, per goal, whether it was reached and the true error (the mock's gro
 the mock's last ``measured_js`` before it, both seen by this process) per minute, every
 process's resident memory at start and end, the controller's stale stops, and the recorder's bag
 read back against what this process received (message counts per topic over the same window).
-Writes ``soak.json`` and ``soak.md`` to ``--out``.
+Writes ``soak.json`` (with the ``worst_goals_listed`` reached goals of largest true error),
+``goals.json`` (every goal: reach time, true error at goal_reached and ``settle_s`` later, the
+tracker's tip estimate against the truth, the controller statuses seen) and ``soak.md`` to
+``--out``.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ class SoakConfig:
     bag_margin_s: float = param(
         "the bag counts skip this much of the start and end of the run [s]", 0.0, 600.0
     )
+    worst_goals_listed: int = param("reached goals with the largest true error listed", 0, 1000)
 
 
 def rss_mb(pid: int) -> float | None:
@@ -96,22 +100,26 @@ def run_soak(cfg: SoakConfig, out: Path) -> dict:
                 campaign_cfg.goal_image_margin_px,
                 campaign_cfg.goal_draws,
             )
+            n_goal_status = len(p.status_log)
             p.send_goal(T_goal)
             t_goal = p.now()
-
-            def reached_goal(t_goal: float = t_goal) -> bool:
-                return p.reached_since is not None and p.reached_since > t_goal
-
-            reached = c.spin(cfg.reach_timeout_s, reached_goal)
+            reached = c.spin(cfg.reach_timeout_s, lambda n=n_goal_status: p.reached_after(n))
+            t_reached = p.now()
+            at_reached = tip_errors_mm(p.tip(), p.tracked_tip, T_goal)
             if reached:  # the true error settle_s after goal_reached, as in the campaign
                 c.spin(campaign_cfg.settle_s)
-            tip = p.tip()
-            err = float(np.linalg.norm(tip[:3, 3] - T_goal[:3, 3])) if tip is not None else None
+            true_mm, tracked_mm = tip_errors_mm(p.tip(), p.tracked_tip, T_goal)
             goals.append(
                 {
                     "t_s": t_goal - t0,
                     "reached": reached,
-                    "true_error_mm": None if err is None else err * 1e3,
+                    "reach_s": t_reached - t_goal if reached else None,
+                    "goal_distance_mm": float(np.linalg.norm(T_goal[:3, 3] - T_start[:3, 3]))
+                    * 1e3,
+                    "true_error_at_reached_mm": at_reached[0],
+                    "true_error_mm": true_mm,
+                    "tracker_tip_error_mm": tracked_mm,
+                    "statuses": sorted({s for _, s in p.status_log[n_goal_status:]}),
                 }
             )
         t_end = p.now()
@@ -145,8 +153,14 @@ def run_soak(cfg: SoakConfig, out: Path) -> dict:
             p.cmd_topic: int(((t_cmd > t_a) & (t_cmd < t_b)).sum()),
         }
         n_ok = sum(1 for g in goals if succeeded(g, cfg.success_tolerance_m))
+        worst = sorted(
+            (g for g in goals if g["reached"] and g["true_error_mm"] is not None),
+            key=lambda g: -g["true_error_mm"],
+        )
         figures.update(
             goals=len(goals),
+            per_goal=goals,
+            worst_goals=worst[: cfg.worst_goals_listed],
             successes=n_ok,
             true_error_mm={
                 "p50": float(np.percentile(errors, 50)) if errors else None,
@@ -166,6 +180,18 @@ def run_soak(cfg: SoakConfig, out: Path) -> dict:
         if "exit_codes" not in figures:
             figures["exit_codes"] = c.close()
     return figures
+
+
+def tip_errors_mm(
+    T_true: np.ndarray | None, T_tracked: np.ndarray | None, T_goal: np.ndarray
+) -> tuple[float | None, float | None]:
+    """(true tip to goal, tracked tip to true tip) distances [mm]; None where a pose is missing."""
+    if T_true is None:
+        return None, None
+    true_mm = float(np.linalg.norm(T_true[:3, 3] - T_goal[:3, 3])) * 1e3
+    if T_tracked is None:
+        return true_mm, None
+    return true_mm, float(np.linalg.norm(T_tracked[:3, 3] - T_true[:3, 3])) * 1e3
 
 
 def succeeded(goal: dict, tolerance_m: float) -> bool:
@@ -198,6 +224,8 @@ def main(argv: list[str] | None = None) -> int:
     figures = run_soak(cfg, args.out)
     figures["wall_time_s"] = time.monotonic() - t0
     args.out.mkdir(parents=True, exist_ok=True)
+    goals = figures.pop("per_goal", [])
+    (args.out / "goals.json").write_text(json.dumps(goals, indent=1) + "\n")
     for path in [args.out / "soak.json", *([args.json] if args.json else [])]:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(figures, indent=2) + "\n")
