@@ -21,6 +21,11 @@ joint's velocity limit allows, or a lumped error that jumps, is refused and hold
 ``implausible_input``) until a new goal comes; an input stamped ahead of the local clock stops it
 as stale.
 
+``goal_reached`` is only reported on a tracker estimate newer than the one there was when the goal
+came (the tracker has seen the tool since: a goal already within tolerance is first reported
+``ok``, so a user can tell the new goal's flag from the last one's), and while the tool has not
+moved more than ``goal_estimate_motion_m`` since that estimate's image.
+
 With a :class:`ConfidenceGate` the tracker's covariance gates the goal: ``goal_reached`` is
 withheld while the tracker's position or rotation std exceeds its threshold, and above a larger
 one the command is zero (status ``tracker_unconverged``).
@@ -465,6 +470,7 @@ class ControlSupervisor:
         self.kin, self.controller, self.limits, self.cfg = kin, controller, limits, cfg
         self.arm, self.confidence, self.plausibility = arm, confidence, plausibility
         self._goal_epoch = 0  # arm.interruptions when the goal was set
+        self._goal_estimate_stamp: float | None = None  # the estimate's stamp when the goal came
         self._zero = np.zeros(kin.n)
         self._dt_checked: float | None = None
         self.T_c_bminus = as_transform(T_c_bminus, "T_c_bminus")
@@ -521,6 +527,13 @@ class ControlSupervisor:
         q_then = self.reading_at(stamp_s)
         self.tip_at_estimate = None if q_then is None else self.kin.tip_pose(q_then)[:3, 3]
 
+    def estimate_since_goal(self) -> bool:
+        """Whether an estimate newer than the one there was when the goal came has been accepted."""
+        last = self.tracker.stamp_s
+        return last is not None and (
+            self._goal_estimate_stamp is None or last > self._goal_estimate_stamp
+        )
+
     def moved_since_estimate(self) -> float:
         """How far [m] the tool tip moved from the estimate's image time to the last reading.
 
@@ -548,6 +561,7 @@ class ControlSupervisor:
         )
         self.T_c_goal = T
         self._goal_epoch = 0 if self.arm is None else self.arm.interruptions
+        self._goal_estimate_stamp = self.tracker.stamp_s
         self.divergence.reset()
 
     # the step ----------------------------------------------------------------
@@ -652,6 +666,12 @@ class ControlSupervisor:
                 f"goal within tolerance, not reported: the tool moved {moved * 1e3:.2f} mm since "
                 f"the estimate's image (> {self.cfg.goal_estimate_motion_m * 1e3:g} mm)"
             ) + (f"; {reason}" if reason else "")
+        if reached and not self.estimate_since_goal():
+            reached = False
+            reason = (
+                "goal within tolerance, not reported: no tracker estimate since the goal came"
+                + (f"; {reason}" if reason else "")
+            )
         status = Status.GOAL_REACHED if reached else Status.OK
         if self.plausibility is not None:
             self.plausibility.on_command(safe.qdot, now_s)

@@ -159,6 +159,27 @@ def test_diverging_loop_is_stopped():
     assert not out.qdot.any()
 
 
+def test_a_new_goal_already_within_tolerance_is_reported_after_a_newer_estimate():
+    """goal_reached carries no goal: a new goal the tool already sits at is first reported ok,
+    so a user can tell its flag from the last goal's, and reached on the next estimate."""
+    sup = supervisor()
+    ready(sup)
+    sup.set_goal(goal_from(Q))
+    out = sup.step(0.0, DT)
+    assert out.status is Status.OK
+    assert "no tracker estimate since the goal came" in out.reason
+    sup.on_estimate(LumpedEstimate.identity(KIN), 0.0)  # the same image again
+    assert sup.step(0.0, DT).status is Status.OK
+    sup.on_joints(Q, 0.01)
+    sup.on_estimate(LumpedEstimate.identity(KIN), 0.01)
+    assert sup.step(0.01, DT).status is Status.GOAL_REACHED
+    sup.set_goal(goal_from(Q))  # a second goal at the same pose: again withheld until a new one
+    assert sup.step(0.01, DT).status is Status.OK
+    sup.on_joints(Q, 0.02)
+    sup.on_estimate(LumpedEstimate.identity(KIN), 0.02)
+    assert sup.step(0.02, DT).status is Status.GOAL_REACHED
+
+
 def test_goal_reached_waits_for_an_estimate_seen_at_the_current_pose():
     """The arm moved 2 mm since the estimate's image: the goal is within tolerance by the
     estimate but not reported until an estimate of an image at the current pose comes."""
