@@ -23,7 +23,7 @@ demo:
                                       #      both images (the tracker needs the markers in view)
   max_draws: 2000                     # [-] thread-point draws allowed to find n_goals such goals
   controller_rate_hz: 200.0           # [Hz] controller rate in the demo (the node default)
-  camera_rate_hz: 15.0                # [Hz] mock endoscope rate in the demo (the mock's default is
-                                      #      30 Hz): mock (+ its render process), tracker, controller
-                                      #      and recorder share 2 cores, and the tracker processes
-                                      #      about 10 pairs/s there (docs/demo/report.md)
+  camera_rate_hz: 30.0                # [Hz] mock endoscope rate in the demo (the node default): mock (+ its
+                                      #      render process), tracker, controller and recorder share 2
+                                      #      cores, and the tracker processes 11-16 pairs/s there
+                                      #      (docs/demo/report.md)
