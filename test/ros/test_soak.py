@@ -1,9 +1,9 @@
-"""The 2-minute soak (rcm-soak --minutes 2): goals reached, the bag complete, memory of the
-controller and recorder flat.
+"""The 2-minute soak (rcm-soak --minutes 2): goals reached within 1 mm, the bag complete, every
+process's memory within the soak's allowance.
 
-The mock PSM and the tracker grow by more than the soak's 20 MB (docs/faults: the mock about
-1.7 MB/min, the tracker about 23 MB in its first minute), and on 2 cores the tracker's rate leaves
-about half the goals outside 1 mm; this test holds what the 30-minute soak showed to hold.
+Wide margins on what the 30-minute soak measured (docs/faults: 880/885 goals within 1 mm, median
+0.08 mm, memory growth at most 3.1 MB): a broken loop, a biased tracker or a leak fails them, a
+loaded machine does not.
 """
 
 import json
@@ -15,9 +15,8 @@ from rcm_control.faults.soak import main
 
 pytestmark = pytest.mark.slow
 SOAK = load_yaml("faults")["soak"]
-FLAT = ("rcm_controller", "rcm_recorder")  # measured flat over 30 min (under 2 MB)
-MIN_SUCCESS_SHARE = 0.3  # 30-min soak: 49 %, 2-min soaks: 59 % (a broken loop reaches none)
-MAX_MEDIAN_ERROR_MM = 2.0  # 30-min soak: 0.94 mm
+MIN_SUCCESS_SHARE = 0.8  # 30-min soak: 99.4 %; 1-min soaks: 100 % (a broken loop reaches none)
+MAX_MEDIAN_ERROR_MM = 0.5  # 30-min soak: 0.08 mm; 1-min soaks 0.06-0.08 mm
 
 
 def test_two_minute_soak(tmp_path):
@@ -27,8 +26,7 @@ def test_two_minute_soak(tmp_path):
     assert f["goals"] >= 4, f
     assert f["successes"] >= MIN_SUCCESS_SHARE * f["goals"], f
     assert f["true_error_mm"]["p50"] <= MAX_MEDIAN_ERROR_MM, f["true_error_mm"]
-    for name in FLAT:
-        rss = f["rss_mb"][name]
+    for name, rss in f["rss_mb"].items():
         assert rss["end"] - rss["start"] <= SOAK["max_memory_growth_mb"], (name, rss)
     # the bag holds what this process saw over the same window (both sides lossless on loopback)
     for topic, n_probe in f["probe_counts"].items():
