@@ -157,9 +157,10 @@ def run_soak(cfg: SoakConfig, out: Path) -> dict:
             (g for g in goals if g["reached"] and g["true_error_mm"] is not None),
             key=lambda g: -g["true_error_mm"],
         )
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "goals.json").write_text(json.dumps(goals, indent=1) + "\n")
         figures.update(
             goals=len(goals),
-            per_goal=goals,
             worst_goals=worst[: cfg.worst_goals_listed],
             successes=n_ok,
             true_error_mm={
@@ -224,8 +225,6 @@ def main(argv: list[str] | None = None) -> int:
     figures = run_soak(cfg, args.out)
     figures["wall_time_s"] = time.monotonic() - t0
     args.out.mkdir(parents=True, exist_ok=True)
-    goals = figures.pop("per_goal", [])
-    (args.out / "goals.json").write_text(json.dumps(goals, indent=1) + "\n")
     for path in [args.out / "soak.json", *([args.json] if args.json else [])]:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(figures, indent=2) + "\n")

@@ -35,7 +35,7 @@ def test_the_last_goals_flag_arriving_late_is_not_the_new_goal_reached(probe):
     n = len(probe.status_log)
     probe.send_goal(np.eye(4))
     reached(probe, True)  # published before the controller took the new goal
-    assert probe.reached_since is not None  # what the soak used to count
+    assert probe.reached_since is not None  # a wait on reached_since alone would stop here
     assert not probe.reached_after(n)
     status(probe, "ok: ")  # the controller took the goal
     reached(probe, False)

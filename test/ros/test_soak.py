@@ -1,8 +1,8 @@
 """The 2-minute soak (rcm-soak --minutes 2): goals reached within 1 mm, the bag complete, every
 process's memory within the soak's allowance.
 
-Wide margins on what the 30-minute soak measured (docs/faults: 880/885 goals within 1 mm, median
-0.08 mm, memory growth at most 3.1 MB): a broken loop, a biased tracker or a leak fails them, a
+Wide margins on what the 30-minute soak measured (docs/faults: 879/882 goals within 1 mm, median
+0.08 mm, memory growth at most 3.7 MB): a broken loop, a biased tracker or a leak fails them, a
 loaded machine does not.
 """
 
@@ -15,7 +15,9 @@ from rcm_control.faults.soak import main
 
 pytestmark = pytest.mark.slow
 SOAK = load_yaml("faults")["soak"]
-MIN_SUCCESS_SHARE = 0.8  # 30-min soak: 99.4 %; 1-min soaks: 100 % (a broken loop reaches none)
+MIN_SUCCESS_SHARE = (
+    0.8  # 30-min soaks: 99.4-99.7 %; 1-min soaks: 100 % (a broken loop reaches none)
+)
 MAX_MEDIAN_ERROR_MM = 0.5  # 30-min soak: 0.08 mm; 1-min soaks 0.06-0.08 mm
 
 
